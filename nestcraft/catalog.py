@@ -41,6 +41,9 @@ class MeshSource(_Strict):
 
     mesh: str
     scale: float = Field(1.0, gt=0, description="multiply coordinates by this to get millimetres")
+    flat_base_mm: float | None = Field(
+        None, gt=0, description="cut the surface flat this far (mm) above its lowest point, a base to stand on"
+    )
 
 
 class Selection(_Strict):
@@ -76,6 +79,9 @@ class VolumeSource(Selection):
     """One closed surface extracted from a NIfTI volume (label ids or an intensity range)."""
 
     volume: str
+    flat_base_mm: float | None = Field(
+        None, gt=0, description="cut the surface flat this far (mm) above its lowest point, a base to stand on"
+    )
 
 
 class Bumps(_Strict):

@@ -41,6 +41,7 @@ LIMIT_MARGIN = 1.001  # the repair aims this much above the angle and edge limit
 DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the same plane
 FACE_FACTOR = 2.0  # a piece with more faces than this many face budgets gets a note
 MAX_CAP_ROUNDS = 12  # rounds of rim adjustments (slides, splits) for a cap that misses the limits
+GAP_HALVINGS = 3  # a cavity that meets the outer or a sibling's cavity is grown again with half the gap, this often
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
 
@@ -140,6 +141,24 @@ def cavity_gaps(outer_V, outer_F, kids, mm_per_unit: float, tol=TOL) -> list[flo
     return out
 
 
+def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS
+                  ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
+    """Each child grown by its gap into its cavity; a cavity that meets the outer or another cavity (a sharp
+    vertex moves up to 3 x the gap) has its gap halved and is grown again, at most `rounds` times."""
+    gaps = list(gaps)
+    cavities = [(grow(V, F, g), F) for (V, F), g in zip(kids, gaps, strict=True)]
+    for _ in range(rounds):
+        bad = [k for k, cv in enumerate(cavities)
+               if min_distance(*cv, outer_V, outer_F) == 0.0
+               or any(min_distance(*cv, *o) == 0.0 for j, o in enumerate(cavities) if j != k)]
+        if not bad:
+            break
+        for k in bad:
+            gaps[k] *= 0.5
+            cavities[k] = (grow(kids[k][0], kids[k][1], gaps[k]), kids[k][1])
+    return gaps, cavities
+
+
 def cut_level(
     outer_V: np.ndarray,
     outer_F: np.ndarray,
@@ -195,8 +214,7 @@ def cut_level(
             side = "top" if (d >= 0).all() else "bottom"
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
-    gaps = cavity_gaps(OV, OF, kids, mm_per_unit, tol)
-    cavities = [(grow(V, F, g), F) for (V, F), g in zip(kids, gaps, strict=True)]
+    gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol))
     if refine_cavities:  # more vertices for the rim repair; min edges halve, so the pieces' limit applies
         cavities = [subdivide(V, F) for V, F in cavities]
     _check_cavities(OV, OF, kids, cavities)

@@ -224,12 +224,39 @@ def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, n
         return vertices, faces, []
     if "volume" not in source:
         vertices, faces = read_mesh(path, scale=float(source.get("scale", 1.0)))
-        return vertices, faces, []
-    from nestcraft.tasks.volume import VolumeSelection, read_volume, volume_surface
+        notes = []
+    else:
+        from nestcraft.tasks.volume import VolumeSelection, read_volume, volume_surface
 
-    vertices, faces, report = volume_surface(read_volume(path), _selection(source, VolumeSelection))
-    notes = [f"closing raised to {report.closing_mm:g} mm to reach genus 0"] if report.closing_tries > 1 else []
+        selection = {k: v for k, v in source.items() if k != "flat_base_mm"}
+        vertices, faces, report = volume_surface(read_volume(path), _selection(selection, VolumeSelection))
+        notes = [f"closing raised to {report.closing_mm:g} mm to reach genus 0"] if report.closing_tries > 1 else []
+    if source.get("flat_base_mm"):
+        vertices, faces = flat_base(vertices, faces, float(source["flat_base_mm"]), str(path))
+        notes.append(f"cut flat {float(source['flat_base_mm']):g} mm above its lowest point")
     return vertices, faces, notes
+
+
+def flat_base(vertices: np.ndarray, faces: np.ndarray, height_mm: float, source: str = "mesh"
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The closed surface cut by the horizontal plane `height_mm` above its lowest point, the part above
+    kept and capped flat (manifold3d, double precision): a base for the model to stand on, e.g. for a
+    head that ends in a rounded neck."""
+    import manifold3d as m3d
+
+    V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    solid = m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(V), tri_verts=np.ascontiguousarray(F,
+                                                                                                         np.uint64)))
+    if solid.status() != m3d.Error.NoError:
+        raise MeshError(f"cannot cut a flat base: not a closed 2-manifold solid ({solid.status().name})", source)
+    z0 = float(V[:, 2].min()) + height_mm
+    if z0 >= float(V[:, 2].max()):
+        raise MeshError(f"flat_base_mm {height_mm:g} is not below the top of the surface "
+                        f"({float(np.ptp(V[:, 2])):.4g} mm high)", source)
+    parts = solid.trim_by_plane((0.0, 0.0, 1.0), z0).decompose()
+    kept = max(parts, key=lambda m: m.volume())  # a cut through two legs keeps the larger part
+    mesh = kept.to_mesh64()
+    return np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts, np.int64)
 
 
 def _selection(options: dict, cls):

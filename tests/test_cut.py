@@ -18,7 +18,7 @@ from nestcraft import shapes
 from nestcraft.errors import NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.tasks.approximate import approximate
-from nestcraft.tasks.cut import CAVITY_GAP_FRAC, cavity_gaps, cut_level, cut_with_fallback, grow
+from nestcraft.tasks.cut import CAVITY_GAP_FRAC, cavity_gaps, cut_level, cut_with_fallback, grow, grow_cavities
 from nestcraft.tasks.fit import inside, min_distance
 from nestcraft.tasks.shrinkwrap import icosphere
 from nestcraft.tasks.viewpoint import area_centroid
@@ -272,6 +272,27 @@ def test_grown_cavity_clears_a_spiky_child():
     assert inside(V, F, G, F)
     assert min_distance(V, F, G, F) >= 0.5 * gap
     assert mesh_report(G, F).self_intersections == 0
+
+
+def test_cavity_that_meets_the_outer_is_grown_with_half_the_gap():
+    """A spiky child whose spike tip comes within 0.06 of the outer: growing it by 0.05 moves the tip up to
+    3 x that, across the outer, so its gap is halved until the cavity clears the outer; a second child with
+    room keeps its full gap."""
+    V, F = icosphere(2)
+    V[0] *= 2.2  # the spike
+    tip = V[0] / np.linalg.norm(V[0])
+    OV, OF = icosphere(3)
+    OV = OV * 3.0
+    near = (V + tip * (min_distance(V, F, OV, OF) - 0.06), F)
+    far = (0.3 * V - 1.5 * tip, F)
+    assert 0.05 < min_distance(*near, OV, OF) < 0.07
+    assert min_distance(grow(*near, 0.05), F, OV, OF) == 0.0  # the full gap would cross the outer
+    gaps, cavities = grow_cavities(OV, OF, [near, far], [0.05, 0.05])
+    assert gaps[0] < 0.05 and gaps[1] == 0.05
+    for (cv, cf), kid in zip(cavities, [near, far], strict=True):
+        assert min_distance(cv, cf, OV, OF) > 0.0
+        assert inside(*kid, cv, cf)
+    assert min_distance(*cavities[0], *cavities[1]) > 0.0
 
 
 def test_two_pieces_on_one_side():

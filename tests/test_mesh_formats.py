@@ -70,8 +70,7 @@ def test_shipped_surfaces_share_one_space():
 
 
 def test_catalog_entries_resolve_their_package_files():
-    for name in ("fsaverage", "mni152"):
-        path = CATALOG / "pending" / f"{name}.yaml"
+    for path in (CATALOG / "fsaverage.yaml", CATALOG / "pending" / "mni152.yaml"):
         paths = resolve_sources(load_entry(path), path.parent)
         assert all(Path(p).is_file() for p in paths.values()), paths
     assert _package_file(MNI_T1).stat().st_size > 1_000_000
@@ -226,3 +225,32 @@ def test_other_compressed_meshes_are_not_guessed(tmp_path):
     path.write_bytes(gzip.compress(b"solid x\nendsolid x\n"))
     with pytest.raises(InputError, match=r"sphere\.stl\.gz: unsupported mesh format '\.gz'"):
         read_mesh(path)
+
+
+def test_flat_base_cuts_a_closed_flat_bottom():
+    """A sphere of radius 10 cut 4 mm above its lowest point: closed and genus 0, its lowest vertices all
+    at that height (the cap), everything above unchanged, and the volume of the spherical cap removed."""
+    from nestcraft.meshcheck import is_closed_genus0, mesh_report
+    from nestcraft.tasks.load import flat_base
+
+    V, F = icosphere(4, radius=10.0)
+    V2, F2 = flat_base(V, F, 4.0, "sphere")
+    r = mesh_report(V2, F2)
+    assert is_closed_genus0(r) and r.self_intersections == 0 and r.volume > 0
+    assert V2[:, 2].min() == pytest.approx(-6.0, abs=1e-9)
+    cap = np.abs(V2[:, 2] + 6.0) < 1e-9
+    assert cap.sum() >= 3 and np.abs(V2[~cap, 2]).max() <= 10.0 + 1e-9
+    kept = V[V[:, 2] > -6.0 + 1e-6]
+    assert np.isin(np.round(kept, 9).view([("", float)] * 3), np.round(V2, 9).view([("", float)] * 3)).all()
+    removed = mesh_report(V, F).volume - r.volume
+    cap_volume = np.pi * 4.0**2 * (3 * 10.0 - 4.0) / 3  # of the ideal sphere; the icosphere is a little smaller
+    assert removed == pytest.approx(cap_volume, rel=0.03)
+
+
+def test_flat_base_above_the_top_is_refused():
+    from nestcraft.errors import MeshError
+    from nestcraft.tasks.load import flat_base
+
+    V, F = icosphere(2, radius=10.0)
+    with pytest.raises(MeshError, match=r"flat_base_mm 25 is not below the top of the surface \(20 mm high\)"):
+        flat_base(V, F, 25.0, "sphere.stl")
