@@ -196,3 +196,17 @@ def test_quiet_stdout_silences_c_level_writes(capfd):
     os.write(1, b"kept\n")
     out, err = capfd.readouterr()
     assert out == "kept\n" and err == ""
+
+
+def test_a_head_on_a_round_neck_topples_and_stands_once_cut_flat():
+    """A 60 x 60 x 160 mm egg leaning 15° forward (a head on its neck) rolls over on its round end;
+    `flat_base` cut 50 mm above its lowest point gives it a base it stands on."""
+    from nestcraft.tasks.load import flat_base
+
+    sphere = m3d.Manifold.sphere(1.0, 48).scale((30.0, 30.0, 80.0)).rotate((15.0, 0.0, 0.0))
+    V, F = _mesh(sphere)
+    egg = check_stability([Body("head", V, F)]).body("head")
+    assert egg.failed and egg.max_turn_deg > 10.0
+    Vb, Fb = flat_base(V, F, 50.0, "egg")
+    cut = check_stability([Body("head", Vb, Fb)]).body("head")
+    assert cut.failed == () and cut.max_move_mm < 0.5 and cut.max_turn_deg < 0.5
