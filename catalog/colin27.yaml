@@ -1,7 +1,8 @@
-# Colin27 head > brain, with the deep grey nuclei printed on the brain, from Debian's mricron-data (MNI Colin27 T1 template, its brain
-# extraction, and the AAL atlas on the same 1 mm grid). Surfaces are extracted at build time; nothing is committed.
+# Colin27 head > brain > thalamus, left and right striatum (caudate + putamen), with the hippocampus printed on
+# the brain, from Debian's mricron-data (MNI Colin27 T1 template, its brain extraction, and the AAL atlas on the
+# same 1 mm grid). Surfaces are extracted at build time; nothing is committed.
 name: colin27
-title: "Colin27: head and brain, with the deep grey nuclei"
+title: "Colin27: head, brain and the deep grey nuclei"
 provenance: >-
   Debian package mricron-data (/usr/share/mricron/templates): ch2.nii.gz (Colin Holmes' 27-scan average T1,
   MNI), ch2bet.nii.gz (its brain extraction) and aal.nii.gz (Automated Anatomical Labeling atlas, Tzourio-Mazoyer
@@ -22,20 +23,37 @@ structures:
   - name: brain
     source: {volume: "deb:mricron-data/templates/ch2bet.nii.gz", above: 0, fill: 3d, closing_mm: 3}
     colour: "#d9a0a0"
-  # The deep grey nuclei (both sides each) are printed onto the brain's papermesh as C, M and Y. As inner
-  # levels of their own they are too small to cut at this size (see catalog/README.md).
+  # The nuclei are eroded (grow_mm < 0) so that the papermeshes of touching nuclei (caudate on the thalamus,
+  # the hippocampal tail under the pulvinar) keep the clearance. Caudate and putamen join at the striatum's
+  # head, so each side's pair is one papermesh; the two thalami touch at the midline and make one.
   - name: thalamus
-    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [77, 78], largest_component: false}
-    group: brain
-    role: texture
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [77, 78], largest_component: false,
+             grow_mm: -1.5}
     colour: "#00b7eb"
-  - name: striatum
-    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [71, 72, 73, 74], largest_component: false}
-    group: brain
-    role: texture
+  - name: caudate-left
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [71], grow_mm: -1.0}
+    group: striatum-left
     colour: "#ff00ff"
+  - name: putamen-left
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [73], grow_mm: -1.0}
+    group: striatum-left
+    colour: "#ff00ff"
+  - name: caudate-right
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [72], grow_mm: -1.0}
+    group: striatum-right
+    colour: "#c000ff"
+  - name: putamen-right
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [74], grow_mm: -1.0}
+    group: striatum-right
+    colour: "#c000ff"
+  # The hippocampi lie below and beside the other nuclei: no plane through the nuclei' centre that cuts them
+  # all also cuts both hippocampi, which would then be sealed in one piece. They are printed on the brain.
   - name: hippocampus
     source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [37, 38], largest_component: false}
     group: brain
     role: texture
     colour: "#ffd700"
+groups:
+  thalamus: {faces: 40}
+  striatum-left: {faces: 30}
+  striatum-right: {faces: 30}

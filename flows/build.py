@@ -90,16 +90,18 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
         levels = [g for g in tree["order"] if children[g]]
         views = {g: journal.run(rank_level_views, g, name=g, child_refs=[fitted["refs"][c] for c in children[g]],
                                 n_views=entry.options.views, store_url=store.url) for g in levels}
-        cuts = {
-            g: journal.run(cut_level_step, g, name=g, outer_ref=fitted["refs"][g],
-                           child_refs={c: fitted["refs"][c] for c in children[g]},
-                           subtree_refs={c: fitted["refs"][c] for c in _subtree(g, children)}, children=children,
-                           view_ref=views[g]["ref"], start=entry.view_start(g),
-                           max_attempts=entry.options.cut_attempts, stability=entry.options.stability,
-                           grammage_gsm=entry.options.grammage_gsm, mm_per_unit=mm_per_unit,
-                           face_budget=entry.face_budget(g), store_url=store.url)
-            for g in levels
-        }
+        cuts: dict[str, dict] = {}
+        for g in levels:  # parents first: an inner level is tested standing in its opened parent
+            parent = tree["parents"][g]
+            support = ({f"{parent}/{p}": r for p, r in cuts[parent]["refs"].items() if not p.startswith("top")}
+                       if parent in cuts else None)
+            cuts[g] = journal.run(cut_level_step, g, name=g, outer_ref=fitted["refs"][g],
+                                  child_refs={c: fitted["refs"][c] for c in children[g]},
+                                  subtree_refs={c: fitted["refs"][c] for c in _subtree(g, children)},
+                                  children=children, view_ref=views[g]["ref"], start=entry.view_start(g),
+                                  max_attempts=entry.options.cut_attempts, stability=entry.options.stability,
+                                  grammage_gsm=entry.options.grammage_gsm, mm_per_unit=mm_per_unit,
+                                  face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole
         for g in tree["order"]:
             if g in cuts:

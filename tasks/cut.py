@@ -8,6 +8,13 @@ as a sharp rim and a quality repair that keeps the rim on the plane. The cap, th
 envelope, is triangulated once from the rim loops (`cap`) and shared by both sides with opposite
 orientations. A piece is the part of every surface on one side plus the cap: a bowl of genus 0.
 manifold3d (boolean and `split_by_plane`) gives the reference volumes the pieces are checked against.
+
+A small child's papermesh is coarse (8 to 40 faces) and its cavity hugs it within a fraction of a
+millimetre, so the repair often cannot clean the slivers the plane leaves there: every change to so coarse
+a surface moves it by millimetres, into the child. When a plane fails, `cut_with_fallback` cuts it again
+with convex cavities: each child's convex hull, grown by the gap, where that hull has valid faces and
+clears the outer and the other cavities. A convex cavity has larger, better-shaped faces to cut (hulls of
+these children keep angles of 15 to 20 degrees), fills the child's hollows, and lets it lift straight out.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull
 
 from nestcraft.errors import BudgetError, MeshError, NestingError
 from nestcraft.meshcheck import MeshReport, face_normals, mesh_report, papermesh_problems, triangle_angles
@@ -42,6 +50,7 @@ DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the s
 FACE_FACTOR = 2.0  # a piece with more faces than this many face budgets gets a note
 MAX_CAP_ROUNDS = 12  # rounds of rim adjustments (slides, splits) for a cap that misses the limits
 GAP_HALVINGS = 3  # a cavity that meets the outer or a sibling's cavity is grown again with half the gap, this often
+HULL_MOVE = 10.0  # cap on a vertex move (in gaps) when a convex cavity is grown
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
 
@@ -81,12 +90,14 @@ class CutResult:
     notes: tuple[str, ...]  # what the repair did, volumes against manifold3d's split, face counts
 
 
-def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 60) -> np.ndarray:
+def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 60, max_move: float = 3.0
+         ) -> np.ndarray:
     """(V, 3) vertices moved outward so that every incident face plane moves by at least `gap`.
 
     Each vertex's move x starts along its angle-weighted normal and is corrected by cyclic projection onto
     the half-spaces fn . x >= gap of its incident faces (Kaczmarz), so sharp ridges and saddles, where a
-    single normal would move some face inward, still move every face out; moves are capped at 3 x gap.
+    single normal would move some face inward, still move every face out; moves are capped at `max_move`
+    x gap (spikes of a coarse child would otherwise reach far).
     """
     V = np.asarray(vertices, float)
     F = np.asarray(faces, np.int64)
@@ -110,20 +121,8 @@ def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 
         np.add.at(count, corner_v[bad], 1.0)
         x += fix / np.maximum(count, 1.0)[:, None]
     length = np.linalg.norm(x, axis=1, keepdims=True)
-    x *= np.minimum(1.0, 3.0 * gap / np.maximum(length, 1e-300))
+    x *= np.minimum(1.0, max_move * gap / np.maximum(length, 1e-300))
     return V + x
-
-
-def subdivide(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """1-to-4 midpoint subdivision: the same surface, angles kept (similar triangles), edges halved."""
-    V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    mid = len(V) + inv.reshape(3, -1).T  # per face: midpoints of edges (0,1), (1,2), (2,0)
-    a, b, c = F.T
-    ab, bc, ca = mid.T
-    F4 = np.concatenate([np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
-    return np.concatenate([V, V[uniq].mean(axis=1)]), F4
 
 
 def cavity_gaps(outer_V, outer_F, kids, mm_per_unit: float, tol=TOL) -> list[float]:
@@ -146,7 +145,12 @@ def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_H
     """Each child grown by its gap into its cavity; a cavity that meets the outer or another cavity (a sharp
     vertex moves up to 3 x the gap) has its gap halved and is grown again, at most `rounds` times."""
     gaps = list(gaps)
-    cavities = [(grow(V, F, g), F) for (V, F), g in zip(kids, gaps, strict=True)]
+
+    def one(k: int) -> np.ndarray:
+        V, F = kids[k]
+        return grow(V, F, gaps[k])
+
+    cavities = [(one(k), F) for k, (_, F) in enumerate(kids)]
     for _ in range(rounds):
         bad = [k for k, cv in enumerate(cavities)
                if min_distance(*cv, outer_V, outer_F) == 0.0
@@ -155,8 +159,42 @@ def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_H
             break
         for k in bad:
             gaps[k] *= 0.5
-            cavities[k] = (grow(kids[k][0], kids[k][1], gaps[k]), kids[k][1])
+            cavities[k] = (one(k), kids[k][1])
     return gaps, cavities
+
+
+def convex_cavity(vertices: np.ndarray, gap: float, mm_per_unit: float, tol=TOL
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The convex hull of a child grown by `gap` (moves up to HULL_MOVE gaps: a convex corner needs gap /
+    sin(half its angle)), outward; None when its faces miss the angle or edge limits of a piece. A convex
+    cavity parts cleanly along its outline and its halves lift off the child."""
+    P = np.asarray(vertices, float)
+    hull = ConvexHull(P)
+    used = np.unique(hull.simplices)
+    remap = np.full(len(P), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    H, T = P[used], remap[hull.simplices]
+    flip = np.einsum("ij,ij->i", face_normals(H, T), H[T].mean(axis=1) - H.mean(axis=0)) < 0
+    T[flip] = T[flip][:, ::-1]
+    H = grow(H, T, gap, max_move=HULL_MOVE)
+    angle = float(np.degrees(np.nan_to_num(triangle_angles(H, T), nan=0.0).min()))
+    edge = float(np.linalg.norm(H[T] - H[T][:, [1, 2, 0]], axis=2).min()) * mm_per_unit
+    if angle < tol.min_angle_deg or edge < min(tol.min_edge_mm, tol.cut_min_edge_mm):
+        return None
+    return H, T
+
+
+def hull_cavities_of(outer_V, outer_F, kids, gaps, cavities, mm_per_unit: float, tol=TOL):
+    """Each child's cavity replaced by its grown convex hull (`convex_cavity`) where that is valid, clear of
+    its child, the outer and every other cavity; the others kept."""
+    out = list(cavities)
+    for k, ((V, F), g) in enumerate(zip(kids, gaps, strict=True)):
+        hull = convex_cavity(V, g, mm_per_unit, tol)
+        if hull is None or min_distance(*hull, V, F) == 0.0 or min_distance(*hull, outer_V, outer_F) == 0.0:
+            continue
+        if all(min_distance(*hull, *o) > 0.0 for j, o in enumerate(out) if j != k):
+            out[k] = hull
+    return out
 
 
 def cut_level(
@@ -168,7 +206,7 @@ def cut_level(
     mm_per_unit: float,
     face_budget: int,
     tol=TOL,
-    refine_cavities: bool = False,
+    hull_cavities: bool = False,
 ) -> CutResult:
     """Cut a nested level by the plane through `point` with `normal` into valid papermesh pieces.
 
@@ -179,8 +217,9 @@ def cut_level(
     normal : (3,) the top side's direction (a view direction); point : (3,) a point of the plane
     mm_per_unit : print scale
     face_budget : the level's face budget (pieces over FACE_FACTOR budgets are noted)
-    refine_cavities : subdivide each cavity 1-to-4 first (the fallback's second try of a plane whose
-        cavity rim could not be repaired at the coarse resolution)
+    hull_cavities : make each cavity the grown convex hull of its child where that is a valid piece surface
+        clear of the outer and the other cavities (the fallback's second try of a plane whose cavities,
+        coarse and close to their children, could not be cut)
     tol : tolerances (angle, edge, clearance, mean error as the repair's fidelity)
 
     Returns
@@ -215,8 +254,8 @@ def cut_level(
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
     gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol))
-    if refine_cavities:  # more vertices for the rim repair; min edges halve, so the pieces' limit applies
-        cavities = [subdivide(V, F) for V, F in cavities]
+    if hull_cavities:
+        cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
     _check_cavities(OV, OF, kids, cavities)
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
@@ -265,6 +304,8 @@ def _check_cavities(OV, OF, kids, cavities) -> None:
         r = mesh_report(V, F)
         if r.self_intersections or r.genus != 0:
             raise MeshError(f"cavity {k} (child {k} grown by the gap) self-intersects or is not genus 0", "cut")
+        if min_distance(V, F, *kids[k]) == 0.0:
+            raise MeshError(f"cavity {k} meets its child: growing it by the gap left a face inside it", "cut")
         if min_distance(V, F, OV, OF) == 0.0 or winding_number(V[:1], OV, OF)[0] < 0.5:
             raise NestingError(f"child {k} is not inside the outer with the clearance (its cavity meets the outer)",
                                "cut")
@@ -498,8 +539,14 @@ def cut_with_fallback(
         try:
             result = cut_level(*outer, children, d, point, mm_per_unit, face_budget, tol)
         except (NestingError, BudgetError, MeshError) as exc:
-            attempts.append(CutAttempt(i, str(exc), time.perf_counter() - t0))
-            continue
+            if "of the outer" in str(exc):  # convex cavities would not change the outer's own cut
+                attempts.append(CutAttempt(i, str(exc), time.perf_counter() - t0))
+                continue
+            try:  # the same plane with convex cavities, which part cleanly
+                result = cut_level(*outer, children, d, point, mm_per_unit, face_budget, tol, hull_cavities=True)
+            except (NestingError, BudgetError, MeshError) as hull_exc:
+                attempts.append(CutAttempt(i, f"{exc}; with convex cavities: {hull_exc}", time.perf_counter() - t0))
+                continue
         t1 = time.perf_counter()
         why = accept(result) if accept is not None else None
         attempts.append(CutAttempt(i, why or "ok", t1 - t0, time.perf_counter() - t1))

@@ -89,19 +89,24 @@ def open_level(
     grammage: float = 160.0,
     seconds: float = 3.0,
     time_budget_s: float | None = 120.0,
+    support: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
     tol=TOL,
 ) -> LevelCut:
     """Cut `outer` around `children` along the best view (from `start`) that cuts validly and stands.
 
     Geometry is in model units; `mm_per_unit` gives print size, at which the stability test runs (z up,
     the model in its display pose). `densities` are the children's areal densities (`subtree_density`).
-    Raises NestingError listing every attempt when no plane in `max_attempts` cuts works.
+    `support` holds the fixed pieces an inner level rests in (its opened parent's bottom pieces, model units):
+    the level is tested standing in them rather than on the table. Raises NestingError listing every attempt
+    when no plane in `max_attempts` cuts works.
     """
     t0 = time.perf_counter()
     OV, OF = (np.asarray(a) for a in outer)
     kids = [(np.asarray(v, float), np.asarray(f, np.int64)) for v, f in children.values()]
     point = area_centroid(*join_meshes(kids))
-    ground = float(OV[:, 2].min())
+    held = [Body(g, np.asarray(v, float) * mm_per_unit, np.asarray(f, np.int64), fixed=True)
+            for g, (v, f) in (support or {}).items()]
+    ground = min([float(OV[:, 2].min())] + [float(np.asarray(v)[:, 2].min()) for v, _ in (support or {}).values()])
     on_table = ON_TABLE_MM / mm_per_unit
     inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
     checked: dict[int, AssemblyResult] = {}
@@ -121,7 +126,7 @@ def open_level(
             return None
         pieces = [Body(p.name, p.vertices * mm_per_unit, p.faces, grammage) for p in result.pieces]
         lids = [p.name for p in result.pieces if p.name.startswith("top")]
-        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit)
+        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit, support=held)
         checked[id(result)] = res
         return None if res.stable else "unstable: " + "; ".join(res.failures)
 
@@ -141,8 +146,10 @@ def open_level(
 @step_task("cut", version="1")
 def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtree_refs: dict[str, str],
                    children: dict[str, list[str]], view_ref: str, start: int, max_attempts: int, stability: bool,
-                   grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str) -> dict:
-    """Cut one level along the best view that stands; store each piece as a papermesh."""
+                   grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str,
+                   support_refs: dict[str, str] | None = None) -> dict:
+    """Cut one level along the best view that stands (an inner level standing in `support_refs`, its opened
+    parent's bottom pieces); store each piece as a papermesh."""
     logger = get_run_logger()
     store = Store(store_url)
 
@@ -155,8 +162,9 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     areas = {g: float(face_areas(*mesh(r)).sum()) for g, r in subtree_refs.items()}
     densities = {g: subtree_density(g, children, areas, grammage_gsm) for g in kids}
     directions = store.get(view_ref)["direction"].values
+    support = {g: mesh(r) for g, r in (support_refs or {}).items()}
     level = open_level(outer, kids, densities, directions, mm_per_unit, face_budget, name=name, start=start,
-                       max_attempts=max_attempts, stability=stability, grammage=grammage_gsm)
+                       max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support)
     refs, created = {}, []
     for p in level.cut.pieces:
         ds = xr.Dataset({"vertices": (("vertex", "xyz"), p.vertices), "faces": (("face", "corner"), p.faces),

@@ -17,6 +17,7 @@ margin before Bullet rounds it by that margin, so touching pieces start exactly 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 import time
@@ -387,6 +388,7 @@ def check_assembly(
     *,
     removed: list[str] | None = None,
     on_table_mm: float = 0.5,
+    support: list[Body] | None = None,
     **options,
 ) -> AssemblyResult:
     """Check the two poses of one level: assembled (pieces + inner level) and opened (top pieces lifted off).
@@ -397,15 +399,20 @@ def check_assembly(
     inner : the inner level resting in the lower piece's cavity (one body or several)
     removed : names of the pieces lifted off to open the level; default every piece whose lowest
         point is more than `on_table_mm` above the table
+    support : fixed bodies the level rests in, in both poses (for an inner level: the pieces of its opened
+        parent that stay on the table); the table is then under them
     options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, ...)
     """
-    _validate(pieces + inner)
+    held = [dataclasses.replace(b, fixed=True) for b in support or []]
+    _validate(pieces + inner + held)
     everything = pieces + inner
     ground = options.pop("ground_z", None)
     if ground is None:
-        ground = min(float(np.asarray(b.vertices)[np.unique(b.faces), 2].min()) for b in everything)
+        ground = min(float(np.asarray(b.vertices)[np.unique(b.faces), 2].min()) for b in everything + held)
     if removed is None:
         removed = [p.name for p in pieces if np.asarray(p.vertices)[np.unique(p.faces), 2].min() > ground + on_table_mm]
+        if held:  # resting in a support, not on the table: the top pieces are those above the cut
+            raise NestingError("name the top pieces in `removed` when the level rests in a support", "stability")
     unknown = sorted(set(removed) - {p.name for p in pieces})
     if unknown:
         raise NestingError(f"pieces to remove {unknown} are not pieces of the level", "stability")
@@ -416,6 +423,6 @@ def check_assembly(
             f"({sorted(removed)}); name the top pieces in `removed`",
             "stability",
         )
-    assembled = check_stability(everything, seconds, ground_z=ground, pose="assembled", **options)
-    opened = check_stability(kept + inner, seconds, ground_z=ground, pose="opened", **options)
+    assembled = check_stability(everything + held, seconds, ground_z=ground, pose="assembled", **options)
+    opened = check_stability(kept + inner + held, seconds, ground_z=ground, pose="opened", **options)
     return AssemblyResult(assembled, opened, tuple(removed))

@@ -18,7 +18,15 @@ from nestcraft import shapes
 from nestcraft.errors import NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.tasks.approximate import approximate
-from nestcraft.tasks.cut import CAVITY_GAP_FRAC, cavity_gaps, cut_level, cut_with_fallback, grow, grow_cavities
+from nestcraft.tasks.cut import (
+    CAVITY_GAP_FRAC,
+    cavity_gaps,
+    convex_cavity,
+    cut_level,
+    cut_with_fallback,
+    grow,
+    grow_cavities,
+)
 from nestcraft.tasks.fit import inside, min_distance
 from nestcraft.tasks.shrinkwrap import icosphere
 from nestcraft.tasks.viewpoint import area_centroid
@@ -170,6 +178,30 @@ def test_two_children(outer, two_children):
         assert set(np.unique(p.source)) == {-1, 0, 1, 2}
         cap = mesh_report(p.vertices, p.faces[p.cap])
         assert cap.holes == 3  # the outer rim and one rim per cavity
+
+
+def test_convex_cavities(outer):
+    """With `hull_cavities`, a coarse bean bent by 150 degrees gets its convex hull grown by the gap as its
+    cavity: convex (its volume is that of its own hull, 10 % more than the bean's grown cavity), clear of the
+    child, and the cut is valid like any other (check_cut)."""
+    from nestcraft.tasks.procedural import source_surface
+
+    V, F = source_surface({"procedural": "bean", "radii_mm": [0.4, 0.16, 0.18], "centre_mm": [0.0, -0.1, 0.0],
+                           "bend_deg": 150, "subdivisions": 4})
+    a = approximate(V, F, 30, MM)
+    kids = [(a.vertices, a.faces)]
+    _assert_nested(outer, kids)
+    grown = grow(a.vertices, a.faces, 0.01)
+    assert mesh_report(grown, a.faces).volume < 0.92 * m3d.Manifold.hull_points(grown).volume()  # not convex
+    result = cut_level(*outer, kids, np.array([0.1, 0.2, 1.0]), centroid_of(kids), MM, BUDGET, hull_cavities=True)
+    check_cut(result, outer, kids)
+    (cv, cf), = result.cavities
+    assert mesh_report(cv, cf).volume == pytest.approx(m3d.Manifold.hull_points(cv).volume(), rel=1e-6)
+    assert min_distance(a.vertices, a.faces, cv, cf) > 0.0
+    # bent by 120 degrees, the hull's faces across the hollow are slivers: no convex cavity is offered
+    V, F = source_surface({"procedural": "bean", "radii_mm": [0.4, 0.16, 0.18], "centre_mm": [0.0, -0.1, 0.0],
+                           "bend_deg": 120, "subdivisions": 4})
+    assert convex_cavity(approximate(V, F, 30, MM).vertices, 0.01, MM) is None
 
 
 def test_plane_that_misses_a_child(outer, two_children):

@@ -210,3 +210,27 @@ def test_a_head_on_a_round_neck_topples_and_stands_once_cut_flat():
     Vb, Fb = flat_base(V, F, 50.0, "egg")
     cut = check_stability([Body("head", Vb, Fb)]).body("head")
     assert cut.failed == () and cut.max_move_mm < 0.5 and cut.max_turn_deg < 0.5
+
+
+def test_inner_level_that_rolls_on_the_table_stands_in_its_opened_parent():
+    """A hollow egg leaning 15° (an inner level, cut at mid-height, a core in its cavity) rolls over on the
+    table; held by a fixed cup, as in the bottom piece of its opened parent, both poses stand still."""
+    lean = (15.0, 0.0, 0.0)
+    egg = m3d.Manifold.sphere(1.0, 48).scale((30.0, 30.0, 80.0))
+    shell = (egg - egg.scale((0.8, 0.8, 0.85))).rotate(lean)
+    top, bottom = shell.split_by_plane((0.0, 0.0, 1.0), 0.0)
+    core = egg.scale((0.785, 0.785, 0.835)).rotate(lean)
+    pieces = [_body("egg/top", top), _body("egg/bottom", bottom)]
+    inner = [_body("core", core)]
+    alone = check_assembly(pieces, inner, removed=["egg/top"])
+    assert not alone.stable and max(b.max_turn_deg for b in alone.assembled.bodies) > 10.0
+    z0 = float(_mesh(shell)[0][:, 2].min())
+    cup = (m3d.Manifold.cube((120.0, 120.0, 50.0), center=True).translate((0.0, 0.0, z0 + 15.0))
+           - egg.scale((1.02, 1.02, 1.01)).rotate(lean))
+    held = check_assembly(pieces, inner, removed=["egg/top"], support=[_body("parent/bottom", cup)],
+                          ground_z=z0 - 10.0)
+    assert held.stable, held.assembled.bodies + held.opened.bodies
+    for b in held.assembled.bodies + held.opened.bodies:
+        assert b.rest_move_mm < 2.0 and b.rest_turn_deg < 2.0
+    with pytest.raises(NestingError, match="name the top pieces"):
+        check_assembly(pieces, inner, support=[_body("parent/bottom", cup)])
