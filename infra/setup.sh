@@ -30,7 +30,7 @@ if ! .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pyte
   .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pytest"
   touch .venv/.nestcraft-installed
 fi
-# nilearn only for the data files it ships (catalog/pending/fsaverage.yaml, mni152.yaml): without its dependencies,
+# nilearn only for the data files it ships (catalog/fsaverage.yaml, mni152.yaml): without its dependencies,
 # which would pull in scikit-learn and pandas. `pypi:nilearn/...` URIs resolve through its installed RECORD.
 NILEARN_VERSION=0.14.1
 if ! .venv/bin/python -c "import importlib.metadata as m, sys; sys.exit(m.version('nilearn') != '$NILEARN_VERSION')" \

@@ -70,7 +70,7 @@ def test_shipped_surfaces_share_one_space():
 
 
 def test_catalog_entries_resolve_their_package_files():
-    for path in (CATALOG / "fsaverage.yaml", CATALOG / "pending" / "mni152.yaml"):
+    for path in (CATALOG / "fsaverage.yaml", CATALOG / "mni152.yaml"):
         paths = resolve_sources(load_entry(path), path.parent)
         assert all(Path(p).is_file() for p in paths.values()), paths
     assert _package_file(MNI_T1).stat().st_size > 1_000_000
