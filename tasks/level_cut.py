@@ -5,7 +5,9 @@ ranking of the viewpoint step. The plane's normal is turned to point up, so the 
 is lifted off and the *bottom* piece holds the children. A plane whose top piece would reach down to the
 table is passed over before cutting (the lid could not be lifted off). Each cut is then accepted only if
 the stability test passes in both poses: assembled (pieces and children on the table) and opened (lid
-lifted off, children resting in the bottom piece). Otherwise the next distinct plane is tried.
+lifted off, children resting in the bottom piece). Otherwise the next distinct plane is tried. An inner
+level is tested where it is shown, resting in the bottom pieces of its opened parent (fixed bodies), not on
+the table, where a brain or a cell's nucleus would roll on its round underside.
 
 Children are single rigid bodies (their outer papermesh), as heavy as all the paper of their subtree: their
 own shell and, for every deeper level, its shell and the cavity it leaves in its parent (both sides of the

@@ -42,6 +42,10 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
                 k = trimesh.load(out / "papermeshes" / f"{c}.ply", process=False)
                 assert min_distance(m.vertices, m.faces, k.vertices, k.faces) > 0.0, (g, p, c)
         assert lv["stability"]["checked"] or not entry.options.stability
+        parent = result.parents[g]
+        if lv["stability"]["checked"] and parent is not None:  # an inner level stands in its opened parent
+            for pose, bodies in lv["stability"]["poses"].items():
+                assert f"{parent}/bottom" in {b["name"] for b in bodies}, (g, pose)
     for c, parent in result.parents.items():  # every papermesh inside its parent with the clearance
         if parent is None:
             continue
