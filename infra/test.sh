@@ -4,7 +4,10 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 export PYOPENGL_PLATFORM=egl PREFECT_SERVER_ANALYTICS_ENABLED=false DO_NOT_TRACK=1 \
        PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS=120
-.venv/bin/python -m pytest "$@"
+# One worker per core (pytest-xdist; the shipped-catalog builds dominate); `-n 0` after this runs serially.
+workers=()
+if .venv/bin/python -c "import xdist" >/dev/null 2>&1; then workers=(-n auto); fi
+.venv/bin/python -m pytest "${workers[@]}" "$@"
 rc=$?
 if [[ $rc -eq 5 ]]; then echo "no tests collected"; rc=0; fi
 exit $rc

@@ -257,7 +257,7 @@ def test_topology_helper_on_small_meshes():
     ("missing.nii.gz", None, "not found"),
     ("empty.nii.gz", b"", "0 bytes"),
     ("scan.nrrd", b"NRRD0004", "NIfTI"),
-    ("junk.nii.gz", gzip.compress(b"not a nifti" * 50), "unreadable"),
+    ("junk.nii.gz", gzip.compress(b"not a nifti" * 50, mtime=0), "unreadable"),
 ])
 def test_bad_files_raise_input_error_naming_the_file(tmp_path, name, content, problem):
     path = tmp_path / name
