@@ -1,5 +1,5 @@
-# Colin27 head > brain > thalamus, left and right striatum (caudate + putamen), with the hippocampus printed on
-# the brain, from Debian's mricron-data (MNI Colin27 T1 template, its brain extraction, and the AAL atlas on the
+# Colin27 head > brain > thalamus, left and right striatum (caudate + putamen), with the hippocampus as the
+# brain's texture, from Debian's mricron-data (MNI Colin27 T1 template, its brain extraction, and the AAL atlas on the
 # same 1 mm grid). Surfaces are extracted at build time; nothing is committed.
 name: colin27
 title: "Colin27: head, brain and the deep grey nuclei"
@@ -47,7 +47,8 @@ structures:
     group: striatum-right
     colour: "#c000ff"
   # The hippocampi lie below and beside the other nuclei: no plane through the nuclei' centre that cuts them
-  # all also cuts both hippocampi, which would then be sealed in one piece. They are printed on the brain.
+  # all also cuts both hippocampi, which would then be sealed in one piece. They are the brain's texture (for the
+  # projection step, not built yet).
   - name: hippocampus
     source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [37, 38], largest_component: false}
     group: brain

@@ -1,4 +1,4 @@
-# fsaverage head > inner skull, with the left and right cortex (pial) printed on the inner skull, the FreeSurfer
+# fsaverage head > inner skull, with the left and right cortex (pial) as the inner skull's textures, the FreeSurfer
 # average subject as shipped in two Python wheels: MNE's BEM surfaces (FIF, metres; tasks/load.py converts to mm) and nilearn's fsaverage5 pial
 # surfaces (GIFTI, mm). All four share fsaverage's surface RAS space, so no registration is needed.
 name: fsaverage
@@ -12,7 +12,8 @@ licence: >-
   The mne and nilearn packages are BSD-3-Clause. The surfaces derive from FreeSurfer's fsaverage, which is
   distributed under the FreeSurfer Software License; neither wheel states a licence for the data itself (nilearn's
   dataset description says "License: unknown"). Check the FreeSurfer terms before redistributing derived meshes.
-# head > inner skull, with the two cortical hemispheres printed on the inner skull's papermesh as C and M.
+# head > inner skull, with the two cortical hemispheres as the inner skull's C and M textures (for the projection
+# step, not built yet: they are loaded but not printed).
 # As inner levels of their own they do not fit: the pial surfaces come within 0.45 mm (left) / 0.92 mm
 # (right) of the inner skull, so the fit step must shrink their 40-80-face papermeshes by ~20 %, and no cut
 # of the inner skull around two such coarse cavities meets the angle limit (see catalog/README.md).
