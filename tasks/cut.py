@@ -24,10 +24,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import manifold3d as m3d
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull
 
 from nestcraft.errors import BudgetError, MeshError, NestingError
 from nestcraft.meshcheck import MeshReport, face_normals, mesh_report, papermesh_problems, triangle_angles
@@ -168,14 +168,8 @@ def convex_cavity(vertices: np.ndarray, gap: float, mm_per_unit: float, tol=TOL
     """The convex hull of a child grown by `gap` (moves up to HULL_MOVE gaps: a convex corner needs gap /
     sin(half its angle)), outward; None when its faces miss the angle or edge limits of a piece. A convex
     cavity parts cleanly along its outline and its halves lift off the child."""
-    P = np.asarray(vertices, float)
-    hull = ConvexHull(P)
-    used = np.unique(hull.simplices)
-    remap = np.full(len(P), -1, np.int64)
-    remap[used] = np.arange(len(used))
-    H, T = P[used], remap[hull.simplices]
-    flip = np.einsum("ij,ij->i", face_normals(H, T), H[T].mean(axis=1) - H.mean(axis=0)) < 0
-    T[flip] = T[flip][:, ::-1]
+    hull = m3d.Manifold.hull_points(np.asarray(vertices, float)).to_mesh64()  # closed, outward
+    H, T = np.asarray(hull.vert_properties, float)[:, :3], np.asarray(hull.tri_verts, np.int64)
     H = grow(H, T, gap, max_move=HULL_MOVE)
     angle = float(np.degrees(np.nan_to_num(triangle_angles(H, T), nan=0.0).min()))
     edge = float(np.linalg.norm(H[T] - H[T][:, [1, 2, 0]], axis=2).min()) * mm_per_unit
