@@ -44,6 +44,11 @@ class MeshSource(_Strict):
     flat_base_mm: float | None = Field(
         None, gt=0, description="cut the surface flat this far (mm) above its lowest point, a base to stand on"
     )
+    closing_mm: float = Field(
+        0.0, ge=0, description="fill folds narrower than this (mm): a ball closing of the voxelized mesh"
+    )
+    grow_mm: float = Field(0.0, description="offset the (closed) surface outward (> 0) or inward (< 0), in mm")
+    voxel_mm: float = Field(1.0, gt=0, description="grid pitch (mm) for closing_mm and grow_mm")
 
 
 class Selection(_Strict):

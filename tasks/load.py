@@ -225,6 +225,9 @@ def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, n
     if "volume" not in source:
         vertices, faces = read_mesh(path, scale=float(source.get("scale", 1.0)))
         notes = []
+        if source.get("closing_mm") or source.get("grow_mm"):
+            vertices, faces, note = remesh_by_volume(vertices, faces, source, str(path))
+            notes.append(note)
     else:
         from nestcraft.tasks.volume import VolumeSelection, read_volume, volume_surface
 
@@ -235,6 +238,24 @@ def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, n
         vertices, faces = flat_base(vertices, faces, float(source["flat_base_mm"]), str(path))
         notes.append(f"cut flat {float(source['flat_base_mm']):g} mm above its lowest point")
     return vertices, faces, notes
+
+
+def remesh_by_volume(vertices: np.ndarray, faces: np.ndarray, source: dict, where: str
+                     ) -> tuple[np.ndarray, np.ndarray, str]:
+    """A mesh source's `closing_mm` and `grow_mm` through the volume pipeline: the closed mesh is voxelized
+    at `voxel_mm`, closed (folds such as sulci filled), offset, and meshed again at genus 0."""
+    from nestcraft.tasks.volume import VolumeSelection, volume_surface
+    from nestcraft.tasks.voxelize import voxelize
+
+    closing, grow = float(source.get("closing_mm") or 0.0), float(source.get("grow_mm") or 0.0)
+    pitch = float(source.get("voxel_mm") or 1.0)
+    volume = voxelize(vertices, faces, pitch, margin_mm=max(grow, 0.0) + closing, source=where)
+    selection = VolumeSelection(above=0.5, fill="3d", closing_mm=closing, max_closing_mm=max(closing, 12.0),
+                                grow_mm=grow)
+    V, F, report = volume_surface(volume, selection)
+    note = (f"voxelized at {pitch:g} mm, closed by {report.closing_mm:g} mm, grown by {grow:g} mm: "
+            f"{report.volume_ml:.1f} ml")
+    return V, F, note
 
 
 def flat_base(vertices: np.ndarray, faces: np.ndarray, height_mm: float, source: str = "mesh"
