@@ -15,6 +15,11 @@ a surface moves it by millimetres, into the child. When a plane fails, `cut_with
 with convex cavities: each child's convex hull, grown by the gap, where that hull has valid faces and
 clears the outer and the other cavities. A convex cavity has larger, better-shaped faces to cut (hulls of
 these children keep angles of 15 to 20 degrees), fills the child's hollows, and lets it lift straight out.
+A hull whose near-flat quads were split into slivers gets a quality repair (flips) first.
+
+Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
+lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
+at different depths along the view), `plane_point` slides it along its normal to cut every child evenly.
 """
 
 from __future__ import annotations
@@ -37,6 +42,9 @@ from nestcraft.tasks.cut_section import Section, section_surface, slide_rim_vert
 from nestcraft.tasks.fit import min_distance
 from nestcraft.tasks.hierarchy import to_manifold
 from nestcraft.tasks.proximity import winding_number
+from nestcraft.tasks.quality import enforce_quality
+from nestcraft.tasks.refine import closest_faces
+from nestcraft.tasks.shrinkwrap import closest_on_triangles, sample_surface
 from nestcraft.tolerances import TOL
 
 CAVITY_GAP_FRAC = 0.35  # a cavity is its child grown by at least this share of the clearance
@@ -50,7 +58,12 @@ DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the s
 FACE_FACTOR = 2.0  # a piece with more faces than this many face budgets gets a note
 MAX_CAP_ROUNDS = 12  # rounds of rim adjustments (slides, splits) for a cap that misses the limits
 GAP_HALVINGS = 3  # a cavity that meets the outer or a sibling's cavity is grown again with half the gap, this often
+BULGE_ROUNDS = 10  # pushes of a grown cavity where its child still pokes through, per way of pushing
+BULGE_TOUCH = 1e-3  # a cavity face within this share of the gap of the poking region is one it crosses
+HULL_SLACK = 0.5  # a convex cavity's quality repair may move it this share of the gap towards the child
+HULL_SAMPLES = 4000  # points on a convex cavity that its quality repair keeps close to
 HULL_MOVE = 10.0  # cap on a vertex move (in gaps) when a convex cavity is grown
+CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
 
@@ -102,12 +115,7 @@ def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 
     V = np.asarray(vertices, float)
     F = np.asarray(faces, np.int64)
     fn = face_normals(V, F)
-    w = np.nan_to_num(triangle_angles(V, F), nan=0.0)
-    nv = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(nv, F[:, k], w[:, k, None] * fn)
-    nv /= np.maximum(np.linalg.norm(nv, axis=1, keepdims=True), 1e-300)
-    x = gap * nv
+    x = gap * vertex_normals(V, F)
     corner_v = F.reshape(-1)
     corner_n = np.repeat(fn, 3, axis=0)
     for _ in range(iterations):
@@ -140,6 +148,60 @@ def cavity_gaps(outer_V, outer_F, kids, mm_per_unit: float, tol=TOL) -> list[flo
     return out
 
 
+def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float, rounds: int = BULGE_ROUNDS
+                        ) -> np.ndarray:
+    """Cavity vertices `G` (the child V, F grown by `gap`) pushed out where the child still pokes through,
+    at most `rounds` pushes; `G` itself if that never clears.
+
+    At a saddle vertex whose faces face more than a hemisphere, no move puts every incident face a gap out,
+    and a grown face can dip into the child near it (slivers of 0.001-1 mm3 on 18-60-face nuclei and
+    hemispheres). First only the cavity faces that the child crosses are lifted, half a gap a round along the
+    normals of the child's faces that poke out; if that does not clear it, every cavity vertex within an
+    incident edge length of the crossing goes a gap further along its own move, a round.
+    """
+    child = to_manifold(V, F, "child")
+    fn = face_normals(V, F)
+    reach = np.zeros(len(V))
+    np.maximum.at(reach, F.reshape(-1), np.repeat(np.linalg.norm(V[F] - V[F][:, [1, 2, 0]], axis=2).max(axis=1), 3))
+
+    def crossing(X: np.ndarray) -> np.ndarray:
+        poke = np.asarray((child - to_manifold(X, F, "cavity")).to_mesh64().vert_properties, float)[:, :3]
+        return poke if len(poke) else V[[int(np.argmin(np.linalg.norm(X - V, axis=1)))]]  # touching only
+
+    def lift_faces(X: np.ndarray, poke: np.ndarray) -> None:
+        tri = X[F].transpose(1, 0, 2)
+        d = np.stack([np.linalg.norm(q - closest_on_triangles(np.repeat(q[None], len(F), 0), *tri), axis=1)
+                      for q in poke])
+        hit = np.unique(F[(d <= BULGE_TOUCH * gap).any(axis=0)])
+        up = fn[closest_faces(poke, V, F, k=len(F))[1]].sum(axis=0)
+        X[hit] += 0.5 * gap * up / max(float(np.linalg.norm(up)), 1e-300)
+
+    def push_around(X: np.ndarray, poke: np.ndarray) -> None:
+        near = np.linalg.norm(X[:, None, :] - poke[None, :, :], axis=2).min(axis=1) < reach
+        move = X[near] - V[near]
+        X[near] += gap * move / np.maximum(np.linalg.norm(move, axis=1, keepdims=True), 1e-300)
+
+    for step in (lift_faces, push_around):
+        out = G.copy()
+        for _ in range(rounds):
+            if min_distance(out, F, V, F) > 0.0:
+                return out
+            step(out, crossing(out))
+        if min_distance(out, F, V, F) > 0.0:
+            return out
+    return G
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(V, 3) unit angle-weighted vertex normals."""
+    fn = face_normals(V, F)
+    w = np.nan_to_num(triangle_angles(V, F), nan=0.0)
+    nv = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(nv, F[:, k], w[:, k, None] * fn)
+    return nv / np.maximum(np.linalg.norm(nv, axis=1, keepdims=True), 1e-300)
+
+
 def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS
                   ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
     """Each child grown by its gap into its cavity; a cavity that meets the outer or another cavity (a sharp
@@ -148,7 +210,7 @@ def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_H
 
     def one(k: int) -> np.ndarray:
         V, F = kids[k]
-        return grow(V, F, gaps[k])
+        return bulge_where_crossed(V, F, grow(V, F, gaps[k]), gaps[k])
 
     cavities = [(one(k), F) for k, (_, F) in enumerate(kids)]
     for _ in range(rounds):
@@ -166,16 +228,31 @@ def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_H
 def convex_cavity(vertices: np.ndarray, gap: float, mm_per_unit: float, tol=TOL
                   ) -> tuple[np.ndarray, np.ndarray] | None:
     """The convex hull of a child grown by `gap` (moves up to HULL_MOVE gaps: a convex corner needs gap /
-    sin(half its angle)), outward; None when its faces miss the angle or edge limits of a piece. A convex
-    cavity parts cleanly along its outline and its halves lift off the child."""
+    sin(half its angle)), outward; None when its faces miss the angle or edge limits of a piece even after
+    a quality repair of the hull (flips across its near-flat edges). A convex cavity parts cleanly along its
+    outline and its halves lift off the child."""
     hull = m3d.Manifold.hull_points(np.asarray(vertices, float)).to_mesh64()  # closed, outward
     H, T = np.asarray(hull.vert_properties, float)[:, :3], np.asarray(hull.tri_verts, np.int64)
     H = grow(H, T, gap, max_move=HULL_MOVE)
-    angle = float(np.degrees(np.nan_to_num(triangle_angles(H, T), nan=0.0).min()))
-    edge = float(np.linalg.norm(H[T] - H[T][:, [1, 2, 0]], axis=2).min()) * mm_per_unit
-    if angle < tol.min_angle_deg or edge < min(tol.min_edge_mm, tol.cut_min_edge_mm):
+    min_edge = min(tol.min_edge_mm, tol.cut_min_edge_mm)
+
+    def meets(H, T) -> bool:
+        angle = float(np.degrees(np.nan_to_num(triangle_angles(H, T), nan=0.0).min()))
+        edge = float(np.linalg.norm(H[T] - H[T][:, [1, 2, 0]], axis=2).min()) * mm_per_unit
+        return angle >= tol.min_angle_deg and edge >= min_edge
+
+    if meets(H, T):
+        return H, T
+    # a hull's near-flat quads are split arbitrarily: flips (and small moves, at most HULL_SLACK of the gap
+    # inward) on the hull itself usually clear its slivers; the caller checks the clearance to the child again
+    sample = sample_surface(H, T, HULL_SAMPLES, 0)
+    H2, T2, _ = enforce_quality(H, T, lambda q: sample.closest(np.asarray(q, float).reshape(-1, 3))[0], len(T),
+                                tol.min_angle_deg * LIMIT_MARGIN, min_edge / mm_per_unit * LIMIT_MARGIN,
+                                HULL_SLACK * gap)
+    r = mesh_report(H2, T2)
+    if r.genus != 0 or r.self_intersections or not meets(H2, T2):
         return None
-    return H, T
+    return H2, T2
 
 
 def hull_cavities_of(outer_V, outer_F, kids, gaps, cavities, mm_per_unit: float, tol=TOL):
@@ -453,6 +530,33 @@ def _validate(pieces: list[CutPiece], kids, n, c, mm_per_unit, tol) -> None:
             raise BudgetError(f"piece {p.name} ({p.report.n_faces} faces): " + "; ".join(problems), "cut")
 
 
+def plane_point(children: list[tuple[np.ndarray, np.ndarray]], normal: np.ndarray, centre: np.ndarray,
+                min_share: float = CENTRE_SHARE, samples: int = 400) -> np.ndarray:
+    """The point of the cut plane with `normal`: the level's centre, unless that plane misses a child or leaves
+    less than `min_share` of some child's extent along the normal on one side. Then the plane slides along the
+    normal to the offset that cuts every child most evenly (the largest smallest share), if that is better.
+    Several children spread along the view (nuclei at different depths) are then all cut, and none by a
+    sliver at its tip, whose short rim could not be repaired."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    centre = np.asarray(centre, float)
+    spans = np.array([[float((v @ n).min()), float((v @ n).max())] for v, _ in children])
+
+    def worst(c: np.ndarray) -> np.ndarray:
+        lo, hi = spans[:, :1], spans[:, 1:]
+        return (np.minimum(c - lo, hi - c) / np.maximum(hi - lo, 1e-300)).min(axis=0)
+
+    c0 = float(centre @ n)
+    here = float(worst(np.array([c0]))[0])
+    if here >= min_share:
+        return centre
+    offsets = np.linspace(spans[:, 0].max(), spans[:, 1].min(), samples)
+    if not len(offsets) or offsets[0] >= offsets[-1]:
+        return centre  # no plane cuts every child: the fallback reports the miss
+    shares = worst(offsets)
+    best = int(np.argmax(shares))
+    return centre if shares[best] <= here else centre + (offsets[best] - c0) * n
+
+
 @dataclass(frozen=True)
 class CutAttempt:
     """One direction of the ranking as the fallback saw it."""
@@ -471,7 +575,7 @@ def cut_with_fallback(
     outer: tuple[np.ndarray, np.ndarray],
     children: list[tuple[np.ndarray, np.ndarray]],
     ranking_directions: np.ndarray,
-    point: np.ndarray,
+    point: np.ndarray | Callable[[np.ndarray], np.ndarray],
     mm_per_unit: float,
     face_budget: int,
     max_attempts: int = 8,
@@ -486,7 +590,8 @@ def cut_with_fallback(
 
     Directions are tried in order; one whose plane matches an already seen one (d and -d give the same
     plane, within DUPLICATE_PLANE_DEG) is skipped, and the first `start` distinct planes are passed over
-    (`start=1` forces the second-best view). `precheck(normal)` may reject a plane before cutting, and
+    (`start=1` forces the second-best view). `point` is the planes' point, or a function of the normal
+    giving it (see `plane_point`). `precheck(normal)` may reject a plane before cutting, and
     `accept(result)` after (e.g. the stability test); each returns None or the reason. At most
     `max_attempts` cuts are attempted, and none is started once `time_budget_s` has passed.
 
@@ -530,14 +635,15 @@ def cut_with_fallback(
             continue
         n_cuts += 1
         t0 = time.perf_counter()
+        p0 = point(d) if callable(point) else point
         try:
-            result = cut_level(*outer, children, d, point, mm_per_unit, face_budget, tol)
+            result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol)
         except (NestingError, BudgetError, MeshError) as exc:
             if "of the outer" in str(exc):  # convex cavities would not change the outer's own cut
                 attempts.append(CutAttempt(i, str(exc), time.perf_counter() - t0))
                 continue
             try:  # the same plane with convex cavities, which part cleanly
-                result = cut_level(*outer, children, d, point, mm_per_unit, face_budget, tol, hull_cavities=True)
+                result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, hull_cavities=True)
             except (NestingError, BudgetError, MeshError) as hull_exc:
                 attempts.append(CutAttempt(i, f"{exc}; with convex cavities: {hull_exc}", time.perf_counter() - t0))
                 continue

@@ -28,7 +28,7 @@ from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
 from nestcraft.meshcheck import face_areas, join_meshes
 from nestcraft.store import Store
-from nestcraft.tasks.cut import CutAttempt, CutResult, cut_with_fallback
+from nestcraft.tasks.cut import CutAttempt, CutResult, cut_with_fallback, plane_point
 from nestcraft.tasks.stability import AssemblyResult, Body, check_assembly
 from nestcraft.tasks.viewpoint import area_centroid
 from nestcraft.tolerances import TOL
@@ -113,8 +113,11 @@ def open_level(
     inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
     checked: dict[int, AssemblyResult] = {}
 
+    def point_for(n: np.ndarray) -> np.ndarray:
+        return plane_point(kids, n, point)
+
     def precheck(n: np.ndarray) -> str | None:
-        c = float(n @ point)
+        c = float(n @ point_for(n))
         for g, (v, _) in zip(children, kids, strict=True):
             d = v @ n - c
             if not ((d > 0).any() and (d < 0).any()):
@@ -134,7 +137,7 @@ def open_level(
 
     D = np.array([upward(d) for d in np.asarray(directions, float).reshape(-1, 3)])
     try:
-        result, attempts = cut_with_fallback((OV, OF), kids, D, point, mm_per_unit, face_budget, max_attempts, tol,
+        result, attempts = cut_with_fallback((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
                                              start=start, precheck=precheck, accept=accept,
                                              time_budget_s=time_budget_s)
     except NestingError as exc:
@@ -145,7 +148,7 @@ def open_level(
 # -- Prefect task ---------------------------------------------------------------------------------------------
 
 
-@step_task("cut", version="1")
+@step_task("cut", version="2")
 def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtree_refs: dict[str, str],
                    children: dict[str, list[str]], view_ref: str, start: int, max_attempts: int, stability: bool,
                    grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str,
