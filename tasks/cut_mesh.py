@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nestcraft.meshcheck import triangle_angles
-from nestcraft.tasks.proximity import point_mesh_distance, triangle_pair_distance
+from nestcraft.meshcheck import cross
+from nestcraft.tasks.proximity import PointMeshQuery, triangle_pair_distance
 from nestcraft.tasks.quality import EditableMesh
 from nestcraft.tasks.shrinkwrap import closest_on_triangles
 
@@ -65,8 +65,16 @@ def unit_normal(p: np.ndarray) -> np.ndarray:
 
 
 def min_angle(tris: np.ndarray) -> float:
-    a = triangle_angles(tris.reshape(-1, 3), np.arange(len(tris) * 3).reshape(-1, 3))
-    return float(np.nan_to_num(a, nan=0.0).min())
+    """Smallest interior angle (radians) of (T, 3, 3) triangles, 0 for a zero-length edge; the arithmetic of
+    `meshcheck.triangle_angles`, without its gather and NaN pass (this runs for every repair candidate)."""
+    tri = np.asarray(tris, np.float64)
+    a = tri[:, [1, 2, 0]] - tri
+    b = tri[:, [2, 0, 1]] - tri
+    with np.errstate(invalid="ignore"):
+        ang = np.arctan2(np.linalg.norm(cross(a, b), axis=2), np.einsum("fij,fij->fi", a, b))
+    if ((np.linalg.norm(a, axis=2) == 0) | (np.linalg.norm(b, axis=2) == 0)).any():
+        return 0.0
+    return float(np.nan_to_num(ang, nan=0.0).min())
 
 
 def min_edge(tris: np.ndarray) -> float:
@@ -85,11 +93,12 @@ class Reference:
             fc = t.mean(axis=1)
             self._spheres.append((fc, np.linalg.norm(t - fc[:, None], axis=2).max(axis=1)))
         self.segments = section_segments(V0, F0, normal, offset)
+        self._closest = PointMeshQuery(self.V0, self.F0)  # the uncut surface, queried for every candidate
 
     def error(self, tris: np.ndarray, anchors: np.ndarray) -> float:
         """Two-sided local error: the faces' corners, edge midpoints and centroids to the uncut surface,
         and the anchors (uncut surface points) to the faces."""
-        out = float(point_mesh_distance(face_samples(tris), self.V0, self.F0)[0].max())
+        out = float(self._closest(face_samples(tris))[0].max())
         for p in anchors:
             P = np.repeat(p[None], len(tris), axis=0)
             q = closest_on_triangles(P, tris[:, 0], tris[:, 1], tris[:, 2])
@@ -121,7 +130,7 @@ class Reference:
         return True
 
     def on_surface(self, p: np.ndarray) -> np.ndarray:
-        return point_mesh_distance(p[None], self.V0, self.F0)[1][0]
+        return self._closest(p[None])[1][0]
 
     def on_section(self, p: np.ndarray) -> np.ndarray:
         a, b = self.segments[:, 0], self.segments[:, 1]

@@ -21,8 +21,49 @@ def _face_spheres(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return center, radius
 
 
+class PointMeshQuery:
+    """Exact closest points on one triangle mesh, for many queries: the KD-trees and face spheres are built once.
+
+    V : (V, 3) float64; F : (F, 3) int64. Calling it gives what `point_mesh_distance` gives for that mesh.
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray):
+        self.V, self.F = V, F
+        center, radius = _face_spheres(V, F)
+        self.vertex_tree = cKDTree(V[np.unique(F)])  # a vertex is a surface point: an upper bound
+        self.center_tree = cKDTree(center)
+        self.reach = radius.max() * (1 + 1e-12)
+
+    def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        V, F = self.V, self.F
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        ub, _ = self.vertex_tree.query(points, workers=1)
+        lists = self.center_tree.query_ball_point(points, ub + self.reach + 1e-300, workers=1)
+        counts = np.fromiter((len(x) for x in lists), np.int64, len(points))
+        pi = np.repeat(np.arange(len(points)), counts)
+        fi = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+        best = np.full(len(points), np.inf)
+        closest = np.zeros_like(points)
+        face = np.zeros(len(points), np.int64)
+        order = np.lexsort((fi, pi))
+        pi, fi = pi[order], fi[order]
+        for lo in range(0, len(pi), _CHUNK):
+            p, f = pi[lo : lo + _CHUNK], fi[lo : lo + _CHUNK]
+            tri = V[F[f]]
+            q = closest_on_triangles(points[p], tri[:, 0], tri[:, 1], tri[:, 2])
+            d = np.linalg.norm(points[p] - q, axis=1)
+            # per point minimum within this chunk (stable: first of equal distances)
+            o = np.lexsort((d, p))
+            first = np.concatenate([[True], p[o][1:] != p[o][:-1]])
+            sel = o[first]
+            better = d[sel] < best[p[sel]]
+            tgt = p[sel][better]
+            best[tgt], closest[tgt], face[tgt] = d[sel][better], q[sel][better], f[sel][better]
+        return best, closest, face
+
+
 def point_mesh_distance(points: np.ndarray, V: np.ndarray, F: np.ndarray):
-    """Exact closest points on a triangle mesh.
+    """Exact closest points on a triangle mesh (`PointMeshQuery` to query one mesh many times).
 
     Parameters
     ----------
@@ -36,33 +77,7 @@ def point_mesh_distance(points: np.ndarray, V: np.ndarray, F: np.ndarray):
     closest : (P, 3) float64
     face : (P,) int64, the face the closest point lies on
     """
-    points = np.asarray(points, np.float64).reshape(-1, 3)
-    center, radius = _face_spheres(V, F)
-    used = np.unique(F)
-    ub, _ = cKDTree(V[used]).query(points, workers=1)  # a vertex is a surface point: an upper bound
-    tree = cKDTree(center)
-    lists = tree.query_ball_point(points, ub + radius.max() * (1 + 1e-12) + 1e-300, workers=1)
-    counts = np.fromiter((len(x) for x in lists), np.int64, len(points))
-    pi = np.repeat(np.arange(len(points)), counts)
-    fi = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
-    best = np.full(len(points), np.inf)
-    closest = np.zeros_like(points)
-    face = np.zeros(len(points), np.int64)
-    order = np.lexsort((fi, pi))
-    pi, fi = pi[order], fi[order]
-    for lo in range(0, len(pi), _CHUNK):
-        p, f = pi[lo : lo + _CHUNK], fi[lo : lo + _CHUNK]
-        tri = V[F[f]]
-        q = closest_on_triangles(points[p], tri[:, 0], tri[:, 1], tri[:, 2])
-        d = np.linalg.norm(points[p] - q, axis=1)
-        # per point minimum within this chunk (stable: first of equal distances)
-        o = np.lexsort((d, p))
-        first = np.concatenate([[True], p[o][1:] != p[o][:-1]])
-        sel = o[first]
-        better = d[sel] < best[p[sel]]
-        tgt = p[sel][better]
-        best[tgt], closest[tgt], face[tgt] = d[sel][better], q[sel][better], f[sel][better]
-    return best, closest, face
+    return PointMeshQuery(V, F)(points)
 
 
 def winding_number(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
