@@ -33,6 +33,8 @@ COLLAPSE_FLOOR = 0.5  # a collapse may leave angles down to this share of the li
 def rim_problems(m: RimMesh, vertices=None) -> list[int]:
     """On-plane vertices (of `vertices`, default all) where the plane does not cross the surface cleanly:
     a rim through a vertex needs exactly two rim edges, each between faces of opposite sides."""
+    if vertices is not None and not len(vertices):
+        return []  # nothing to check (a vertex move away from the rim)
     ef = m.edge_faces()
     rim: dict[int, int] = {}
     bad = set()
@@ -312,8 +314,11 @@ def _try_move(m: RimMesh, ref: Reference, v: int, by_score: bool) -> bool:
     anchor = ref.on_surface(old)[None]
     nu = outward(m, ring, m.plane[v])
     scored = []  # the cheap tests for every candidate first, then the distances for the best few
-    for k, (p, s) in enumerate(itertools.product(base, (0.0, *ref.shifts))):
-        q = _plane_point(m, ref.on_section(p) + s * nu) if m.plane[v] else ref.on_surface(p) + s * nu
+    project = ref.on_section if m.plane[v] else ref.on_surface
+    shifts = (0.0, *ref.shifts)
+    projected = [project(p) for p in base]  # once per base point, for every shift
+    for k, (at, s) in enumerate(itertools.product(projected, shifts)):
+        q = _plane_point(m, at + s * nu) if m.plane[v] else at + s * nu
         m.V[v] = q
         tris = _ring_state(m, ring, old_normals, {v}, sides, lim)
         if tris is not None and (score := _score(tris, lim)) > old_score:
