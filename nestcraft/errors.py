@@ -31,7 +31,14 @@ class CatalogError(NestcraftError):
 
 
 class BudgetError(NestcraftError):
-    """A face budget or size that cannot be met; the message says what was reached."""
+    """A face budget or size that cannot be met; the message says what was reached.
+
+    outer_cut : the cut of a level's outer surface itself missed the limits (no change to its cavities helps)
+    """
+
+    def __init__(self, problem: str, source: str | None = None, *, outer_cut: bool = False):
+        super().__init__(problem, source)
+        self.outer_cut = outer_cut
 
 
 class NestingError(NestcraftError):

@@ -33,7 +33,7 @@ from nestcraft.errors import BudgetError, MeshError, NestingError
 from nestcraft.meshcheck import MeshReport, face_normals, mesh_report, papermesh_problems, triangle_angles
 from nestcraft.tasks.cap import plane_basis, triangle_quality, triangulate_cap
 from nestcraft.tasks.cut_mesh import Limits, Reference
-from nestcraft.tasks.cut_section import Section, section_surface, slide_rim_vertex, split_rim_edge
+from nestcraft.tasks.cut_section import Section, insert_section, repair_section, slide_rim_vertex, split_rim_edge
 from nestcraft.tasks.fit import min_distance
 from nestcraft.tasks.hierarchy import to_manifold
 from nestcraft.tasks.proximity import winding_number
@@ -264,12 +264,18 @@ def cut_level(
         others = [(*cv, g) for j, (cv, g) in enumerate(zip(cavities, gaps, strict=True)) if j != k]
         refs.append(Reference(V, F, n, c, limits([(*kids[k], gaps[k]), (OV, OF, gaps[k]), *others])))
     names = ["outer"] + [f"cavity {k}" for k in range(len(kids))]
-    sections = [section_surface(ref, name) for ref, name in zip(refs, names, strict=True)]
-    for name, s in zip(names, sections, strict=True):
+    # every section is inserted (which raises) before any is repaired (which does not), so the first error is
+    # the one cutting them one after the other gives, and a surface that misses the limits spares the repair
+    # of those after it
+    inserted = [insert_section(ref, name) for ref, name in zip(refs, names, strict=True)]
+    sections = []
+    for name, ins in zip(names, inserted, strict=True):
+        s = repair_section(ins)
         if s.min_angle_deg < tol.min_angle_deg or s.min_edge * mm_per_unit < tol.min_edge_mm:
             raise BudgetError(f"the repaired cut of the {name} reached min angle {s.min_angle_deg:.2f} deg and min "
                               f"edge {s.min_edge * mm_per_unit:.2f} mm (limits {tol.min_angle_deg} deg, "
-                              f"{tol.min_edge_mm} mm)", "cut")
+                              f"{tol.min_edge_mm} mm)", "cut", outer_cut=not sections)
+        sections.append(s)
         notes.append(f"{name}: {s.snapped} vertices snapped to the plane, {s.log['flips']} flips, "
                      f"{s.log['collapses']} collapses, {s.log['moves']} moves")
     V, side_faces, cap_T = _assemble(sections, refs, p0, mm_per_unit, tol)
@@ -533,7 +539,7 @@ def cut_with_fallback(
         try:
             result = cut_level(*outer, children, d, point, mm_per_unit, face_budget, tol)
         except (NestingError, BudgetError, MeshError) as exc:
-            if "of the outer" in str(exc):  # convex cavities would not change the outer's own cut
+            if getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's own cut
                 attempts.append(CutAttempt(i, str(exc), time.perf_counter() - t0))
                 continue
             try:  # the same plane with convex cavities, which part cleanly

@@ -45,7 +45,8 @@ class Section:
 
 
 def section_surface(ref: Reference, name: str) -> Section:
-    """Insert the section by the plane of `ref` into its closed surface and repair the quality.
+    """Insert the section by the plane of `ref` into its closed surface and repair the quality
+    (`insert_section`, which raises, then `repair_section`, which does not).
 
     Parameters
     ----------
@@ -59,6 +60,20 @@ def section_surface(ref: Reference, name: str) -> Section:
     BudgetError
         the plane clips the surface: a section loop too short for three edges of the minimum length.
     """
+    return repair_section(insert_section(ref, name))
+
+
+@dataclass(frozen=True)
+class Inserted:
+    """A surface with the plane section inserted, not yet repaired (`insert_section`)."""
+
+    mesh: RimMesh  # repaired in place by `repair_section`
+    ref: Reference
+    snapped: np.ndarray  # (V,) bool: input vertices moved onto the plane
+
+
+def insert_section(ref: Reference, name: str) -> Inserted:
+    """The checks and the cut of `section_surface`: every error it raises, before the (costly) repair."""
     V0, F0, n, offset, limits = ref.V0, ref.F0, ref.n, ref.c, ref.limits
     V, on, snapped = _snap(V0, F0, n, offset, limits, ref)
     while True:
@@ -78,7 +93,13 @@ def section_surface(ref: Reference, name: str) -> Section:
             raise BudgetError(f"the plane clips the surface: a section loop is {perimeter * limits.mm_per_unit:.1f} "
                               f"mm around, too short for three {limits.min_edge * limits.mm_per_unit:.1f} mm edges",
                               name)
-    log = repair(m, ref)
+    return Inserted(m, ref, snapped)
+
+
+def repair_section(inserted: Inserted) -> Section:
+    """Repair the quality around the inserted section (in place) and return the Section."""
+    m, snapped = inserted.mesh, inserted.snapped
+    log = repair(m, inserted.ref)
     Vr, Fr, plane = _compact(m)
     side = np.array([m.face_side(i) for i in m.faces()], np.int8)
     tris = Vr[Fr]
