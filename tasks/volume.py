@@ -10,6 +10,7 @@ the closing radius grows step by step up to a limit; the report says what it too
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 import zlib
@@ -207,15 +208,12 @@ def volume_surface(volume: Volume, selection: VolumeSelection
     """
     start = time.perf_counter()
     source = f"{volume.path} [{selection.describe()}]"
-    raw = selection_mask(volume, selection)
-    n_selected = int(raw.sum())
-    prepared, origin = _prepared(raw, volume, selection)
     last = max(selection.max_closing_mm, selection.closing_mm)
     tries = 1 + max(0, math.floor((last - selection.closing_mm) / selection.closing_step_mm + 1e-9))
     genus = -1
     for attempt in range(tries):
         radius = selection.closing_mm + attempt * selection.closing_step_mm
-        mask, shifted = _closed(prepared, origin, volume, selection, radius)
+        mask, shifted = _cleaned(volume, selection, radius)  # shared with selections inside this one
         vertices, faces = _mesh(mask, shifted, volume.affine, selection, source)
         topo = topology(faces, len(vertices))
         if not topo.manifold:
@@ -225,7 +223,8 @@ def volume_surface(volume: Volume, selection: VolumeSelection
         if genus == 0:
             report = SurfaceReport(
                 source=source, genus=0, closing_mm=float(radius), closing_tries=attempt + 1,
-                voxels_selected=n_selected, voxels=int(mask.sum()), vertices=len(vertices), faces=len(faces),
+                voxels_selected=_prepared_once(volume, selection)[2], voxels=int(mask.sum()), vertices=len(vertices),
+                faces=len(faces),
                 volume_ml=signed_volume(vertices, faces) / 1000.0, ms=1000.0 * (time.perf_counter() - start))
             return vertices, faces, report
     raise MeshError(f"surface has genus {genus} even after a {radius:g} mm ball closing "
@@ -240,31 +239,56 @@ def label_surfaces(volume: Volume, selections: dict[str, VolumeSelection]
 
 
 _CLEANED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-_CLEANED_MAX = 8
+_PREPARED: dict[tuple, tuple[np.ndarray, np.ndarray, int]] = {}
+_MEMO_MAX = 8
+
+
+def _volume_key(volume: Volume) -> tuple:
+    """What a mask of this volume depends on: a digest of its voxels, their shape and type, the affine."""
+    data = np.ascontiguousarray(volume.data)
+    return (hashlib.blake2b(data.view(np.uint8), digest_size=16).hexdigest(), data.shape, data.dtype.str,
+            volume.affine.tobytes())
+
+
+def _remember(memo: dict, key: tuple, value: tuple) -> tuple:
+    for a in value:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    if len(memo) >= _MEMO_MAX:
+        memo.pop(next(iter(memo)))
+    memo[key] = value
+    return value
+
+
+def _prepared_once(volume: Volume, selection: VolumeSelection) -> tuple[np.ndarray, np.ndarray, int]:
+    """`_prepared` of the selection's voxels, its origin and the count of selected voxels (read-only).
+
+    Memoised per process on the volume (`_volume_key`) and the fields the selection and its opening,
+    component and filling read (not the closing, growing or smoothing): a structure and a container that
+    repeats its selection with another closing (a CT's skull, and the skull inside which its brain lies)
+    share them.
+    """
+    key = (_volume_key(volume), selection.labels, selection.above, selection.below, selection.inside,
+           selection.inside_margin_mm, selection.opening_mm, selection.largest_component, selection.component_at_mm,
+           selection.fill)
+    if key not in _PREPARED:
+        raw = selection_mask(volume, selection)
+        _remember(_PREPARED, key, (*_prepared(raw, volume, selection), int(raw.sum())))
+    return _PREPARED[key]
 
 
 def _cleaned(volume: Volume, selection: VolumeSelection, closing_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """The selection's mask after all cleaning steps with the given closing radius, cropped.
 
-    Memoised per process on (file, its size and mtime, selection, closing): nested selections repeat their
+    Memoised per process on (the volume (`_volume_key`), selection, closing): nested selections repeat their
     containers (a CT's skull inside its skin), so the structures of one model clean each container once.
     Returned arrays are read-only.
     """
-    key = None
-    if Path(volume.path).is_file():
-        st = Path(volume.path).stat()
-        key = (str(Path(volume.path).resolve()), st.st_size, st.st_mtime_ns, volume.data.shape,
-               volume.affine.tobytes(), selection, closing_mm)
-        if key in _CLEANED:
-            return _CLEANED[key]
-    prepared, origin = _prepared(selection_mask(volume, selection), volume, selection)
-    mask, origin = _closed(prepared, origin, volume, selection, closing_mm)
-    if key is not None:
-        mask.flags.writeable = False
-        if len(_CLEANED) >= _CLEANED_MAX:
-            _CLEANED.pop(next(iter(_CLEANED)))
-        _CLEANED[key] = (mask, origin)
-    return mask, origin
+    key = (_volume_key(volume), selection, closing_mm)
+    if key not in _CLEANED:
+        prepared, origin, _ = _prepared_once(volume, selection)
+        _remember(_CLEANED, key, _closed(prepared, origin, volume, selection, closing_mm))
+    return _CLEANED[key]
 
 
 def _prepared(raw: np.ndarray, volume: Volume, selection: VolumeSelection) -> tuple[np.ndarray, np.ndarray]:
