@@ -74,7 +74,8 @@ def min_angle(tris: np.ndarray) -> float:
         ang = np.arctan2(np.linalg.norm(cross(a, b), axis=2), np.einsum("fij,fij->fi", a, b))
     if ((np.linalg.norm(a, axis=2) == 0) | (np.linalg.norm(b, axis=2) == 0)).any():
         return 0.0
-    return float(np.nan_to_num(ang, nan=0.0).min())
+    smallest = float(ang.min())
+    return 0.0 if smallest != smallest else smallest  # NaN (from NaN input) counts as 0, as in triangle_angles
 
 
 def min_edge(tris: np.ndarray) -> float:
@@ -94,15 +95,22 @@ class Reference:
             self._spheres.append((fc, np.linalg.norm(t - fc[:, None], axis=2).max(axis=1)))
         self.segments = section_segments(V0, F0, normal, offset)
         self._closest = PointMeshQuery(self.V0, self.F0)  # the uncut surface, queried for every candidate
+        self._memo: dict[tuple, object] = {}  # error and on_surface by their arguments' bytes: the repair asks
+        # again about the same faces (a bad face retried each round, the second pass's first candidates)
 
     def error(self, tris: np.ndarray, anchors: np.ndarray) -> float:
         """Two-sided local error: the faces' corners, edge midpoints and centroids to the uncut surface,
         and the anchors (uncut surface points) to the faces."""
+        tris, anchors = np.asarray(tris, np.float64), np.asarray(anchors, np.float64)
+        key = ("error", tris.shape, tris.tobytes(), anchors.shape, anchors.tobytes())
+        if key in self._memo:
+            return self._memo[key]
         out = float(self._closest(face_samples(tris))[0].max())
         for p in anchors:
             P = np.repeat(p[None], len(tris), axis=0)
             q = closest_on_triangles(P, tris[:, 0], tris[:, 1], tris[:, 2])
             out = max(out, float(np.linalg.norm(P - q, axis=1).min()))
+        self._memo[key] = out
         return out
 
     @property
@@ -130,7 +138,11 @@ class Reference:
         return True
 
     def on_surface(self, p: np.ndarray) -> np.ndarray:
-        return self._closest(p[None])[1][0]
+        p = np.asarray(p, np.float64)
+        key = ("on_surface", p.tobytes())
+        if key not in self._memo:
+            self._memo[key] = self._closest(p[None])[1][0]
+        return self._memo[key].copy()
 
     def on_section(self, p: np.ndarray) -> np.ndarray:
         a, b = self.segments[:, 0], self.segments[:, 1]
