@@ -112,6 +112,7 @@ def open_level(
     on_table = ON_TABLE_MM / mm_per_unit
     inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
     checked: dict[int, AssemblyResult] = {}
+    hull_cache: dict = {}  # the children's hulls, shared by every attempt
 
     def precheck(n: np.ndarray) -> str | None:
         c = float(n @ point)
@@ -128,7 +129,8 @@ def open_level(
             return None
         pieces = [Body(p.name, p.vertices * mm_per_unit, p.faces, grammage) for p in result.pieces]
         lids = [p.name for p in result.pieces if p.name.startswith("top")]
-        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit, support=held)
+        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit, support=held,
+                             hull_cache=hull_cache)
         checked[id(result)] = res
         return None if res.stable else "unstable: " + "; ".join(res.failures)
 

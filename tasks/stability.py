@@ -209,6 +209,7 @@ def check_stability(
     settle_s: float = SETTLE_S,
     settle_move_mm: float = SETTLE_MOVE_MM,
     settle_turn_deg: float = SETTLE_TURN_DEG,
+    hull_cache: dict | None = None,
 ) -> StabilityResult:
     """Simulate bodies standing on a table and report which of them moved or turned too far.
 
@@ -225,6 +226,8 @@ def check_stability(
         rocks onto its facets, an inner level drops through the cavity gap and leans on the wall) for
         `settle_s` simulated seconds, moving and turning at most this much; the 2 mm / 2 degree limits are
         measured from the settled pose over the rest of the run
+    hull_cache : a dict kept by the caller across checks of the same Body objects (both poses of a level,
+        its children in every attempt): each body's convex parts and shrunk hulls are computed once
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -234,7 +237,9 @@ def check_stability(
         raise InputError(f"unknown decomposition {decomposition!r}; expected 'slab' or 'vhacd'", "stability")
     shell = [shell_inertia(b.vertices, b.faces, b.density, b.name) for b in bodies]
     split = slab_parts if decomposition == "slab" else vhacd_parts
-    parts = [None if b.fixed else split(b.vertices, b.faces, source=b.name) for b in bodies]
+    cache = {} if hull_cache is None else hull_cache
+    hulls = [None if b.fixed else _hulls(b, s, split, decomposition, cache) for b, s in zip(bodies, shell, strict=True)]
+    parts = [None if h is None else h[0] for h in hulls]
     steps = int(round(seconds * STEP_HZ))
     mu = math.sqrt(friction)  # Bullet multiplies the two bodies' coefficients
     with tempfile.TemporaryDirectory(prefix="nestcraft-stability-") as tmp, quiet_stdout():
@@ -242,7 +247,7 @@ def check_stability(
 
         client = pb.connect(pb.DIRECT)
         try:
-            ids = _build_world(pb, client, bodies, shell, parts, ground, mu, Path(tmp))
+            ids = _build_world(pb, client, bodies, shell, hulls, ground, mu, Path(tmp))
             tilt, azimuth = math.radians(tilt_deg), TILT_AZIMUTH_RAD
             down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
@@ -277,7 +282,18 @@ def check_stability(
     )
 
 
-def _build_world(pb, client, bodies, shell, parts, ground, mu, tmp: Path) -> list[int]:
+def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """A dynamic body's convex parts and their hulls shrunk by the margin in its principal frame; cached by
+    the Body object (frozen, compared by identity), which the cache keeps alive."""
+    key = (id(b), decomposition)
+    if key not in cache or cache[key][0] is not b:
+        parts = split(b.vertices, b.faces, source=b.name)
+        local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in parts)  # principal frame at the COM
+        cache[key] = (b, parts, tuple(p for p in local if len(p) >= 4))
+    return cache[key][1:]
+
+
+def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path) -> list[int]:
     pb.setPhysicsEngineParameter(
         fixedTimeStep=1.0 / STEP_HZ,
         numSolverIterations=SOLVER_ITERATIONS,
@@ -297,7 +313,7 @@ def _build_world(pb, client, bodies, shell, parts, ground, mu, tmp: Path) -> lis
         physicsClientId=client,
     )
     ids = []
-    for i, (b, s, hulls) in enumerate(zip(bodies, shell, parts, strict=True)):
+    for i, (b, s, h) in enumerate(zip(bodies, shell, hulls, strict=True)):
         if b.fixed:
             V = np.asarray(b.vertices, np.float64)
             V = (V - MARGIN_MM * vertex_normals(V, b.faces)) / UNIT_MM
@@ -310,8 +326,7 @@ def _build_world(pb, client, bodies, shell, parts, ground, mu, tmp: Path) -> lis
             )
             body = pb.createMultiBody(0, shape, physicsClientId=client)
         else:
-            local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in hulls)  # principal frame at the COM
-            local = tuple(p for p in local if len(p) >= 4)
+            local = h[1]
             if not local:
                 raise MeshError(f"every convex part is thinner than twice the {MARGIN_MM} mm collision margin", b.name)
             path = tmp / f"body{i}.obj"
@@ -423,6 +438,7 @@ def check_assembly(
             f"({sorted(removed)}); name the top pieces in `removed`",
             "stability",
         )
+    options.setdefault("hull_cache", {})  # both poses share their bodies' hulls
     assembled = check_stability(everything + held, seconds, ground_z=ground, pose="assembled", **options)
     opened = check_stability(kept + inner + held, seconds, ground_z=ground, pose="opened", **options)
     return AssemblyResult(assembled, opened, tuple(removed))
