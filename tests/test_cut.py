@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from nestcraft import shapes
-from nestcraft.errors import NestingError
+from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.tasks.approximate import approximate
 from nestcraft.tasks.cut import (
@@ -240,6 +240,19 @@ def test_fallback_skips_bad_and_duplicate_planes(outer, two_children):
     assert "misses child" in attempts[0].reason and attempts[1].reason.startswith("skipped") and attempts[2].ok
     assert result.plane.normal == pytest.approx(directions[2] / np.linalg.norm(directions[2]))
     check_cut(result, outer, two_children)
+
+
+def test_outer_that_misses_the_limits_is_not_retried_with_convex_cavities(outer, one_child):
+    """Edges of 40 mm are out of reach for the outer's repair: its BudgetError says so (`outer_cut`), and the
+    fallback passes on to the next plane without the convex-cavity retry, which cannot change the outer."""
+    tol = dataclasses.replace(TOL, min_edge_mm=40.0, cut_min_edge_mm=40.0)
+    normal, point = np.array([0.1, 0.3, 1.0]), centroid_of(one_child)
+    with pytest.raises(BudgetError, match="repaired cut of the outer") as info:
+        cut_level(*outer, one_child, normal, point, MM, BUDGET, tol)
+    assert info.value.outer_cut
+    with pytest.raises(NestingError, match="no valid cut") as info:
+        cut_with_fallback(outer, one_child, normal[None], point, MM, BUDGET, tol=tol)
+    assert "of the outer" in str(info.value) and "with convex cavities" not in str(info.value)
 
 
 def test_fallback_start_precheck_and_accept(outer, two_children):

@@ -48,6 +48,17 @@ def tower(base: float, top: float, height: float = 160.0) -> Body:
     return _body("tower", m3d.Manifold.hull_points(np.asarray(P, np.float64)))
 
 
+def test_a_shared_hull_cache_gives_the_same_result():
+    """Hulls cached by Body object across checks (as `open_level` does for a level's children) change nothing."""
+    pieces, inner = hollow_box(), [inner_box()]
+    plain = check_assembly(pieces, inner, seconds=1.0)
+    cache: dict = {}
+    first = check_assembly(pieces, inner, seconds=1.0, hull_cache=cache)
+    again = check_assembly(pieces, inner, seconds=1.0, hull_cache=cache)
+    assert len(cache) == 3  # the bottom, the lid and the inner box, each decomposed once
+    assert plain == first == again
+
+
 def test_shell_inertia_of_a_cube_is_that_of_six_plates():
     a, gsm = 60.0, 160.0
     V, F = _mesh(m3d.Manifold.cube((a, a, a), center=True).translate((5.0, -3.0, 40.0)))
