@@ -90,7 +90,7 @@ def open_level(
     stability: bool = True,
     grammage: float = 160.0,
     seconds: float = 3.0,
-    time_budget_s: float | None = 120.0,
+    time_budget_s: float | None = None,
     support: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
     tol=TOL,
 ) -> LevelCut:
@@ -100,7 +100,8 @@ def open_level(
     the model in its display pose). `densities` are the children's areal densities (`subtree_density`).
     `support` holds the fixed pieces an inner level rests in (its opened parent's bottom pieces, model units):
     the level is tested standing in them rather than on the table. Raises NestingError listing every attempt
-    when no plane in `max_attempts` cuts works.
+    when no plane in `max_attempts` cuts works. `time_budget_s` is off by default: a wall-clock limit would make
+    the chosen plane depend on how busy the machine is, and a build must not (same inputs, same PDF).
     """
     t0 = time.perf_counter()
     OV, OF = (np.asarray(a) for a in outer)

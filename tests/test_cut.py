@@ -16,10 +16,11 @@ import pytest
 
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
-from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems
+from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
 from nestcraft.tasks.approximate import approximate
 from nestcraft.tasks.cut import (
     CAVITY_GAP_FRAC,
+    HULL_MOVE,
     cavity_gaps,
     convex_cavity,
     cut_level,
@@ -198,10 +199,17 @@ def test_convex_cavities(outer):
     (cv, cf), = result.cavities
     assert mesh_report(cv, cf).volume == pytest.approx(m3d.Manifold.hull_points(cv).volume(), rel=1e-6)
     assert min_distance(a.vertices, a.faces, cv, cf) > 0.0
-    # bent by 120 degrees, the hull's faces across the hollow are slivers: no convex cavity is offered
+    # bent by 120 degrees, the grown hull's faces across the hollow are slivers; flips repair them
     V, F = source_surface({"procedural": "bean", "radii_mm": [0.4, 0.16, 0.18], "centre_mm": [0.0, -0.1, 0.0],
                            "bend_deg": 120, "subdivisions": 4})
-    assert convex_cavity(approximate(V, F, 30, MM).vertices, 0.01, MM) is None
+    b = approximate(V, F, 30, MM)
+    hull = m3d.Manifold.hull_points(b.vertices).to_mesh64()
+    H, T = np.asarray(hull.vert_properties, float)[:, :3], np.asarray(hull.tri_verts, np.int64)
+    assert np.degrees(np.nan_to_num(triangle_angles(grow(H, T, 0.01, max_move=HULL_MOVE), T)).min()) < 10.0
+    cv, cf = convex_cavity(b.vertices, 0.01, MM)
+    assert np.degrees(np.nan_to_num(triangle_angles(cv, cf)).min()) >= 10.0
+    assert np.linalg.norm(cv[cf] - cv[cf][:, [1, 2, 0]], axis=2).min() * MM >= 2.0
+    assert min_distance(b.vertices, b.faces, cv, cf) >= 0.5 * 0.01 * 0.999
 
 
 def test_plane_that_misses_a_child(outer, two_children):
