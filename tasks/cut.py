@@ -25,6 +25,7 @@ at different depths along the view), `plane_point` slides it along its normal to
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,6 +59,7 @@ DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the s
 FACE_FACTOR = 2.0  # a piece with more faces than this many face budgets gets a note
 MAX_CAP_ROUNDS = 12  # rounds of rim adjustments (slides, splits) for a cap that misses the limits
 GAP_HALVINGS = 3  # a cavity that meets the outer or a sibling's cavity is grown again with half the gap, this often
+CAVITY_MEMO = 16  # levels whose cavities are kept per process
 BULGE_ROUNDS = 10  # pushes of a grown cavity where its child still pokes through, per way of pushing
 BULGE_TOUCH = 1e-3  # a cavity face within this share of the gap of the poking region is one it crosses
 HULL_SLACK = 0.5  # a convex cavity's quality repair may move it this share of the gap towards the child
@@ -324,9 +326,7 @@ def cut_level(
             side = "top" if (d >= 0).all() else "bottom"
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
-    gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol))
-    if hull_cavities:
-        cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
+    gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities)
     _check_cavities(OV, OF, kids, cavities)
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
@@ -373,6 +373,28 @@ def cut_level(
         if p.report.n_faces > FACE_FACTOR * face_budget:
             notes.append(f"{p.name}: {p.report.n_faces} faces, over {FACE_FACTOR:g}x the face budget {face_budget}")
     return CutResult(tuple(pieces), CutPlane(n, p0, c), tuple(cavities), env_vol, tuple(notes))
+
+
+_CAVITIES: dict[str, tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]] = {}
+
+
+def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False
+                   ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
+    """Gaps and cavities of a level's children (grown, or convex where valid with `hull`). They do not depend
+    on the plane, so the fallback's attempts share them: memoised per process by a digest of the inputs."""
+    h = hashlib.sha256(repr((mm_per_unit, tol, hull)).encode())
+    for a in (OV, OF, *(x for kid in kids for x in kid)):
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.hexdigest()
+    if key not in _CAVITIES:
+        gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol))
+        if hull:
+            cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
+        if len(_CAVITIES) >= CAVITY_MEMO:
+            _CAVITIES.pop(next(iter(_CAVITIES)))
+        _CAVITIES[key] = (gaps, cavities)
+    gaps, cavities = _CAVITIES[key]
+    return list(gaps), [(v.copy(), f.copy()) for v, f in cavities]
 
 
 def _check_cavities(OV, OF, kids, cavities) -> None:
