@@ -44,6 +44,9 @@ RAMP_S = 0.1  # gravity is ramped up over this simulated time (counted in `secon
 SETTLE_S = 0.5  # simulated time for the bodies to come to rest before the limits are measured
 SETTLE_MOVE_MM = 3.0  # a body may settle by at most this (a cavity gap is <= 1 mm; a fall is more)
 SETTLE_TURN_DEG = 8.0  # ... and turn by at most this while settling (toppling is far more)
+REST_S = 0.25  # simulated time every body must stay below these speeds for the world to be at rest
+REST_SPEED_MM_S = 0.015
+REST_SPIN_DEG_S = 0.015
 SUPPORT_STEPS = 12  # steps over which the contact forces that name a body's support are summed
 TABLE = "the table"
 
@@ -96,8 +99,8 @@ class StabilityResult:
     stable: bool
     pose: str
     bodies: tuple[BodyMotion, ...]
-    simulated_s: float
-    steps: int
+    simulated_s: float  # the test's length; steps after the world came to rest are not simulated
+    steps: int  # steps simulated
     parts: int  # convex hulls simulated in total
     wall_s: float = field(compare=False)
 
@@ -251,7 +254,8 @@ def check_stability(
             tilt, azimuth = math.radians(tilt_deg), TILT_AZIMUTH_RAD
             down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
-            pos, quat, support = _run(pb, client, ids, steps, gravity)
+            pos, quat, support, simulated = _run(pb, client, ids, steps, gravity,
+                                                 rest_from=int(round(settle_s * STEP_HZ)))
         finally:
             pb.disconnect(client)
     motions = []
@@ -276,7 +280,7 @@ def check_stability(
         pose,
         tuple(motions),
         steps / STEP_HZ,
-        steps,
+        simulated,
         n_parts,
         time.perf_counter() - start,
     )
@@ -365,17 +369,22 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path) -> lis
     return ids
 
 
-def _run(pb, client, ids, steps, gravity):
-    """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4) and each body's support.
+def _run(pb, client, ids, steps, gravity, rest_from: int | None = None):
+    """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support and the
+    steps simulated.
 
     Gravity ramps up over the first `RAMP_S` seconds: Bullet lets bodies sink a full step of free
-    fall (0.17 mm) into their supports when gravity is switched on at once.
+    fall (0.17 mm) into their supports when gravity is switched on at once. After step `rest_from`, once
+    every body has stayed below REST_SPEED_MM_S and REST_SPIN_DEG_S for REST_S, the world is at rest: the
+    remaining samples repeat the last state (a body that slow would creep less than 0.05 mm and 0.05 degrees
+    in the rest of a 3 s test).
     """
     ramp = max(1, int(round(RAMP_S * STEP_HZ)))
     n = len(ids) - 1
     force = np.zeros((n, n + 1))
     index = {body: k for k, body in enumerate(ids)}
     pos, quat = [], []
+    quiet, rest_steps, simulated = 0, max(1, int(round(REST_S * STEP_HZ))), steps
     for step in range(steps + 1):
         if step % SAMPLE_EVERY == 0 or step == steps:
             states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
@@ -386,6 +395,16 @@ def _run(pb, client, ids, steps, gravity):
         if step <= ramp:
             pb.setGravity(*(gravity * min(1.0, (step + 1) / ramp)).tolist(), physicsClientId=client)
         pb.stepSimulation(physicsClientId=client)
+        if rest_from is not None and step >= rest_from:
+            quiet = quiet + 1 if _at_rest(pb, client, ids[:-1]) else 0
+            if quiet >= rest_steps:
+                n_samples = steps // SAMPLE_EVERY + (1 if steps % SAMPLE_EVERY else 0) + 1
+                states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
+                while len(pos) < n_samples:
+                    pos.append([s[0] for s in states])
+                    quat.append([s[1] for s in states])
+                simulated = step + 1
+                break
         if step < SUPPORT_STEPS:
             for k, b in enumerate(ids[:-1]):
                 for c in pb.getContactPoints(bodyA=b, physicsClientId=client):
@@ -393,7 +412,16 @@ def _run(pb, client, ids, steps, gravity):
                     if (c[7][2] if mine else -c[7][2]) > 0:  # the other body pushes this one up
                         force[k, index[c[2] if mine else c[1]]] += c[9]
     support = np.where(force.max(axis=1) > 0, force.argmax(axis=1), -1)
-    return np.asarray(pos, np.float64), np.asarray(quat, np.float64), support
+    return np.asarray(pos, np.float64), np.asarray(quat, np.float64), support, simulated
+
+
+def _at_rest(pb, client, ids) -> bool:
+    """Every body slower than REST_SPEED_MM_S and REST_SPIN_DEG_S."""
+    for b in ids:
+        v, w = pb.getBaseVelocity(b, physicsClientId=client)
+        if math.hypot(*v) * UNIT_MM > REST_SPEED_MM_S or math.degrees(math.hypot(*w)) > REST_SPIN_DEG_S:
+            return False
+    return True
 
 
 def check_assembly(

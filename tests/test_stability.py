@@ -93,8 +93,24 @@ def test_assembled_box_with_inner_stands_still():
     for b in r.bodies:
         assert b.max_move_mm < 0.3 and b.max_turn_deg < 0.3, b
     assert [b.support for b in r.bodies] == [TABLE, "box/bottom", "box/bottom"]
-    assert r.simulated_s == pytest.approx(3.0) and r.steps == 720
+    assert r.simulated_s == pytest.approx(3.0) and r.steps < 720  # at rest early: the rest is not simulated
     assert check_stability(bodies) == r  # deterministic: equal figures (wall time excluded)
+
+
+def test_stopping_at_rest_changes_no_figure_beyond_the_creep_bound(monkeypatch):
+    import nestcraft.tasks.stability as stability
+
+    bodies = hollow_box() + [inner_box()]
+    early = check_stability(bodies)
+    monkeypatch.setattr(stability, "REST_SPEED_MM_S", -1.0)  # never at rest: all 720 steps
+    full = check_stability(bodies)
+    assert full.steps == 720 and early.steps < 720 and early.stable == full.stable
+    for a, b in zip(early.bodies, full.bodies, strict=True):
+        assert a.support == b.support
+        for name in ("max_move_mm", "final_move_mm", "rest_move_mm"):
+            assert getattr(a, name) == pytest.approx(getattr(b, name), abs=0.05), name
+        for name in ("max_turn_deg", "final_turn_deg", "rest_turn_deg"):
+            assert getattr(a, name) == pytest.approx(getattr(b, name), abs=0.05), name
 
 
 def test_cube_balanced_on_an_edge_topples():
