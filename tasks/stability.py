@@ -8,7 +8,8 @@ SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); the limits below a
 pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife edge, which an
 exact simulation keeps balanced forever, falls as on a real table, while a body that stands is held by
 friction. A body passes if, after settling, its centre of mass never moves more than `max_move_mm` and it
-never turns more than `max_turn_deg`.
+never turns more than `max_turn_deg`. Once every body has stayed slower than REST_SPEED_MM_S and
+REST_SPIN_DEG_S for REST_S after settling, the world is at rest and the rest of the run is not simulated.
 
 Lengths are simulated in units of `UNIT_MM` millimetres, with gravity scaled to match (the motion in
 seconds is unchanged); results are converted back to mm. Every hull is shrunk by Bullet's collision
