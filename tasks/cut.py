@@ -117,7 +117,12 @@ def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 
     V = np.asarray(vertices, float)
     F = np.asarray(faces, np.int64)
     fn = face_normals(V, F)
-    x = gap * vertex_normals(V, F)
+    w = np.nan_to_num(triangle_angles(V, F), nan=0.0)
+    nv = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(nv, F[:, k], w[:, k, None] * fn)
+    nv /= np.maximum(np.linalg.norm(nv, axis=1, keepdims=True), 1e-300)
+    x = gap * nv
     corner_v = F.reshape(-1)
     corner_n = np.repeat(fn, 3, axis=0)
     for _ in range(iterations):
@@ -192,16 +197,6 @@ def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float,
         if min_distance(out, F, V, F) > 0.0:
             return out
     return G
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(V, 3) unit angle-weighted vertex normals."""
-    fn = face_normals(V, F)
-    w = np.nan_to_num(triangle_angles(V, F), nan=0.0)
-    nv = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(nv, F[:, k], w[:, k, None] * fn)
-    return nv / np.maximum(np.linalg.norm(nv, axis=1, keepdims=True), 1e-300)
 
 
 def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS
