@@ -242,14 +242,16 @@ def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, n
 
 def remesh_by_volume(vertices: np.ndarray, faces: np.ndarray, source: dict, where: str
                      ) -> tuple[np.ndarray, np.ndarray, str]:
-    """A mesh source's `closing_mm` and `grow_mm` through the volume pipeline: the closed mesh is voxelized
-    at `voxel_mm`, closed (folds such as sulci filled), offset, and meshed again at genus 0."""
+    """A mesh source's `closing_mm` and `grow_mm` through the volume pipeline: the mesh is first welded and
+    checked like any input (`prepare_surface`: an STL's triangle soup, small holes), then voxelized at
+    `voxel_mm`, closed (folds such as sulci filled), offset, and meshed again at genus 0."""
     from nestcraft.tasks.volume import VolumeSelection, volume_surface
     from nestcraft.tasks.voxelize import voxelize
 
     closing, grow = float(source.get("closing_mm") or 0.0), float(source.get("grow_mm") or 0.0)
     pitch = float(source.get("voxel_mm") or 1.0)
-    volume = voxelize(vertices, faces, pitch, margin_mm=max(grow, 0.0) + closing, source=where)
+    surface = prepare_surface(vertices, faces, where)
+    volume = voxelize(surface.vertices, surface.faces, pitch, margin_mm=max(grow, 0.0) + closing, source=where)
     selection = VolumeSelection(above=0.5, fill="3d", closing_mm=closing, max_closing_mm=max(closing, 12.0),
                                 grow_mm=grow)
     V, F, report = volume_surface(volume, selection)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import manifold3d as m3d
 import numpy as np
 import pytest
+import trimesh
 
 from nestcraft.errors import MeshError
 from nestcraft.meshcheck import mesh_report
@@ -70,3 +71,22 @@ def test_mesh_source_closing_fills_a_narrow_slot(tmp_path):
     barely = mesh_report(*read_structure(path, {"mesh": "slotted.off", "closing_mm": 0.5})[:2]).volume
     assert closed == pytest.approx(full, rel=0.02)
     assert barely == pytest.approx(slotted, rel=0.02) and barely < full - 900  # the slot is 1,200 mm3 inside
+
+
+def test_mesh_source_from_an_stl_triangle_soup_is_welded_before_voxelizing(tmp_path):
+    V, F = icosphere(3, radius=20.0)
+    path = tmp_path / "ball.stl"
+    trimesh.Trimesh(V, F, process=False).export(path)  # STL: every triangle has its own three vertices
+    W, G, _ = read_structure(path, {"mesh": "ball.stl", "grow_mm": -5.0})
+    r = mesh_report(W, G)
+    assert r.closed_manifold and r.genus == 0
+    assert np.linalg.norm(W, axis=1).mean() == pytest.approx(14.8, abs=0.6)  # an icosphere's mean radius, less 5
+
+
+def test_mesh_source_with_a_large_hole_is_refused_before_voxelizing(tmp_path):
+    V, F = icosphere(3, radius=20.0)
+    keep = V[F][:, :, 2].max(axis=1) < 15.0  # a cap of the sphere removed
+    path = tmp_path / "cup.off"
+    _write_off(path, V, F[keep])
+    with pytest.raises(MeshError, match=r"cup\.off.*too large to close"):
+        read_structure(path, {"mesh": "cup.off", "closing_mm": 3.0})
