@@ -1,8 +1,8 @@
-# Colin27 head > brain > thalamus, left and right striatum (caudate + putamen), with the hippocampus as the
-# brain's texture, from Debian's mricron-data (MNI Colin27 T1 template, its brain extraction, and the AAL atlas on the
+# Colin27 head > brain > thalamus, left and right striatum (caudate + putamen), left and right hippocampus,
+# from Debian's mricron-data (MNI Colin27 T1 template, its brain extraction, and the AAL atlas on the
 # same 1 mm grid). Surfaces are extracted at build time; nothing is committed.
 name: colin27
-title: "Colin27: head, brain and the deep grey nuclei"
+title: "Colin27: head, brain, the deep grey nuclei and the hippocampi"
 provenance: >-
   Debian package mricron-data (/usr/share/mricron/templates): ch2.nii.gz (Colin Holmes' 27-scan average T1,
   MNI), ch2bet.nii.gz (its brain extraction) and aal.nii.gz (Automated Anatomical Labeling atlas, Tzourio-Mazoyer
@@ -16,6 +16,7 @@ options:
   paper: A3
   clearance_mm: 1.0
   seed: 0
+  cut_attempts: 12  # the brain's first planes fail: its five children are coarse and close together
 structures:
   - name: head
     source: {volume: "deb:mricron-data/templates/ch2.nii.gz", above: 15, fill: slices, closing_mm: 6}
@@ -46,15 +47,16 @@ structures:
     source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [74], grow_mm: -1.0}
     group: striatum-right
     colour: "#c000ff"
-  # The hippocampi lie below and beside the other nuclei: no plane through the nuclei' centre that cuts them
-  # all also cuts both hippocampi, which would then be sealed in one piece. They are the brain's texture (for the
-  # projection step, not built yet).
-  - name: hippocampus
-    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [37, 38], largest_component: false}
-    group: brain
-    role: texture
+  # The hippocampi are eroded by 2 mm: the tail curls up under the pulvinar, 1.3 mm from the thalamus.
+  - name: hippocampus-left
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [37], grow_mm: -2.0}
+    colour: "#ffd700"
+  - name: hippocampus-right
+    source: {volume: "deb:mricron-data/templates/aal.nii.gz", labels: [38], grow_mm: -2.0}
     colour: "#ffd700"
 groups:
   thalamus: {faces: 40}
   striatum-left: {faces: 30}
   striatum-right: {faces: 30}
+  hippocampus-left: {faces: 30}
+  hippocampus-right: {faces: 30}

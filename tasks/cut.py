@@ -17,6 +17,12 @@ clears the outer and the other cavities. A convex cavity has larger, better-shap
 these children keep angles of 15 to 20 degrees), fills the child's hollows, and lets it lift straight out.
 A hull whose near-flat quads were split into slivers gets a quality repair (flips) first.
 
+A cavity's rim repair may move it up to CAVITY_FIDELITY_MM from the grown cavity, further than the outer's
+own fidelity (1 % of its size) allows the outer: a cavity need not stay close to a structure, only hold its
+child, and the keep-outs still keep every repaired face half a gap from the child, the outer and the other
+cavities. Colin27's five nuclei and hippocampi were cut only with this slack (their rims reached 9.3 degrees
+and 1.95 mm within the outer's fidelity).
+
 Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
 lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
 at different depths along the view), `plane_point` slides it along its normal to cut every child evenly.
@@ -66,6 +72,7 @@ HULL_SLACK = 0.5  # a convex cavity's quality repair may move it this share of t
 HULL_SAMPLES = 4000  # points on a convex cavity that its quality repair keeps close to
 HULL_MOVE = 10.0  # cap on a vertex move (in gaps) when a convex cavity is grown
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
+CAVITY_FIDELITY_MM = 1.5  # a cavity's rim repair may move it this far from the grown cavity (at print scale)
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
 
@@ -326,7 +333,9 @@ def cut_level(
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
 
-    def limits(obstacles):
+    cavity_fidelity = max(fidelity, CAVITY_FIDELITY_MM / mm_per_unit)
+
+    def limits(obstacles, fidelity=fidelity):
         return Limits(tol.min_angle_deg * LIMIT_MARGIN, min_edge * LIMIT_MARGIN, fidelity,
                       tuple((v, f, KEEP_OUT_FRAC * g) for v, f, g in obstacles), mm_per_unit)
 
@@ -334,7 +343,8 @@ def cut_level(
     refs = [Reference(OV, OF, n, c, limits([(*cv, g) for cv, g in zip(cavities, gaps, strict=True)]))]
     for k, (V, F) in enumerate(cavities):
         others = [(*cv, g) for j, (cv, g) in enumerate(zip(cavities, gaps, strict=True)) if j != k]
-        refs.append(Reference(V, F, n, c, limits([(*kids[k], gaps[k]), (OV, OF, gaps[k]), *others])))
+        refs.append(Reference(V, F, n, c, limits([(*kids[k], gaps[k]), (OV, OF, gaps[k]), *others],
+                                                 cavity_fidelity)))
     names = ["outer"] + [f"cavity {k}" for k in range(len(kids))]
     # every section is inserted (which raises) before any is repaired (which does not), so the first error is
     # the one cutting them one after the other gives, and a surface that misses the limits spares the repair

@@ -1,5 +1,6 @@
 """Cavity repairs on real coarse nuclei: a grown cavity that its child pokes through is pushed out there, a
-convex cavity with a sliver face is repaired by flips, and the plane slides to cut children at several depths."""
+convex cavity with a sliver face is repaired by flips, the plane slides to cut children at several depths, and
+the Colin27 brain with its five children is cut only with the cavities' own repair slack."""
 
 from __future__ import annotations
 
@@ -9,16 +10,21 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
+import nestcraft.tasks.cut as cut
+from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import mesh_report, triangle_angles
-from nestcraft.tasks.cut import HULL_MOVE, bulge_where_crossed, convex_cavity, grow, plane_point
+from nestcraft.tasks.cut import HULL_MOVE, bulge_where_crossed, convex_cavity, cut_level, grow, plane_point
 from nestcraft.tasks.fit import min_distance
 from nestcraft.tasks.hierarchy import to_manifold
 from nestcraft.tolerances import TOL
 
 from .conftest import icosphere
+from .test_cut import check_cut
 
 NUCLEI = np.load(Path(__file__).parent / "data" / "nuclei" / "colin27-110mm.npz")
 GAP = 0.695  # mm: the gap the cut step gave these two children
+BRAIN = np.load(Path(__file__).parent / "data" / "nuclei" / "colin27-brain-85mm.npz")
+BRAIN_KIDS = ("thalamus", "striatum_left", "striatum_right", "hippocampus_left", "hippocampus_right")
 
 
 def nucleus(name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -79,3 +85,26 @@ def test_plane_through_the_centre_is_kept_when_it_cuts_every_child_well():
     assert np.array_equal(plane_point(kids, np.array([0.0, 0.0, 1.0]), centre), centre)
     far = [icosphere(2, 1.0, (0.0, 0.0, 0.0)), icosphere(2, 1.0, (0.0, 0.0, 5.0))]  # no plane cuts both
     assert np.array_equal(plane_point(far, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 2.5])), [0, 0, 2.5])
+
+
+def _brain_level():
+    def mesh(name):
+        return BRAIN[f"{name}_vertices"].astype(float), BRAIN[f"{name}_faces"].astype(np.int64)
+
+    return mesh("brain"), [mesh(k) for k in BRAIN_KIDS], BRAIN["normal"], BRAIN["point"]
+
+
+def test_colin27_brain_is_cut_around_five_children_with_the_cavity_slack():
+    outer, kids, n, p = _brain_level()
+    result = cut_level(*outer, kids, n, p, 1.0, 150, hull_cavities=True)
+    check_cut(result, outer, kids, mm=1.0)
+    assert len(result.cavities) == 5
+    for (cv, cf), (V, F) in zip(result.cavities, kids, strict=True):
+        assert min_distance(cv, cf, V, F) > 0.0
+
+
+def test_colin27_brain_cavity_rims_miss_the_limits_within_the_outers_fidelity(monkeypatch):
+    outer, kids, n, p = _brain_level()
+    monkeypatch.setattr(cut, "CAVITY_FIDELITY_MM", 0.0)  # cavities repaired within the outer's 1 % only
+    with pytest.raises(BudgetError, match="cut of the cavity"):
+        cut_level(*outer, kids, n, p, 1.0, 150, hull_cavities=True)
