@@ -79,7 +79,8 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
         mm_per_unit = entry.options.size_mm / tree["extent"]
         papermeshes = {
             g: journal.run(approximate_group, g, name=g, surface_refs=shells[g], face_budget=entry.face_budget(g),
-                           mm_per_unit=mm_per_unit, seed=entry.options.seed, store_url=store.url)
+                           mm_per_unit=mm_per_unit, seed=entry.options.seed, store_url=store.url,
+                           min_edge_mm=entry.min_edge_mm(g))
             for g in groups
         }
         fitted = journal.run(fit_nesting, "all groups",

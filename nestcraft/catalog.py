@@ -27,6 +27,7 @@ from pydantic import (
 )
 
 from nestcraft.errors import CatalogError
+from nestcraft.tolerances import TOL
 
 NAME = r"^[a-z0-9][a-z0-9_-]*$"
 COLOUR = re.compile(r"^#[0-9a-fA-F]{6}$")
@@ -184,6 +185,10 @@ class GroupOptions(_Strict):
     faces: int | None = Field(None, ge=4, description="face budget of this group's papermesh")
     view: int = Field(0, ge=0, description="cut this level along the view ranked here among distinct planes "
                       "(0 = best, 1 = the second best; later ones are still tried if it fails)")
+    min_edge_mm: float | None = Field(None, ge=TOL.cut_min_edge_mm, le=TOL.min_edge_mm,
+                                      description="shortest edge of this group's papermesh at print scale (default "
+                                      f"{TOL.min_edge_mm:g} mm; down to the {TOL.cut_min_edge_mm:g} mm a cut piece "
+                                      "may have, so a small, thin structure keeps more faces)")
 
 
 class Options(_Strict):
@@ -235,6 +240,10 @@ class Entry(_Strict):
     def face_budget(self, group: str) -> int:
         opts = self.groups.get(group)
         return opts.faces if opts and opts.faces is not None else self.options.faces
+
+    def min_edge_mm(self, group: str) -> float:
+        opts = self.groups.get(group)
+        return opts.min_edge_mm if opts and opts.min_edge_mm is not None else TOL.min_edge_mm
 
     def view_start(self, group: str) -> int:
         opts = self.groups.get(group)

@@ -299,14 +299,16 @@ def _vertex_faces(F, vertices, max_valence=12):
 # -- Prefect task ---------------------------------------------------------------------------------------------
 @step_task("approximate", version="1")
 def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_per_unit: float, seed: int,
-                      store_url: str) -> dict:
-    """Approximate one group (its shell structures together) by a papermesh and store it."""
+                      store_url: str, min_edge_mm: float = TOL.min_edge_mm) -> dict:
+    """Approximate one group (its shell structures together) by a papermesh and store it (edges of at least
+    `min_edge_mm` at print scale: a group may go below the default, to what a cut piece may have)."""
     logger = get_run_logger()
     store = Store(store_url)
     parts = [store.get(ref) for ref in surface_refs]
     vertices, faces = join_meshes((p["vertices"].values, p["faces"].values) for p in parts)
     try:
-        result = approximate(vertices, faces, face_budget, mm_per_unit, seed=seed)
+        result = approximate(vertices, faces, face_budget, mm_per_unit, seed=seed,
+                             tol=dataclasses.replace(TOL, min_edge_mm=min_edge_mm))
     except NestcraftError as exc:
         raise type(exc)(exc.problem, f"group {name!r}") from None
     s = result.stats

@@ -6,6 +6,7 @@ bench/approximate_dense.py. Distances are re-measured here independently with tr
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,19 @@ def test_small_print_scale_gives_fewer_faces_with_long_enough_edges():
     assert papermesh_problems(r, mpu) == ()
     assert r.min_edge * mpu >= TOL.min_edge_mm
     assert any("fewer" in n or "decimating" in n for n in a.stats.notes)
+
+
+def test_shorter_minimum_edge_keeps_a_thin_structure_finer():
+    V, F = icosphere(5)
+    V = V * [12.0, 3.0, 2.5]  # a hippocampus-like spindle, 24 x 6 x 5 mm at print scale
+    coarse = approximate(V, F, 60, 1.0)
+    fine = approximate(V, F, 60, 1.0, tol=dataclasses.replace(TOL, min_edge_mm=3.0))
+    for a, edge in ((coarse, TOL.min_edge_mm), (fine, 3.0)):
+        r = mesh_report(a.vertices, a.faces)
+        assert papermesh_problems(r, 1.0, dataclasses.replace(TOL, min_edge_mm=edge)) == ()
+        assert r.min_edge >= edge
+    assert len(fine.faces) > len(coarse.faces)
+    assert fine.stats.mean_error < coarse.stats.mean_error  # closer to the structure
 
 
 def test_budget_errors():

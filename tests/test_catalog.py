@@ -9,6 +9,7 @@ import pytest
 from nestcraft.catalog import load_entry
 from nestcraft.errors import CatalogError
 from nestcraft.sources import resolve_source
+from nestcraft.tolerances import TOL
 
 CATALOG = Path(__file__).parents[1] / "catalog"
 
@@ -37,6 +38,9 @@ def test_good_entry(tmp_path):
     e = load_entry(_write(tmp_path, GOOD))
     assert e.group_names() == ["outer", "core"]
     assert e.face_budget("core") == 60 and e.face_budget("outer") == 120
+    assert e.min_edge_mm("core") == TOL.min_edge_mm
+    e = load_entry(_write(tmp_path, GOOD.replace("core: {faces: 60}", "core: {faces: 60, min_edge_mm: 3}")))
+    assert e.min_edge_mm("core") == 3.0 and e.min_edge_mm("outer") == TOL.min_edge_mm
 
 
 @pytest.mark.parametrize("bad, expected", [
@@ -56,6 +60,10 @@ def test_good_entry(tmp_path):
      "structures[0].source.voxel_mm: Input should be greater than 0"),
     (GOOD.replace("{mesh: outer.stl}", "{mesh: outer.stl, closing_mm: -1}"),
      "structures[0].source.closing_mm: Input should be greater than or equal to 0"),
+    (GOOD.replace("core: {faces: 60}", "core: {faces: 60, min_edge_mm: 1.5}"),
+     "groups.core.min_edge_mm: Input should be greater than or equal to 2"),
+    (GOOD.replace("core: {faces: 60}", "core: {faces: 60, min_edge_mm: 6}"),
+     "groups.core.min_edge_mm: Input should be less than or equal to 5"),
     (GOOD.replace("group: core, role", "group: nowhere, role"), "which has no shell structure"),
     (GOOD + "  empty: {faces: 10}\n", "groups.empty: no shell structure"),
     (GOOD.replace("name: inner", "name: outer"), "repeated: outer"),
