@@ -31,7 +31,7 @@ structures:
   - {{name: skin, source: {{mesh: skin.stl}}, colour: "{colour}"}}
   - {{name: core, source: {{volume: labels.nii.gz, labels: [2]}}, colour: "#a04040"}}
 groups:
-  core: {{faces: {core_faces}}}
+  core: {{faces: {core_faces}{core_extra}}}
   skin: {{view: {view}}}
 """
 
@@ -46,13 +46,13 @@ def _blob(subdiv: int, radius: float, bumps: float, seed: int):
 
 
 def write_model(folder: Path, faces: int = 120, core_faces: int = 60, clearance: float = 1.0,
-                data_from: Path | None = None, colour: str = "#e0b090", view: int = 0) -> Path:
+                data_from: Path | None = None, colour: str = "#e0b090", view: int = 0, core_extra: str = "") -> Path:
     """The synthetic entry; `data_from` copies the data files of an earlier model (gzip stamps mtimes,
     so re-writing the NIfTI would change its bytes)."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "nested.yaml"
     path.write_text(ENTRY.format(faces=faces, core_faces=core_faces, clearance=clearance, colour=colour,
-                                 view=view))
+                                 view=view, core_extra=core_extra))
     if data_from is not None:
         for name in ("skin.stl", "labels.nii.gz"):
             shutil.copyfile(data_from / name, folder / name)
@@ -182,6 +182,17 @@ def test_changing_one_budget_reruns_that_group_and_fit(model, tmp_path):
     assert _ran(result) == sorted([("approximate", "core"), ("fit", "all groups"), ("viewpoint", "skin"),
                                    ("cut", "skin"), ("unfold", "skin/top"), ("unfold", "skin/bottom"),
                                    ("unfold", "core"), ("layout", "nested"), ("pdf", "nested")])
+
+
+def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(model, tmp_path):
+    root, entry, store_url, first = model
+    changed = write_model(tmp_path / "catalog", core_extra=", min_edge_mm: 2.5", data_from=entry.parent)
+    result = build_model(str(changed), str(tmp_path / "out"), store_url)
+    ran = _ran(result)
+    assert ("approximate", "core") in ran and ("approximate", "skin") not in ran
+    assert {step for step, _ in ran} <= {"approximate", "fit", "viewpoint", "cut", "unfold", "layout", "pdf"}
+    stats = next(r.result["stats"] for r in result.records if r.step == "approximate" and r.label == "core")
+    assert stats["min_edge_mm"] >= 2.5
 
 
 def test_deleted_artifacts_are_rebuilt(model, tmp_path):
