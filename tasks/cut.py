@@ -20,8 +20,8 @@ A hull whose near-flat quads were split into slivers gets a quality repair (flip
 A cavity's rim repair may move it up to CAVITY_FIDELITY_MM from the grown cavity, further than the outer's
 own fidelity (1 % of its size) allows the outer: a cavity need not stay close to a structure, only hold its
 child, and the keep-outs still keep every repaired face half a gap from the child, the outer and the other
-cavities. Colin27's five nuclei and hippocampi were cut only with this slack (their rims reached 9.3 degrees
-and 1.95 mm within the outer's fidelity).
+cavities. The Colin27 brain, around its three nuclei and two hippocampi, was cut only with this slack (its
+closest cavity rims reached 9.3 degrees and 2.15 mm edges within the outer's fidelity).
 
 Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
 lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
