@@ -61,7 +61,8 @@ structures:
 groups:
   vacuole: {faces: 100}
   nucleus: {faces: 60}
-  nucleolus: {faces: 24}
-  chloroplast-1: {faces: 24}
-  chloroplast-2: {faces: 24}
-  chloroplast-3: {faces: 24}
+  # the small organelles (8-12 mm across at print scale) with 3 mm edges: 24 faces each, not 8
+  nucleolus: {faces: 24, min_edge_mm: 3}
+  chloroplast-1: {faces: 24, min_edge_mm: 3}
+  chloroplast-2: {faces: 24, min_edge_mm: 3}
+  chloroplast-3: {faces: 24, min_edge_mm: 3}
