@@ -312,3 +312,12 @@ def test_catalog_flow_rebuilds_only_what_changed(model, tmp_path):
     (folder / "skin.stl").write_bytes((folder / "skin.stl").read_bytes()[:-50] + bytes(50))  # a mesh edit
     changed = build_catalog(str(folder), str(tmp_path / "build"), store_url)
     assert changed[0]["out_dir"] != "(up to date)" and changed[0]["ran"] > 0
+
+
+def test_a_fresh_store_gives_the_same_pdf_net_and_pieces(model, tmp_path):
+    """Same inputs and seed, same print: a cold build in a new store repeats every byte of the first."""
+    root, entry, store_url, first = model
+    again = build_model(str(entry), str(tmp_path / "out"), str(tmp_path / "store.zarr"))
+    assert len(again.executed) == len(first.records)  # nothing came from the first store
+    for name in ("nested.pdf", "nested.net.json", "pieces/skin-top.ply", "pieces/skin-bottom.ply"):
+        assert (tmp_path / "out" / name).read_bytes() == (root / "out" / name).read_bytes(), name
