@@ -144,7 +144,10 @@ def open_level(
                                              start=start, precheck=precheck, accept=accept,
                                              time_budget_s=time_budget_s)
     except NestingError as exc:
-        raise NestingError(f"cannot open level {name!r}: {exc.args[0]}", name) from None
+        raise NestingError(f"cannot open level {name!r}: {exc.args[0]}. To go on: try more planes "
+                           f"(options.cut_attempts, now {max_attempts}), start at another view "
+                           f"(groups.{name}.view), or give the children more room (clearance_mm, a source's "
+                           f"grow_mm, a group's faces or min_edge_mm)", name) from None
     return LevelCut(result, checked.get(id(result)), tuple(attempts), time.perf_counter() - t0)
 
 

@@ -251,6 +251,8 @@ def _empty_stl(d: Path) -> None:
      "escapes the catalog folder"),
     (lambda d: (d / "nested.yaml").write_text((d / "nested.yaml").read_text().replace("view: 0", "view: 300")),
      "cannot open level 'skin': cut: no valid cut in 0 attempts"),  # fails after load ... fit ran: rolled back
+    (lambda d: (d / "nested.yaml").write_text((d / "nested.yaml").read_text().replace("view: 0", "view: 300")),
+     "try more planes (options.cut_attempts, now 6), start at another view (groups.skin.view)"),
 ])
 def test_bad_input_exits_2_with_one_line_and_store_untouched(model, tmp_path, breakage, message):
     """Each mistake: exit code 2, the last line names the file and the problem, the store is unchanged."""
