@@ -16,7 +16,7 @@ options:
   paper: A3
   clearance_mm: 1.0
   seed: 0
-  cut_attempts: 12  # the brain's first planes fail: its five children are coarse and close together
+  cut_attempts: 12  # per level; the brain needs them: its five children are coarse and close together
 structures:
   - name: head
     source: {volume: "deb:mricron-data/templates/ch2.nii.gz", above: 15, fill: slices, closing_mm: 6}

@@ -86,7 +86,8 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
         fitted = journal.run(fit_nesting, "all groups",
                              papermesh_refs={g: papermeshes[g]["ref"] for g in groups},
                              parents=tree["parents"], order=tree["order"],
-                             clearance_mm=entry.options.clearance_mm, mm_per_unit=mm_per_unit, store_url=store.url)
+                             clearance_mm=entry.options.clearance_mm, mm_per_unit=mm_per_unit, store_url=store.url,
+                             min_edge_mm={g: entry.min_edge_mm(g) for g in groups})
         children = {g: [c for c in tree["order"] if tree["parents"][c] == g] for g in groups}
         levels = [g for g in tree["order"] if children[g]]
         views = {g: journal.run(rank_level_views, g, name=g, child_refs=[fitted["refs"][c] for c in children[g]],

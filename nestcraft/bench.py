@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import numpy as np
 
 from nestcraft.catalog import load_entry
 from nestcraft.sources import resolve_sources
+from nestcraft.tolerances import TOL
 
 
 def load_entry_surfaces(entry_path: Path) -> tuple[object, dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
@@ -41,7 +43,8 @@ def approximate_bench(entry_path: Path, faces: int | None = None) -> list[dict]:
         f = np.concatenate([p[1] + o for p, o in zip(parts, offsets, strict=True)])
         budget = faces or entry.face_budget(group)
         t0 = time.perf_counter()
-        result = approximate(v, f, budget, mm_per_unit, seed=entry.options.seed)
+        result = approximate(v, f, budget, mm_per_unit, seed=entry.options.seed,
+                             tol=dataclasses.replace(TOL, min_edge_mm=entry.min_edge_mm(group)))
         seconds = time.perf_counter() - t0
         s = result.stats
         rows.append({"group": group, "input_faces": len(f), "faces": s.faces, "seconds": seconds,

@@ -14,6 +14,8 @@ class Tolerances:
     cut_min_edge_mm: float = 2.0  # shortest edge of a cut piece: a rim chord across a small cavity is short;
     # still foldable, and tabs shrink to fit (tasks/tabs.py)
     clearance_mm: float = 1.0  # gap between an inner papermesh and its parent at print scale
+    cavity_fidelity_mm: float = 1.5  # how far a cavity's rim repair may move it from the grown cavity (it only
+    # has to hold its child: the keep-outs still guard the child, the outer and the other cavities)
     mean_error_frac: float = 0.01  # symmetric mean distance / bounding-box diagonal
     hausdorff_frac: float = 0.05  # Hausdorff distance / bounding-box diagonal
     edge_length_mm: float = 0.05  # unfolded edge length vs its 3D length

@@ -2,7 +2,8 @@
 
 A structure, or a group of structures (several closed meshes concatenated), becomes one closed genus-0
 papermesh with at most `face_budget` faces, every angle >= TOL.min_angle_deg and every edge
->= TOL.min_edge_mm at print scale, oriented outward and free of self-intersections.
+>= `tol.min_edge_mm` at print scale (TOL's 5 mm, or a group's own `min_edge_mm`), oriented outward and free of
+self-intersections.
 """
 
 from __future__ import annotations

@@ -17,11 +17,12 @@ clears the outer and the other cavities. A convex cavity has larger, better-shap
 these children keep angles of 15 to 20 degrees), fills the child's hollows, and lets it lift straight out.
 A hull whose near-flat quads were split into slivers gets a quality repair (flips) first.
 
-A cavity's rim repair may move it up to CAVITY_FIDELITY_MM from the grown cavity, further than the outer's
-own fidelity (1 % of its size) allows the outer: a cavity need not stay close to a structure, only hold its
-child, and the keep-outs still keep every repaired face half a gap from the child, the outer and the other
-cavities. The Colin27 brain, around its three nuclei and two hippocampi, was cut only with this slack (its
-closest cavity rims reached 9.3 degrees and 2.15 mm edges within the outer's fidelity).
+A cavity's rim repair may move it up to `tol.cavity_fidelity_mm` (1.5 mm) from the grown cavity, further
+than the outer's own fidelity (1 % of its size) allows the outer: a cavity need not stay close to a
+structure, only hold its child, and the keep-outs still keep every repaired face half a gap from the
+child, the outer and the other cavities. The Colin27 brain, around its three nuclei and two hippocampi,
+was cut only with this slack (its closest cavity rims reached 9.3 degrees and 2.15 mm edges within the
+outer's fidelity).
 
 Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
 lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
@@ -72,7 +73,6 @@ HULL_SLACK = 0.5  # a convex cavity's quality repair may move it this share of t
 HULL_SAMPLES = 4000  # points on a convex cavity that its quality repair keeps close to
 HULL_MOVE = 10.0  # cap on a vertex move (in gaps) when a convex cavity is grown
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
-CAVITY_FIDELITY_MM = 1.5  # a cavity's rim repair may move it this far from the grown cavity (at print scale)
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
 
@@ -295,7 +295,7 @@ def cut_level(
     hull_cavities : make each cavity the grown convex hull of its child where that is a valid piece surface
         clear of the outer and the other cavities (the fallback's second try of a plane whose cavities,
         coarse and close to their children, could not be cut)
-    tol : tolerances (angle, edge, clearance, mean error as the repair's fidelity)
+    tol : tolerances (angle, edge, clearance, mean error as the outer's repair fidelity, cavity fidelity)
 
     Returns
     -------
@@ -333,14 +333,14 @@ def cut_level(
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
 
-    cavity_fidelity = max(fidelity, CAVITY_FIDELITY_MM / mm_per_unit)
+    cavity_fidelity = max(fidelity, tol.cavity_fidelity_mm / mm_per_unit)  # a cavity need only hold its child
 
-    def limits(obstacles, fidelity=fidelity):
-        return Limits(tol.min_angle_deg * LIMIT_MARGIN, min_edge * LIMIT_MARGIN, fidelity,
+    def limits(obstacles, surface_fidelity):
+        return Limits(tol.min_angle_deg * LIMIT_MARGIN, min_edge * LIMIT_MARGIN, surface_fidelity,
                       tuple((v, f, KEEP_OUT_FRAC * g) for v, f, g in obstacles), mm_per_unit)
 
     # the outer keeps clear of the cavities; a cavity of its child, the outer and the other cavities
-    refs = [Reference(OV, OF, n, c, limits([(*cv, g) for cv, g in zip(cavities, gaps, strict=True)]))]
+    refs = [Reference(OV, OF, n, c, limits([(*cv, g) for cv, g in zip(cavities, gaps, strict=True)], fidelity))]
     for k, (V, F) in enumerate(cavities):
         others = [(*cv, g) for j, (cv, g) in enumerate(zip(cavities, gaps, strict=True)) if j != k]
         refs.append(Reference(V, F, n, c, limits([(*kids[k], gaps[k]), (OV, OF, gaps[k]), *others],

@@ -350,13 +350,16 @@ def _shrink(V, F, ok, min_edge, scaler=None):
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
 def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dict[str, str | None],
-                  order: list[str], clearance: float, min_edge: float
+                  order: list[str], clearance: float, min_edge: float | dict[str, float]
                   ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], dict[str, dict]]:
     """Fit every papermesh inside its parent and apart from its siblings, top-down (lengths in model units).
 
     Level by level: each child is pushed (or shrunk) inside its already-fitted parent, then siblings that
-    come closer than the clearance are moved apart. Returns the fitted meshes and per-group moves.
+    come closer than the clearance are moved apart. `min_edge` is one shortest edge for every group or one
+    per group (a group approximated with shorter edges may keep them); two siblings moved together keep the
+    shorter of theirs. Returns the fitted meshes and per-group moves.
     """
+    edge = min_edge if isinstance(min_edge, dict) else dict.fromkeys(meshes, min_edge)
     fitted = dict(meshes)
     moves: dict[str, dict] = {g: {"method": "none", "max_move": 0.0, "moved_vertices": 0} for g in order}
 
@@ -375,7 +378,7 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
             p = parents[g]
             if p is not None:
                 try:
-                    note(g, fit_inside(*fitted[g], *fitted[p], clearance, min_edge_units=min_edge), "inside")
+                    note(g, fit_inside(*fitted[g], *fitted[p], clearance, min_edge_units=edge[g]), "inside")
                 except NestingError as exc:
                     raise NestingError(exc.problem, f"{g!r} in {p!r}") from None
         for i, a in enumerate(level):
@@ -383,7 +386,7 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
                 if parents[a] != parents[b]:
                     continue
                 try:
-                    r = separate(*fitted[a], *fitted[b], clearance, min_edge_units=min_edge)
+                    r = separate(*fitted[a], *fitted[b], clearance, min_edge_units=min(edge[a], edge[b]))
                 except NestingError as exc:
                     raise NestingError(exc.problem, f"siblings {a!r} and {b!r}") from None
                 note(a, r.a, "apart")
@@ -398,16 +401,18 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
 
 @step_task("fit", version="1")
 def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], order: list[str],
-                clearance_mm: float, mm_per_unit: float, store_url: str) -> dict:
-    """Fit the papermeshes of a model inside each other with the print clearance; store the fitted ones."""
+                clearance_mm: float, mm_per_unit: float, store_url: str,
+                min_edge_mm: dict[str, float] | None = None) -> dict:
+    """Fit the papermeshes of a model inside each other with the print clearance; store the fitted ones.
+    `min_edge_mm` gives a group's shortest edge where it is not the default (`groups.<g>.min_edge_mm`)."""
     logger = get_run_logger()
     store = Store(store_url)
     meshes = {}
     for g, ref in papermesh_refs.items():
         ds = store.get(ref)
         meshes[g] = (ds["vertices"].values, ds["faces"].values)
-    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit,
-                                  TOL.min_edge_mm / mm_per_unit)
+    edges = {g: (min_edge_mm or {}).get(g, TOL.min_edge_mm) / mm_per_unit for g in meshes}
+    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges)
     refs, created = {}, []
     for g in order:
         v, f = fitted[g]

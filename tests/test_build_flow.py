@@ -18,6 +18,7 @@ from nestcraft.net import Net
 from nestcraft.netcheck import check_net
 from nestcraft.store import Store
 from nestcraft.tasks.fit import inside, min_distance
+from nestcraft.tolerances import TOL
 
 from .conftest import icosphere
 
@@ -192,7 +193,10 @@ def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(
     assert ("approximate", "core") in ran and ("approximate", "skin") not in ran
     assert {step for step, _ in ran} <= {"approximate", "fit", "viewpoint", "cut", "unfold", "layout", "pdf"}
     stats = next(r.result["stats"] for r in result.records if r.step == "approximate" and r.label == "core")
-    assert stats["min_edge_mm"] >= 2.5
+    before = next(r.result["stats"] for r in first.records if r.step == "approximate" and r.label == "core")
+    assert 2.5 <= stats["min_edge_mm"] < TOL.min_edge_mm <= before["min_edge_mm"]  # the option reached it
+    assert stats["faces"] >= before["faces"]
+    assert {("fit", "all groups"), ("cut", "skin"), ("unfold", "core"), ("pdf", "nested")} <= set(ran)
 
 
 def test_deleted_artifacts_are_rebuilt(model, tmp_path):

@@ -4,18 +4,19 @@ the Colin27 brain with its five children is cut only with the cavities' own repa
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import manifold3d as m3d
 import numpy as np
 import pytest
 
-import nestcraft.tasks.cut as cut
 from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import mesh_report, triangle_angles
 from nestcraft.tasks.cut import HULL_MOVE, bulge_where_crossed, convex_cavity, cut_level, grow, plane_point
 from nestcraft.tasks.fit import min_distance
 from nestcraft.tasks.hierarchy import to_manifold
+from nestcraft.tasks.proximity import point_mesh_distance
 from nestcraft.tolerances import TOL
 
 from .conftest import icosphere
@@ -98,13 +99,20 @@ def test_colin27_brain_is_cut_around_five_children_with_the_cavity_slack():
     outer, kids, n, p = _brain_level()
     result = cut_level(*outer, kids, n, p, 1.0, 150, hull_cavities=True)
     check_cut(result, outer, kids, mm=1.0)
-    assert len(result.cavities) == 5
-    for (cv, cf), (V, F) in zip(result.cavities, kids, strict=True):
-        assert min_distance(cv, cf, V, F) > 0.0
+    outer_fidelity = TOL.mean_error_frac * float(np.linalg.norm(np.ptp(outer[0], axis=0)))
+    moved = 0.0
+    for k, (cv, cf) in enumerate(result.cavities):  # each cavity's repaired faces stay within the slack
+        for piece in result.pieces:
+            used = np.unique(piece.faces[piece.source == k + 1])
+            if len(used):
+                d = point_mesh_distance(piece.vertices[used], cv, cf)[0]
+                assert d.max() <= TOL.cavity_fidelity_mm * (1 + 1e-9), (k, piece.name)
+                moved = max(moved, float(d.max()))
+    assert moved > outer_fidelity  # and the slack was used: some cavity moved further than the outer may
 
 
-def test_colin27_brain_cavity_rims_miss_the_limits_within_the_outers_fidelity(monkeypatch):
+def test_colin27_brain_cavity_rims_miss_the_limits_within_the_outers_fidelity():
     outer, kids, n, p = _brain_level()
-    monkeypatch.setattr(cut, "CAVITY_FIDELITY_MM", 0.0)  # cavities repaired within the outer's 1 % only
+    only_outer = dataclasses.replace(TOL, cavity_fidelity_mm=0.0)  # cavities repaired within the outer's 1 %
     with pytest.raises(BudgetError, match="cut of the cavity"):
-        cut_level(*outer, kids, n, p, 1.0, 150, hull_cavities=True)
+        cut_level(*outer, kids, n, p, 1.0, 150, only_outer, hull_cavities=True)
