@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import NestingError
-from nestcraft.meshcheck import is_closed_genus0, mesh_report
+from nestcraft.meshcheck import edge_lengths, is_closed_genus0, mesh_report
 from nestcraft.tasks.fit import fit_hierarchy, fit_inside, inside, min_distance, separate
 from nestcraft.tasks.proximity import point_mesh_distance, triangle_pair_distance, winding_number
 from nestcraft.tasks.shrinkwrap import icosphere
@@ -133,7 +133,7 @@ def test_a_group_with_shorter_edges_may_shorten_them_to_fit():
     """An inner papermesh with 4.5 mm edges, 0.4 mm from its parent: pushing it to the 1 mm clearance shortens
     edges. Under the default 5 mm limit nothing may shorten, and no shrink keeps 5 mm edges, so the fit fails;
     with its own 3 mm limit (`groups.<g>.min_edge_mm`) it is pushed in, edges kept >= 3 mm."""
-    e = np.linalg.norm(V1[F1] - V1[F1][:, [1, 2, 0]], axis=2).min()
+    e = edge_lengths(V1, F1).min()
     inner, outer = (V1 * (4.5 / e), F1), (V1 * (4.5 / e) * 1.05, F1)
     parents, order = {"outer": None, "inner": "outer"}, ["outer", "inner"]
     with pytest.raises(NestingError, match="cannot fit the inner papermesh"):
@@ -142,5 +142,5 @@ def test_a_group_with_shorter_edges_may_shorten_them_to_fit():
     X, F = fitted["inner"]
     assert moves["inner"]["method"] == "inside:push"
     assert inside(X, F, *outer) and min_distance(X, F, *outer) >= 1.0
-    assert 3.0 <= np.linalg.norm(X[F] - X[F][:, [1, 2, 0]], axis=2).min() < 4.5
+    assert 3.0 <= edge_lengths(X, F).min() < 4.5
     assert _valid(X, F)
