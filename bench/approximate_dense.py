@@ -18,8 +18,8 @@ from skimage import measure
 
 from nestcraft.meshcheck import mesh_report, papermesh_problems
 from nestcraft.shapes import bean, bumpy_sphere
-from nestcraft.tasks.approximate import approximate, surface_distance
-from nestcraft.tasks.shrinkwrap import icosphere
+from nestcraft.tasks.papermesh.approximate import approximate, surface_distance
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere
 
 TEMPLATES = "/usr/share/mricron/templates"
 SEEDS = {"brain": (0, 1, 2, 3), "head": (0, 1)}

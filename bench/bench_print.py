@@ -13,9 +13,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nestcraft.netcheck import check_net  # noqa: E402
-from nestcraft.tasks.layout import layout, max_fitting_size  # noqa: E402
-from nestcraft.tasks.pdf import write_pdf  # noqa: E402
-from nestcraft.tasks.svg import write_svgs  # noqa: E402
+from nestcraft.tasks.print.layout import layout, max_fitting_size  # noqa: E402
+from nestcraft.tasks.print.pdf import write_pdf  # noqa: E402
+from nestcraft.tasks.print.svg import write_svgs  # noqa: E402
 from tests.test_netcheck import box_net, tetra_net  # noqa: E402
 
 

@@ -24,10 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nestcraft import shapes
 from nestcraft.errors import NestcraftError  # noqa: E402
-from nestcraft.tasks.approximate import approximate, surface_distance  # noqa: E402
-from nestcraft.tasks.cut import cut_level  # noqa: E402
-from nestcraft.tasks.fit import inside, min_distance  # noqa: E402
-from nestcraft.tasks.viewpoint import area_centroid  # noqa: E402
+from nestcraft.tasks.cut.envelope import cut_level  # noqa: E402
+from nestcraft.tasks.nesting.fit import inside, min_distance  # noqa: E402
+from nestcraft.tasks.papermesh.approximate import approximate, surface_distance  # noqa: E402
+from nestcraft.tasks.viewpoint.entropy import area_centroid  # noqa: E402
 
 MM_PER_UNIT = 75.0  # the outer spans ~150 mm
 BUDGET = 150

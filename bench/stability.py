@@ -19,9 +19,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nestcraft.tasks import convex_parts  # noqa: E402
-from nestcraft.tasks.physics import drop_distance  # noqa: E402
-from nestcraft.tasks.stability import Body, check_stability  # noqa: E402
+from nestcraft.tasks.stability.assembly import (  # noqa: E402
+    Body,
+    check_stability,
+    convex_parts,  # noqa: E402
+)
+from nestcraft.tasks.stability.physics import drop_distance  # noqa: E402
 
 STRETCH = (1.0, 0.9, 1.15)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nestcraft.tasks.unfold import unfold
+from nestcraft.tasks.unfold.unfolder import unfold
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "takahashi"
 KORPITSCH = {"tiger-112": "65", "bunny-128": "103", "moneybox-196": "324", "bunny-348": "976",

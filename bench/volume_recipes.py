@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from nestcraft.errors import MeshError
-from nestcraft.tasks.volume import VolumeSelection, read_volume, volume_surface
+from nestcraft.tasks.input.volume import VolumeSelection, read_volume, volume_surface
 
 TEMPLATES = Path("/usr/share/mricron/templates")
 SAMPLES_PER_MM2 = 20  # about 0.2 mm between sample points

@@ -1,6 +1,6 @@
 # CT head: skin > skull > intracranial space, from the sample project that Debian's invesalius-examples ships
 # (an InVesalius 3 .inv3 archive: int16 Hounsfield units on a 108 x 256 x 256 grid, 0.957 x 0.957 x 1.5 mm).
-# tasks/invesalius.py reads it into RAS millimetres with the grid centre at (0, 0, 0). Surfaces are extracted at
+# tasks/input/invesalius.py reads it into RAS millimetres with the grid centre at (0, 0, 0). Surfaces are extracted at
 # build time; nothing is committed. Each `inside` below repeats an outer structure's selection, so every surface
 # stays >= 5 mm inside its parent (measured: skin-skull 5.1 mm min / 9.2 median, skull-intracranial 7.8 / 8.7).
 # The 150-face papermeshes cut corners by up to ~7 mm, so at 100 mm print size (1 mm = 2.2 mm of the model) the

@@ -1,5 +1,5 @@
 # fsaverage head > inner skull > left and right cortex (pial), the FreeSurfer
-# average subject as shipped in two Python wheels: MNE's BEM surfaces (FIF, metres; tasks/load.py converts to mm) and nilearn's fsaverage5 pial
+# average subject as shipped in two Python wheels: MNE's BEM surfaces (FIF, metres; tasks/input/load.py converts to mm) and nilearn's fsaverage5 pial
 # surfaces (GIFTI, mm). All four share fsaverage's surface RAS space, so no registration is needed.
 name: fsaverage
 title: "fsaverage: head, inner skull and the two cerebral hemispheres"

@@ -1,5 +1,5 @@
 # A plant cell: cell wall > cytoplasm (inside the plasma membrane) > nucleus > nucleolus, with a central vacuole
-# and three chloroplasts beside the nucleus in the cytoplasm. Generated at build time (tasks/procedural.py).
+# and three chloroplasts beside the nucleus in the cytoplasm. Generated at build time (tasks/input/procedural.py).
 # Coordinates are real millimetres: the cell is 60 x 40 x 40 um (0.060 x 0.040 x 0.040 mm); the build scales the
 # whole model to size_mm, 1.67 mm per um at 100 mm.
 name: plant-cell

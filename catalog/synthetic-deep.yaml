@@ -1,5 +1,5 @@
 # Synthetic nesting, deep: four levels in one chain, with a sibling at levels 1 and 2.
-# Every shape is generated at build time (tasks/procedural.py); coordinates in millimetres of the model.
+# Every shape is generated at build time (tasks/input/procedural.py); coordinates in millimetres of the model.
 name: synthetic-deep
 title: "Synthetic nesting (deep): four levels, a sibling at two of them"
 provenance: >-

@@ -1,5 +1,5 @@
 # Synthetic nesting, wide: three levels, one root with three children, one of which holds two more.
-# Every shape is generated at build time (tasks/procedural.py); coordinates in millimetres of the model.
+# Every shape is generated at build time (tasks/input/procedural.py); coordinates in millimetres of the model.
 name: synthetic-wide
 title: "Synthetic nesting (wide): one shell, three children, two grandchildren"
 provenance: >-

@@ -21,16 +21,16 @@ from nestcraft.catalog import load_entry
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint, resolve_sources
 from nestcraft.store import Store
-from nestcraft.tasks.approximate import approximate_group
-from nestcraft.tasks.export import export_papermeshes, export_previews, export_print
-from nestcraft.tasks.fit import fit_nesting
-from nestcraft.tasks.hierarchy import depths, detect_hierarchy
-from nestcraft.tasks.layout import layout_pieces
-from nestcraft.tasks.level_cut import cut_level_step
-from nestcraft.tasks.load import load_structure
-from nestcraft.tasks.pdf import print_pdf
-from nestcraft.tasks.unfold import unfold_papermesh
-from nestcraft.tasks.viewpoint import rank_level_views
+from nestcraft.tasks.cut.level_cut import cut_level_step
+from nestcraft.tasks.input.load import load_structure
+from nestcraft.tasks.nesting.fit import fit_nesting
+from nestcraft.tasks.nesting.hierarchy import depths, detect_hierarchy
+from nestcraft.tasks.papermesh.approximate import approximate_group
+from nestcraft.tasks.print.export import export_papermeshes, export_previews, export_print
+from nestcraft.tasks.print.layout import layout_pieces
+from nestcraft.tasks.print.pdf import print_pdf
+from nestcraft.tasks.unfold.unfolder import unfold_papermesh
+from nestcraft.tasks.viewpoint.entropy import rank_level_views
 
 
 @dataclass

@@ -16,12 +16,12 @@ from prefect import flow, get_run_logger
 from nestcraft.caching import Journal, StepRecord
 from nestcraft.settings import default_store
 from nestcraft.store import Store
-from nestcraft.tasks.approximate import approximate_group
-from nestcraft.tasks.export import export_print
-from nestcraft.tasks.layout import layout_pieces
-from nestcraft.tasks.load import load_structure
-from nestcraft.tasks.pdf import print_pdf
-from nestcraft.tasks.unfold import unfold_papermesh
+from nestcraft.tasks.input.load import load_structure
+from nestcraft.tasks.papermesh.approximate import approximate_group
+from nestcraft.tasks.print.export import export_print
+from nestcraft.tasks.print.layout import layout_pieces
+from nestcraft.tasks.print.pdf import print_pdf
+from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 
 REFERENCE_SIZE_MM = 200.0
 

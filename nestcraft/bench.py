@@ -15,7 +15,7 @@ from nestcraft.tolerances import TOL
 
 def load_entry_surfaces(entry_path: Path) -> tuple[object, dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
     """The entry and its shell surfaces per group, read and checked as the load step does."""
-    from nestcraft.tasks.load import prepare_surface, read_structure
+    from nestcraft.tasks.input.load import prepare_surface, read_structure
 
     entry = load_entry(entry_path)
     paths = resolve_sources(entry, Path(entry_path).resolve().parent)  # None for procedural sources
@@ -31,7 +31,7 @@ def load_entry_surfaces(entry_path: Path) -> tuple[object, dict[str, list[tuple[
 
 def approximate_bench(entry_path: Path, faces: int | None = None) -> list[dict]:
     """Approximate every group of an entry; time, faces and errors per group."""
-    from nestcraft.tasks.approximate import approximate
+    from nestcraft.tasks.papermesh.approximate import approximate
 
     entry, groups = load_entry_surfaces(entry_path)
     all_v = np.concatenate([v for parts in groups.values() for v, _ in parts])
@@ -65,9 +65,9 @@ def unfold_bench(folder: Path, seed: int = 0, workers: int = 2, size_mm: float =
     Each mesh is scaled so its largest dimension is `size_mm`, unfolded, and laid out at the largest size at
     which its patch fits one page of `paper`.
     """
-    from nestcraft.tasks.layout import layout
-    from nestcraft.tasks.load import prepare_surface, read_mesh
-    from nestcraft.tasks.unfold import unfold
+    from nestcraft.tasks.input.load import prepare_surface, read_mesh
+    from nestcraft.tasks.print.layout import layout
+    from nestcraft.tasks.unfold.unfolder import unfold
 
     for path in sorted(Path(folder).glob("*.off")):
         if only and path.stem not in only:

@@ -53,7 +53,7 @@ class MeshSource(_Strict):
 
 
 class Selection(_Strict):
-    """Which voxels of a volume form a structure and how they are cleaned (see tasks/volume.py)."""
+    """Which voxels of a volume form a structure and how they are cleaned (see tasks/input/volume.py)."""
 
     labels: list[int] | None = None
     above: float | None = None
@@ -100,7 +100,7 @@ class Bumps(_Strict):
 
 
 class ProceduralSource(_Strict):
-    """A dense closed genus-0 surface generated at build time from parameters (see tasks/procedural.py)."""
+    """A dense closed genus-0 surface generated at build time from parameters (see tasks/input/procedural.py)."""
 
     procedural: Literal["ellipsoid", "superellipsoid", "bean", "lens"]
     radii_mm: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
@@ -129,7 +129,7 @@ class ProceduralSource(_Strict):
         if self.bend_deg is not None and self.procedural != "bean":
             raise ValueError(f"`bend_deg` applies only to `procedural: bean`, not {self.procedural}")
         if self.procedural == "bean":
-            from nestcraft.tasks.procedural import DEFAULT_BEND_DEG, max_bend_deg
+            from nestcraft.tasks.input.procedural import DEFAULT_BEND_DEG, max_bend_deg
 
             bend = DEFAULT_BEND_DEG if self.bend_deg is None else self.bend_deg
             limit = max_bend_deg(self.radii_mm, self.bumps.amplitude if self.bumps else 0.0)

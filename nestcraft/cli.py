@@ -211,9 +211,9 @@ def approximate(
     Prints the fidelity figures: symmetric mean and Hausdorff distance (in % of the bounding-box diagonal),
     the smallest angle and edge at print scale, and the time taken.
     """
-    from nestcraft.tasks.approximate import approximate as run_approximate
-    from nestcraft.tasks.export import write_ply
-    from nestcraft.tasks.load import prepare_surface, read_mesh
+    from nestcraft.tasks.input.load import prepare_surface, read_mesh
+    from nestcraft.tasks.papermesh.approximate import approximate as run_approximate
+    from nestcraft.tasks.print.export import write_ply
 
     try:
         v, f = read_mesh(mesh)
@@ -245,7 +245,7 @@ def approximate(
 def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> None:
     """Check a mesh file: components, holes, non-manifold edges, genus, volume, self-intersections."""
     from nestcraft.meshcheck import mesh_report, weld
-    from nestcraft.tasks.load import read_mesh
+    from nestcraft.tasks.input.load import read_mesh
 
     try:
         v, f = read_mesh(mesh)

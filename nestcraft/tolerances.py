@@ -12,7 +12,7 @@ class Tolerances:
     min_angle_deg: float = 10.0  # smallest triangle angle a papermesh may have (slivers cannot be folded)
     min_edge_mm: float = 5.0  # shortest papermesh edge at print scale
     cut_min_edge_mm: float = 2.0  # shortest edge of a cut piece: a rim chord across a small cavity is short;
-    # still foldable, and tabs shrink to fit (tasks/tabs.py)
+    # still foldable, and tabs shrink to fit (tasks/unfold/tabs.py)
     clearance_mm: float = 1.0  # gap between an inner papermesh and its parent at print scale
     cavity_fidelity_mm: float = 1.5  # how far a cavity's rim repair may move it from the grown cavity (it only
     # has to hold its child: the keep-outs still guard the child, the outer and the other cavities)

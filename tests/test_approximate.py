@@ -16,8 +16,8 @@ import trimesh
 from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.shapes import bean, bumpy_sphere
-from nestcraft.tasks.approximate import approximate, surface_distance
-from nestcraft.tasks.shrinkwrap import icosphere
+from nestcraft.tasks.papermesh.approximate import approximate, surface_distance
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere
 from nestcraft.tolerances import TOL
 
 BRAIN = Path("/usr/share/mricron/templates/ch2bet.nii.gz")

@@ -17,7 +17,7 @@ from nestcraft.flows.build import build_model
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
 from nestcraft.store import Store
-from nestcraft.tasks.fit import inside, min_distance
+from nestcraft.tasks.nesting.fit import inside, min_distance
 from nestcraft.tolerances import TOL
 
 from .conftest import icosphere

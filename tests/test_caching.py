@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 from nestcraft.caching import _nestcraft_imports, code_version, step_key
-from nestcraft.tasks.level_cut import cut_level_step
-from nestcraft.tasks.pdf import print_pdf
+from nestcraft.tasks.cut.level_cut import cut_level_step
+from nestcraft.tasks.print.pdf import print_pdf
 
 
 def test_code_version_covers_the_modules_a_step_imports():
-    used = _nestcraft_imports("nestcraft.tasks.level_cut")
-    for module in ("nestcraft.tasks.cut", "nestcraft.tasks.cut_repair", "nestcraft.tasks.stability",
-                   "nestcraft.tasks.physics", "nestcraft.tolerances"):
+    used = _nestcraft_imports("nestcraft.tasks.cut.level_cut")
+    for module in ("nestcraft.tasks.cut.envelope", "nestcraft.tasks.cut.repair", "nestcraft.tasks.stability.assembly",
+                   "nestcraft.tasks.stability.physics", "nestcraft.tolerances"):
         assert module in used  # a change to the geometry or the physics re-runs the cut step
-    assert "nestcraft.tasks.unfold" not in used and "nestcraft.tasks.pdf" not in used
-    assert "nestcraft.tasks.stability" not in _nestcraft_imports("nestcraft.tasks.pdf")
+    assert "nestcraft.tasks.unfold.unfolder" not in used and "nestcraft.tasks.print.pdf" not in used
+    assert "nestcraft.tasks.stability.assembly" not in _nestcraft_imports("nestcraft.tasks.print.pdf")
 
 
 def test_code_version_depends_on_the_version_and_the_code():

@@ -13,10 +13,10 @@ import pytest
 
 from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import mesh_report, triangle_angles
-from nestcraft.tasks.cut import HULL_MOVE, bulge_where_crossed, convex_cavity, cut_level, grow, plane_point
-from nestcraft.tasks.fit import min_distance
-from nestcraft.tasks.hierarchy import to_manifold
-from nestcraft.tasks.proximity import point_mesh_distance
+from nestcraft.tasks.cut.envelope import HULL_MOVE, bulge_where_crossed, convex_cavity, cut_level, grow, plane_point
+from nestcraft.tasks.nesting.fit import min_distance
+from nestcraft.tasks.nesting.hierarchy import to_manifold
+from nestcraft.tasks.nesting.proximity import point_mesh_distance
 from nestcraft.tolerances import TOL
 
 from .conftest import icosphere

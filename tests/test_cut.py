@@ -17,8 +17,7 @@ import pytest
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
-from nestcraft.tasks.approximate import approximate
-from nestcraft.tasks.cut import (
+from nestcraft.tasks.cut.envelope import (
     CAVITY_GAP_FRAC,
     HULL_MOVE,
     cavity_gaps,
@@ -28,9 +27,10 @@ from nestcraft.tasks.cut import (
     grow,
     grow_cavities,
 )
-from nestcraft.tasks.fit import inside, min_distance
-from nestcraft.tasks.shrinkwrap import icosphere
-from nestcraft.tasks.viewpoint import area_centroid
+from nestcraft.tasks.nesting.fit import inside, min_distance
+from nestcraft.tasks.papermesh.approximate import approximate
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere
+from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
 
 MM = 75.0  # mm per unit: the outer spans ~150 mm
@@ -185,7 +185,7 @@ def test_convex_cavities(outer):
     """With `hull_cavities`, a coarse bean bent by 150 degrees gets its convex hull grown by the gap as its
     cavity: convex (its volume is that of its own hull, 10 % more than the bean's grown cavity), clear of the
     child, and the cut is valid like any other (check_cut)."""
-    from nestcraft.tasks.procedural import source_surface
+    from nestcraft.tasks.input.procedural import source_surface
 
     V, F = source_surface({"procedural": "bean", "radii_mm": [0.4, 0.16, 0.18], "centre_mm": [0.0, -0.1, 0.0],
                            "bend_deg": 150, "subdivisions": 4})
@@ -221,7 +221,7 @@ def test_plane_that_misses_a_child(outer, two_children):
 def test_cavity_gap_grows_with_the_room_around_the_child(outer, one_child):
     """The gap is 0.4 of the child's distance to the outer and its siblings, within [0.35 clearance, 1 mm]:
     wide enough that rim chords across a small child's cavity do not reach the child."""
-    from nestcraft.tasks.cut import GAP_SHARE, MAX_GAP_MM, THIN_SHARE
+    from nestcraft.tasks.cut.envelope import GAP_SHARE, MAX_GAP_MM, THIN_SHARE
 
     V, F = one_child[0]
     d = min_distance(V, F, *outer) * MM

@@ -8,9 +8,9 @@ import pytest
 
 from nestcraft.errors import NestingError
 from nestcraft.meshcheck import edge_lengths, is_closed_genus0, mesh_report
-from nestcraft.tasks.fit import fit_hierarchy, fit_inside, inside, min_distance, separate
-from nestcraft.tasks.proximity import point_mesh_distance, triangle_pair_distance, winding_number
-from nestcraft.tasks.shrinkwrap import icosphere
+from nestcraft.tasks.nesting.fit import fit_hierarchy, fit_inside, inside, min_distance, separate
+from nestcraft.tasks.nesting.proximity import point_mesh_distance, triangle_pair_distance, winding_number
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere
 
 V2, F2 = icosphere(2)  # 320 faces, min angle ~54 deg
 V1, F1 = icosphere(1)  # 80 faces
@@ -116,7 +116,7 @@ def test_siblings_apart_and_heavily_overlapping():
 
 
 def test_fit_papermeshes_from_approximate():
-    from nestcraft.tasks.approximate import approximate
+    from nestcraft.tasks.papermesh.approximate import approximate
 
     V, F = icosphere(4)
     outer = approximate(V * 50, F, 80, 2.0)

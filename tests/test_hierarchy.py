@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import NestingError
-from nestcraft.tasks.hierarchy import build_tree, depth_order, depths, relate, to_manifold
+from nestcraft.tasks.nesting.hierarchy import build_tree, depth_order, depths, relate, to_manifold
 
 from .conftest import icosphere
 

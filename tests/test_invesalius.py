@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import InputError
-from nestcraft.tasks.invesalius import read_inv3
-from nestcraft.tasks.volume import VolumeSelection, read_volume, volume_surface
+from nestcraft.tasks.input.invesalius import read_inv3
+from nestcraft.tasks.input.volume import VolumeSelection, read_volume, volume_surface
 
 CRANIUM = Path("/usr/share/doc/invesalius-examples/examples/Cranium.inv3")  # Debian package invesalius-examples
 

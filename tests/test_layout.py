@@ -12,7 +12,7 @@ import shapely
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
-from nestcraft.tasks.layout import PAPER_MM, layout, max_fitting_size, page_frame
+from nestcraft.tasks.print.layout import PAPER_MM, layout, max_fitting_size, page_frame
 from tests.test_netcheck import box_net, tetra_net
 
 EXTENT = 100.0  # reference model size of the hand-made pieces (their largest is 80 mm long)

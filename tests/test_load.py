@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from nestcraft.errors import InputError, MeshError
-from nestcraft.tasks.load import boundary_loops, close_small_holes, prepare_surface, read_mesh
+from nestcraft.tasks.input.load import boundary_loops, close_small_holes, prepare_surface, read_mesh
 
 from .conftest import TAKAHASHI, icosphere
 

@@ -18,7 +18,7 @@ import pytest
 from nestcraft.catalog import load_entry
 from nestcraft.errors import InputError
 from nestcraft.sources import resolve_source, resolve_sources
-from nestcraft.tasks.load import prepare_surface, read_mesh
+from nestcraft.tasks.input.load import prepare_surface, read_mesh
 
 from .conftest import icosphere
 
@@ -231,7 +231,7 @@ def test_flat_base_cuts_a_closed_flat_bottom():
     """A sphere of radius 10 cut 4 mm above its lowest point: closed and genus 0, its lowest vertices all
     at that height (the cap), everything above unchanged, and the volume of the spherical cap removed."""
     from nestcraft.meshcheck import is_closed_genus0, mesh_report
-    from nestcraft.tasks.load import flat_base
+    from nestcraft.tasks.input.load import flat_base
 
     V, F = icosphere(4, radius=10.0)
     V2, F2 = flat_base(V, F, 4.0, "sphere")
@@ -249,7 +249,7 @@ def test_flat_base_cuts_a_closed_flat_bottom():
 
 def test_flat_base_above_the_top_is_refused():
     from nestcraft.errors import MeshError
-    from nestcraft.tasks.load import flat_base
+    from nestcraft.tasks.input.load import flat_base
 
     V, F = icosphere(2, radius=10.0)
     with pytest.raises(MeshError, match=r"flat_base_mm 25 is not below the top of the surface \(20 mm high\)"):

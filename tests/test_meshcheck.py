@@ -15,7 +15,7 @@ from nestcraft.meshcheck import (
     triangle_angles,
     weld,
 )
-from nestcraft.tasks.shrinkwrap import icosphere
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere
 
 TETRA_V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
 TETRA_F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])

@@ -7,7 +7,7 @@ import numpy as np
 from nestcraft.net import Net, net_from_dataset, net_to_dataset
 from nestcraft.netcheck import check_net
 from nestcraft.store import Store
-from nestcraft.tasks.layout import layout
+from nestcraft.tasks.print.layout import layout
 
 from .test_netcheck import box_net, tetra_net
 

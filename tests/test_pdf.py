@@ -13,10 +13,10 @@ from PIL import Image
 
 from nestcraft.errors import InputError, UnfoldError
 from nestcraft.net import Net
-from nestcraft.tasks.layout import layout, page_frame
-from nestcraft.tasks.pdf import TAB_BACK, TAB_FRONT, write_pdf
-from nestcraft.tasks.sheet import BOX_EM, PT_MM, mark_number, mirrored, readable_angle, sheet_plan, text_width_mm
-from nestcraft.tasks.svg import sheet_svg, write_svgs
+from nestcraft.tasks.print.layout import layout, page_frame
+from nestcraft.tasks.print.pdf import TAB_BACK, TAB_FRONT, write_pdf
+from nestcraft.tasks.print.sheet import BOX_EM, PT_MM, mark_number, mirrored, readable_angle, sheet_plan, text_width_mm
+from nestcraft.tasks.print.svg import sheet_svg, write_svgs
 from tests.test_layout import EXTENT, pieces
 
 DPI = 50

@@ -14,9 +14,9 @@ from nestcraft.catalog import load_entry
 from nestcraft.errors import CatalogError
 from nestcraft.meshcheck import is_closed_genus0, mesh_report
 from nestcraft.sources import entry_fingerprint, resolve_sources
-from nestcraft.tasks.hierarchy import build_tree, to_manifold
-from nestcraft.tasks.load import prepare_surface, read_structure
-from nestcraft.tasks.procedural import max_bend_deg, procedural_surface
+from nestcraft.tasks.input.load import prepare_surface, read_structure
+from nestcraft.tasks.input.procedural import max_bend_deg, procedural_surface
+from nestcraft.tasks.nesting.hierarchy import build_tree, to_manifold
 
 CATALOG = Path(__file__).parents[1] / "catalog"
 BUMPS = {"amplitude": 0.08, "count": 12, "frequency": 6.0, "seed": 3}

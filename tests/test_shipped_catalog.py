@@ -13,7 +13,7 @@ from nestcraft.flows.build import build_model
 from nestcraft.meshcheck import mesh_report
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
-from nestcraft.tasks.fit import inside, min_distance
+from nestcraft.tasks.nesting.fit import inside, min_distance
 
 CATALOG = Path(__file__).resolve().parents[1] / "catalog"
 ENTRIES = sorted(CATALOG.glob("*.yaml"))

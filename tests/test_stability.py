@@ -15,9 +15,9 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from nestcraft.errors import InputError, MeshError, NestingError
-from nestcraft.tasks.convex_parts import slab_parts, vhacd_parts
-from nestcraft.tasks.physics import drop_distance, quiet_stdout, shell_inertia
-from nestcraft.tasks.stability import TABLE, Body, check_assembly, check_stability
+from nestcraft.tasks.stability.assembly import TABLE, Body, check_assembly, check_stability
+from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
+from nestcraft.tasks.stability.physics import drop_distance, quiet_stdout, shell_inertia
 
 
 def _mesh(man: m3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
@@ -98,7 +98,7 @@ def test_assembled_box_with_inner_stands_still():
 
 
 def test_stopping_at_rest_changes_no_figure_beyond_the_creep_bound(monkeypatch):
-    import nestcraft.tasks.stability as stability
+    import nestcraft.tasks.stability.assembly as stability
 
     bodies = hollow_box() + [inner_box()]
     early = check_stability(bodies)
@@ -228,7 +228,7 @@ def test_quiet_stdout_silences_c_level_writes(capfd):
 def test_a_head_on_a_round_neck_topples_and_stands_once_cut_flat():
     """A 60 x 60 x 160 mm egg leaning 15° forward (a head on its neck) rolls over on its round end;
     `flat_base` cut 50 mm above its lowest point gives it a base it stands on."""
-    from nestcraft.tasks.load import flat_base
+    from nestcraft.tasks.input.load import flat_base
 
     sphere = m3d.Manifold.sphere(1.0, 48).scale((30.0, 30.0, 80.0)).rotate((15.0, 0.0, 0.0))
     V, F = _mesh(sphere)

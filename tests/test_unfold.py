@@ -17,14 +17,14 @@ import shapely
 from nestcraft.errors import MeshError
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
-from nestcraft.tasks.cuttree import kruskal, tree_order
-from nestcraft.tasks.folds import fold_angles
-from nestcraft.tasks.leaves import LeafCounter, repair_leaves
-from nestcraft.tasks.meshgraph import mesh_graph
-from nestcraft.tasks.overlap import as_quads, depths, frames, touch_depth
-from nestcraft.tasks.tabs import TabShaper, TabSpec, leaf_fit
-from nestcraft.tasks.unfold import SOLO_ITERATIONS, prefix_labels, unfold
-from nestcraft.tasks.unfold_search import CutTreeSearch
+from nestcraft.tasks.unfold.cuttree import kruskal, tree_order
+from nestcraft.tasks.unfold.folds import fold_angles
+from nestcraft.tasks.unfold.leaves import LeafCounter, repair_leaves
+from nestcraft.tasks.unfold.meshgraph import mesh_graph
+from nestcraft.tasks.unfold.overlap import as_quads, depths, frames, touch_depth
+from nestcraft.tasks.unfold.search import CutTreeSearch
+from nestcraft.tasks.unfold.tabs import TabShaper, TabSpec, leaf_fit
+from nestcraft.tasks.unfold.unfolder import SOLO_ITERATIONS, prefix_labels, unfold
 from nestcraft.tolerances import TOL
 
 DATA = Path(__file__).parent / "data" / "takahashi"

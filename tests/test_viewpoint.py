@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from nestcraft.tasks.viewpoint import face_areas_per_view, fibonacci_sphere, rank_views, viewpoint_entropy
+from nestcraft.tasks.viewpoint.entropy import face_areas_per_view, fibonacci_sphere, rank_views, viewpoint_entropy
 
 
 def test_entropy_formula():

@@ -11,14 +11,14 @@ import pytest
 import trimesh
 
 from nestcraft.errors import CatalogError, InputError, MeshError
-from nestcraft.tasks.volume import (
+from nestcraft.tasks.input.volume import (
     VolumeSelection,
     label_surfaces,
     read_volume,
     resample_like,
     volume_surface,
 )
-from nestcraft.tasks.volume_mesh import topology
+from nestcraft.tasks.input.volume_mesh import topology
 
 COLIN_BRAIN = Path("/usr/share/mricron/templates/ch2bet.nii.gz")  # Debian package mricron-data
 AAL = Path("/usr/share/mricron/templates/aal.nii.gz")

@@ -9,8 +9,8 @@ import trimesh
 
 from nestcraft.errors import MeshError
 from nestcraft.meshcheck import mesh_report
-from nestcraft.tasks.load import read_structure
-from nestcraft.tasks.voxelize import voxelize
+from nestcraft.tasks.input.load import read_structure
+from nestcraft.tasks.input.voxelize import voxelize
 
 from .conftest import icosphere
 

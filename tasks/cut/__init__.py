@@ -1,0 +1,1 @@
+"""Step e, cutting: a level minus its children's cavities cut by a plane into closed pieces."""

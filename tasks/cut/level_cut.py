@@ -1,0 +1,209 @@
+"""Open a nested level (paper steps e and f): cut it along the best view that gives a model which stands.
+
+A level with children is cut by a plane through its children's area centroid, normal to a view from the
+ranking of the viewpoint step. The plane's normal is turned to point up, so the *top* piece is the lid that
+is lifted off and the *bottom* piece holds the children. A plane whose top piece would reach down to the
+table is passed over before cutting (the lid could not be lifted off). Each cut is then accepted only if
+the stability test passes in both poses: assembled (pieces and children on the table) and opened (lid
+lifted off, children resting in the bottom piece). Otherwise the next distinct plane is tried. An inner
+level is tested where it is shown, resting in the bottom pieces of its opened parent (fixed bodies), not on
+the table, where a brain or a cell's nucleus would roll on its round underside.
+
+Children are single rigid bodies (their outer papermesh), as heavy as all the paper of their subtree: their
+own shell and, for every deeper level, its shell and the cavity it leaves in its parent (both sides of the
+paper, so counted twice; caps are left out).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from prefect import get_run_logger
+
+from nestcraft.caching import step_task
+from nestcraft.errors import NestingError
+from nestcraft.meshcheck import face_areas, join_meshes
+from nestcraft.store import Store
+from nestcraft.tasks.cut.envelope import CutAttempt, CutResult, cut_with_fallback, plane_point
+from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
+from nestcraft.tasks.viewpoint.entropy import area_centroid
+from nestcraft.tolerances import TOL
+
+ON_TABLE_MM = 0.5  # a piece whose lowest point is this close to the table stands on it
+
+
+@dataclass(frozen=True)
+class LevelCut:
+    """The accepted cut of one level, its stability outcome and every attempt on the way."""
+
+    cut: CutResult
+    stability: AssemblyResult | None  # None when the stability test is switched off
+    attempts: tuple[CutAttempt, ...]
+    seconds: float
+
+
+def upward(direction: np.ndarray) -> np.ndarray:
+    """The plane normal for a view direction, turned so that it points up (+z); d and -d cut the same plane."""
+    d = np.asarray(direction, float)
+    return -d if d[2] < 0 else d
+
+
+def top_lowest(vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, offset: float) -> float:
+    """Lowest z of the part of a closed surface above the plane n . x = offset (vertices and section points)."""
+    V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    d = V @ normal - offset
+    z = [V[d > 0, 2]]
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    a, b = d[e[:, 0]], d[e[:, 1]]
+    cross = (a > 0) != (b > 0)
+    t = a[cross] / (a[cross] - b[cross])
+    z.append(V[e[cross, 0], 2] + t * (V[e[cross, 1], 2] - V[e[cross, 0], 2]))
+    z = np.concatenate(z)
+    return float(z.min()) if len(z) else np.inf
+
+
+def subtree_density(level: str, children: dict[str, list[str]], areas: dict[str, float], grammage: float) -> float:
+    """Areal density that gives a level's outer shell the mass of all the paper of its subtree."""
+    total, stack = areas[level], list(children.get(level, []))
+    while stack:
+        g = stack.pop()
+        total += 2.0 * areas[g]  # its own shell and the cavity wall it leaves in its parent
+        stack += children.get(g, [])
+    return grammage * total / areas[level]
+
+
+def open_level(
+    outer: tuple[np.ndarray, np.ndarray],
+    children: dict[str, tuple[np.ndarray, np.ndarray]],
+    densities: dict[str, float],
+    directions: np.ndarray,
+    mm_per_unit: float,
+    face_budget: int,
+    *,
+    name: str = "level",
+    start: int = 0,
+    max_attempts: int = 6,
+    stability: bool = True,
+    grammage: float = 160.0,
+    seconds: float = 3.0,
+    time_budget_s: float | None = None,
+    support: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    tol=TOL,
+) -> LevelCut:
+    """Cut `outer` around `children` along the best view (from `start`) that cuts validly and stands.
+
+    Geometry is in model units; `mm_per_unit` gives print size, at which the stability test runs (z up,
+    the model in its display pose). `densities` are the children's areal densities (`subtree_density`).
+    `support` holds the fixed pieces an inner level rests in (its opened parent's bottom pieces, model units):
+    the level is tested standing in them rather than on the table. Raises NestingError listing every attempt
+    when no plane in `max_attempts` cuts works. `time_budget_s` is off by default: a wall-clock limit would make
+    the chosen plane depend on how busy the machine is, and a build must not (same inputs, same PDF).
+    """
+    t0 = time.perf_counter()
+    OV, OF = (np.asarray(a) for a in outer)
+    kids = [(np.asarray(v, float), np.asarray(f, np.int64)) for v, f in children.values()]
+    point = area_centroid(*join_meshes(kids))
+    held = [Body(g, np.asarray(v, float) * mm_per_unit, np.asarray(f, np.int64), fixed=True)
+            for g, (v, f) in (support or {}).items()]
+    ground = min([float(OV[:, 2].min())] + [float(np.asarray(v)[:, 2].min()) for v, _ in (support or {}).values()])
+    on_table = ON_TABLE_MM / mm_per_unit
+    inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
+    checked: dict[int, AssemblyResult] = {}
+    hull_cache: dict = {}  # the children's hulls, shared by every attempt
+
+    def point_for(n: np.ndarray) -> np.ndarray:
+        return plane_point(kids, n, point)
+
+    def precheck(n: np.ndarray) -> str | None:
+        c = float(n @ point_for(n))
+        for g, (v, _) in zip(children, kids, strict=True):
+            d = v @ n - c
+            if not ((d > 0).any() and (d < 0).any()):
+                return f"the plane misses child {g!r}, which would be sealed in one piece"
+        if top_lowest(OV, OF, n, c) <= ground + on_table:
+            return "the top piece would stand on the table, so it could not be lifted off"
+        return None
+
+    def accept(result: CutResult) -> str | None:
+        if not stability:
+            return None
+        pieces = [Body(p.name, p.vertices * mm_per_unit, p.faces, grammage) for p in result.pieces]
+        lids = [p.name for p in result.pieces if p.name.startswith("top")]
+        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit, support=held,
+                             hull_cache=hull_cache)
+        checked[id(result)] = res
+        return None if res.stable else "unstable: " + "; ".join(res.failures)
+
+    D = np.array([upward(d) for d in np.asarray(directions, float).reshape(-1, 3)])
+    try:
+        result, attempts = cut_with_fallback((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
+                                             start=start, precheck=precheck, accept=accept,
+                                             time_budget_s=time_budget_s)
+    except NestingError as exc:
+        raise NestingError(f"cannot open level {name!r}: {exc.args[0]}. To go on: try more planes "
+                           f"(options.cut_attempts, now {max_attempts}), start at another view "
+                           f"(groups.{name}.view), or give the children more room (clearance_mm, a source's "
+                           f"grow_mm, a group's faces or min_edge_mm)", name) from None
+    return LevelCut(result, checked.get(id(result)), tuple(attempts), time.perf_counter() - t0)
+
+
+# -- Prefect task ---------------------------------------------------------------------------------------------
+
+
+@step_task("cut", version="2")
+def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtree_refs: dict[str, str],
+                   children: dict[str, list[str]], view_ref: str, start: int, max_attempts: int, stability: bool,
+                   grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str,
+                   support_refs: dict[str, str] | None = None) -> dict:
+    """Cut one level along the best view that stands (an inner level standing in `support_refs`, its opened
+    parent's bottom pieces); store each piece as a papermesh."""
+    logger = get_run_logger()
+    store = Store(store_url)
+
+    def mesh(ref):
+        ds = store.get(ref)
+        return ds["vertices"].values, ds["faces"].values
+
+    outer = mesh(outer_ref)
+    kids = {g: mesh(r) for g, r in child_refs.items()}
+    areas = {g: float(face_areas(*mesh(r)).sum()) for g, r in subtree_refs.items()}
+    densities = {g: subtree_density(g, children, areas, grammage_gsm) for g in kids}
+    directions = store.get(view_ref)["direction"].values
+    support = {g: mesh(r) for g, r in (support_refs or {}).items()}
+    level = open_level(outer, kids, densities, directions, mm_per_unit, face_budget, name=name, start=start,
+                       max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support)
+    refs, created = {}, []
+    for p in level.cut.pieces:
+        ds = xr.Dataset({"vertices": (("vertex", "xyz"), p.vertices), "faces": (("face", "corner"), p.faces),
+                         "source": (("face",), p.source)},
+                        attrs={"name": f"{name}/{p.name}", "step": "cut", "level": name, "outer": outer_ref})
+        refs[p.name], new = store.put("piece", ds)
+        created += [refs[p.name]] if new else []
+    plane = level.cut.plane
+    chosen = next(a for a in level.attempts if a.ok)
+    stab = level.stability
+    poses = {r.pose: [_jsonable(dataclasses.asdict(b)) for b in r.bodies] for r in (stab.assembled, stab.opened)
+             } if stab else {}
+    logger.info("%s: cut along view %d (normal %s) after %d attempt(s) into %s; stability %s", name, chosen.rank,
+                np.round(plane.normal, 3).tolist(), sum(a.cut_s > 0 for a in level.attempts),
+                ", ".join(f"{p.name} ({p.report.n_faces} faces)" for p in level.cut.pieces),
+                "off" if stab is None else "passed")
+    return {
+        "refs": refs, "created": created,
+        "plane": {"normal": plane.normal.tolist(), "point": plane.point.tolist(), "view_rank": chosen.rank},
+        "attempts": [dataclasses.asdict(a) for a in level.attempts if not a.reason.startswith("skipped: same")],
+        "stats": {"cut_s": sum(a.cut_s for a in level.attempts), "stability_s": sum(a.check_s for a in level.attempts),
+                  "seconds": level.seconds, "faces": {p.name: p.report.n_faces for p in level.cut.pieces},
+                  "envelope_volume": level.cut.envelope_volume, "notes": list(level.cut.notes)},
+        "stability": {"checked": stab is not None, "poses": poses,
+                      "removed": list(stab.removed) if stab else []},
+    }
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else float(v) if isinstance(v, np.floating) else v
+            for k, v in d.items()}

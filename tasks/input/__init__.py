@@ -1,0 +1,1 @@
+"""Step a, input: mesh files and segmentation volumes into closed surfaces per structure."""

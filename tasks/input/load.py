@@ -1,0 +1,392 @@
+"""Input step (paper step a): read a structure from a mesh file or a segmentation volume, check it, store it.
+
+Meshes (STL, OBJ, PLY, OFF, GLB) are read with trimesh, welded, and checked: components, holes, non-manifold
+edges, genus, volume, self-intersections. Small holes are closed (and reported); a mesh with large holes,
+non-manifold edges, NaN coordinates or no faces is refused with an error naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import struct
+from pathlib import Path
+
+import numpy as np
+import trimesh
+import xarray as xr
+from prefect import get_run_logger
+
+from nestcraft.caching import step_task
+from nestcraft.errors import InputError, MeshError
+from nestcraft.meshcheck import MeshReport, mesh_report, unique_edges, weld
+from nestcraft.sources import file_digest
+from nestcraft.store import Store, canonical_json
+from nestcraft.tolerances import TOL
+
+MESH_SUFFIXES = {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".gii", ".gii.gz", ".fif"}
+SMALL_HOLE_FRAC = 0.15  # a hole is "small" (closed automatically) if its perimeter is under 15 % of the diagonal
+_BEM_SURFACE_NAMES = {1: "inner skull", 3: "outer skull", 4: "outer skin"}  # mne FIFFV_BEM_SURF_ID_* ids
+
+
+def _mesh_suffix(path: str | Path) -> str:
+    """The format suffix of a mesh file name, lower case; `.gii.gz` is one suffix (Path.suffix says `.gz`)."""
+    name = Path(path).name.lower()
+    return ".gii.gz" if name.endswith(".gii.gz") else Path(name).suffix
+
+
+def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh file into (vertices (V,3) float64, faces (F,3) int64), unwelded.
+
+    STL, OBJ, PLY, OFF, GLB/glTF are read with trimesh; GIFTI surfaces (`.gii`, gzipped `.gii.gz`) with nibabel,
+    coordinates taken as millimetres (the GIFTI convention; a coordinate-system transform in the file is not
+    applied); MNE BEM surface files (`.fif`) with `mne.read_bem_surfaces`, whose metres are converted to
+    **millimetres inside the reader** (x 1000), so their catalog `scale` stays 1. A FIF must hold exactly one
+    surface. `scale` multiplies the result for every format.
+
+    Raises InputError naming the file for a missing, unreadable, truncated or empty file, a file with no
+    surface (or, for FIF, several), or NaN coordinates.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("file not found", str(path))
+    suffix = _mesh_suffix(path)
+    if suffix not in MESH_SUFFIXES:
+        raise InputError(
+            f"unsupported mesh format {suffix!r} (expected one of {', '.join(sorted(MESH_SUFFIXES))})", str(path)
+        )
+    if path.stat().st_size == 0:
+        raise InputError("file is empty", str(path))
+    if suffix in (".gii", ".gii.gz"):
+        vertices, faces = _read_gifti(path, gzipped=suffix == ".gii.gz")
+    elif suffix == ".fif":
+        vertices, faces = _read_bem_fif(path)
+    else:
+        vertices, faces = _read_trimesh(path, suffix)
+    vertices = vertices * scale
+    if len(faces) == 0 or len(vertices) == 0:
+        raise InputError("mesh is empty (no faces)", str(path))
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise InputError(
+            f"{int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {int(np.flatnonzero(bad)[0])})",
+            str(path),
+        )
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError("faces index vertices that do not exist (truncated file?)", str(path))
+    return vertices, faces
+
+
+def _read_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    """STL/OBJ/PLY/OFF/GLB via trimesh, without processing (no welding, no reordering)."""
+    if suffix == ".stl":
+        _check_binary_stl(path)
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds for corrupt files
+        raise InputError(f"unreadable {suffix[1:].upper()} file: {type(exc).__name__}: {exc}", str(path)) from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError("file holds no triangle mesh", str(path))
+    return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _read_gifti(path: Path, gzipped: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The one POINTSET (mm) and TRIANGLE data array of a GIFTI surface file."""
+    import gzip
+    import zlib
+
+    import nibabel as nib
+
+    raw = path.read_bytes()
+    if gzipped:
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as exc:  # gzip.BadGzipFile is an OSError; EOFError: truncated
+            raise InputError(f"unreadable gzipped GIFTI file: {type(exc).__name__}: {exc}", str(path)) from None
+    try:
+        image = nib.GiftiImage.from_bytes(raw)
+    except Exception as exc:  # expat, nibabel and numpy errors for malformed XML or data arrays
+        raise InputError(f"unreadable GIFTI file: {type(exc).__name__}: {exc}", str(path)) from None
+    codes = nib.nifti1.intent_codes
+    points = [d for d in image.darrays if d.intent == codes.code["pointset"]]
+    triangles = [d for d in image.darrays if d.intent == codes.code["triangle"]]
+    if len(points) != 1 or len(triangles) != 1:
+        found = ", ".join(str(codes.niistring[d.intent]) for d in image.darrays) or "no data arrays"
+        raise InputError(
+            f"not a GIFTI surface: expected one NIFTI_INTENT_POINTSET and one NIFTI_INTENT_TRIANGLE "
+            f"array, found {found}",
+            str(path),
+        )
+    vertices, faces = np.asarray(points[0].data), np.asarray(triangles[0].data)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(
+            f"GIFTI arrays have shapes {vertices.shape} (points) and {faces.shape} (triangles); "
+            "expected (V, 3) and (F, 3)",
+            str(path),
+        )
+    return vertices.astype(np.float64), faces.astype(np.int64)
+
+
+def _read_bem_fif(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The single BEM surface of an MNE FIF file, converted from metres to millimetres."""
+    import mne
+
+    try:  # topology is checked by prepare_surface, with nestcraft's own messages
+        surfaces = mne.read_bem_surfaces(path, on_defects="ignore", verbose="error")
+    except Exception as exc:  # mne raises ValueError/KeyError/OSError for non-BEM, corrupt or truncated FIF
+        raise InputError(
+            f"no readable BEM surface in this FIF file (mne.read_bem_surfaces: {type(exc).__name__}: {exc})", str(path)
+        ) from None
+    if len(surfaces) != 1:
+        names = [f"{_BEM_SURFACE_NAMES.get(int(s['id']), 'unknown')} (id {int(s['id'])})" for s in surfaces]
+        raise InputError(
+            f"FIF file holds {len(surfaces)} BEM surfaces, expected exactly one: {', '.join(names) or 'none'}; "
+            "write each to its own file (mne.write_bem_surfaces)",
+            str(path),
+        )
+    surface = surfaces[0]
+    return np.asarray(surface["rr"], dtype=np.float64) * 1000.0, np.asarray(surface["tris"], dtype=np.int64)
+
+
+def _check_binary_stl(path: Path) -> None:
+    """Binary STL states its triangle count; a shorter file is truncated (trimesh would read garbage)."""
+    with path.open("rb") as f:
+        head = f.read(84)
+    if head[:5].lower() == b"solid" and b"\0" not in head[5:80].rstrip(b"\0 "):
+        text_probe = path.read_bytes()[:4096]
+        if b"facet" in text_probe or len(text_probe) < 84:
+            return  # ASCII STL
+    if len(head) < 84:
+        raise InputError("truncated STL: shorter than its 84-byte header", str(path))
+    (count,) = struct.unpack("<I", head[80:84])
+    expected = 84 + 50 * count
+    size = path.stat().st_size
+    if size < expected:
+        raise InputError(f"truncated STL: header announces {count} triangles ({expected} bytes), "
+                         f"file has {size} bytes", str(path))
+
+
+def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
+    """Vertex loops of the boundary edges (edges used by exactly one face), each in walking order.
+
+    Edges are consumed one by one, so a vertex where two holes touch (a pinch) is handled correctly.
+    """
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = edges[counts[inverse.ravel()] == 1]  # oriented as in their face
+    outgoing: dict[int, list[int]] = {}
+    for a, b in boundary.tolist():
+        outgoing.setdefault(a, []).append(b)
+    loops = []
+    for start in sorted(outgoing):
+        while outgoing.get(start):
+            loop, v = [start], outgoing[start].pop(0)
+            while v != start and outgoing.get(v):
+                loop.append(v)
+                v = outgoing[v].pop(0)
+            loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+def close_small_holes(vertices: np.ndarray, faces: np.ndarray, max_perimeter: float
+                      ) -> tuple[np.ndarray, np.ndarray, int, list[float]]:
+    """Fan-fill boundary loops with perimeter <= max_perimeter around their centroid.
+
+    Returns (vertices, faces, n_closed, perimeters of the loops left open).
+    """
+    loops = boundary_loops(faces)
+    new_v, new_f, closed, left = [vertices], [faces], 0, []
+    n = len(vertices)
+    for loop in loops:
+        ring = vertices[loop]
+        perimeter = float(np.linalg.norm(ring - np.roll(ring, -1, axis=0), axis=1).sum())
+        if perimeter > max_perimeter or len(loop) < 3:
+            left.append(perimeter)
+            continue
+        centre = ring.mean(axis=0, keepdims=True)
+        # Boundary edges run a->b in their face; the fill face must run b->a to keep orientation.
+        a, b = loop, np.roll(loop, -1)
+        new_f.append(np.stack([b, a, np.full_like(a, n)], axis=1))
+        new_v.append(centre)
+        n += 1
+        closed += 1
+    return np.concatenate(new_v), np.concatenate(new_f), closed, left
+
+
+def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Vertices, faces and notes of one catalog source: a mesh file, a selection from a volume, or a
+    procedural shape (no file: `path` is unused, the parameters are all in `source`)."""
+    if "procedural" in source:
+        from nestcraft.tasks.input.procedural import source_surface
+
+        vertices, faces = source_surface(source)
+        return vertices, faces, []
+    if "volume" not in source:
+        vertices, faces = read_mesh(path, scale=float(source.get("scale", 1.0)))
+        notes = []
+        if source.get("closing_mm") or source.get("grow_mm"):
+            vertices, faces, note = remesh_by_volume(vertices, faces, source, str(path))
+            notes.append(note)
+    else:
+        from nestcraft.tasks.input.volume import VolumeSelection, read_volume, volume_surface
+
+        selection = {k: v for k, v in source.items() if k != "flat_base_mm"}
+        vertices, faces, report = volume_surface(read_volume(path), _selection(selection, VolumeSelection))
+        notes = [f"closing raised to {report.closing_mm:g} mm to reach genus 0"] if report.closing_tries > 1 else []
+    if source.get("flat_base_mm"):
+        vertices, faces = flat_base(vertices, faces, float(source["flat_base_mm"]), str(path))
+        notes.append(f"cut flat {float(source['flat_base_mm']):g} mm above its lowest point")
+    return vertices, faces, notes
+
+
+def remesh_by_volume(vertices: np.ndarray, faces: np.ndarray, source: dict, where: str
+                     ) -> tuple[np.ndarray, np.ndarray, str]:
+    """A mesh source's `closing_mm` and `grow_mm` through the volume pipeline: the mesh is first welded and
+    checked like any input (`prepare_surface`: an STL's triangle soup, small holes), then voxelized at
+    `voxel_mm`, closed (folds such as sulci filled), offset, and meshed again at genus 0."""
+    from nestcraft.tasks.input.volume import VolumeSelection, volume_surface
+    from nestcraft.tasks.input.voxelize import voxelize
+
+    closing, grow = float(source.get("closing_mm") or 0.0), float(source.get("grow_mm") or 0.0)
+    pitch = float(source.get("voxel_mm") or 1.0)
+    surface = prepare_surface(vertices, faces, where)
+    volume = voxelize(surface.vertices, surface.faces, pitch, margin_mm=max(grow, 0.0) + closing, source=where)
+    selection = VolumeSelection(above=0.5, fill="3d", closing_mm=closing, max_closing_mm=max(closing, 12.0),
+                                grow_mm=grow)
+    V, F, report = volume_surface(volume, selection)
+    note = (f"voxelized at {pitch:g} mm, closed by {report.closing_mm:g} mm, grown by {grow:g} mm: "
+            f"{report.volume_ml:.1f} ml")
+    return V, F, note
+
+
+def flat_base(vertices: np.ndarray, faces: np.ndarray, height_mm: float, source: str = "mesh"
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The closed surface cut by the horizontal plane `height_mm` above its lowest point, the part above
+    kept and capped flat (manifold3d, double precision): a base for the model to stand on, e.g. for a
+    head that ends in a rounded neck."""
+    import manifold3d as m3d
+
+    V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    solid = m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(V), tri_verts=np.ascontiguousarray(F,
+                                                                                                         np.uint64)))
+    if solid.status() != m3d.Error.NoError:
+        raise MeshError(f"cannot cut a flat base: not a closed 2-manifold solid ({solid.status().name})", source)
+    z0 = float(V[:, 2].min()) + height_mm
+    if z0 >= float(V[:, 2].max()):
+        raise MeshError(f"flat_base_mm {height_mm:g} is not below the top of the surface "
+                        f"({float(np.ptp(V[:, 2])):.4g} mm high)", source)
+    parts = solid.trim_by_plane((0.0, 0.0, 1.0), z0).decompose()
+    kept = max(parts, key=lambda m: m.volume())  # a cut through two legs keeps the larger part
+    mesh = kept.to_mesh64()
+    return np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts, np.int64)
+
+
+def _selection(options: dict, cls):
+    """A tasks.volume.VolumeSelection from the catalog's (JSON) form of a selection."""
+    kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in options.items() if k != "volume"}
+    if kw.get("inside") is not None:
+        kw["inside"] = _selection(kw["inside"], cls)
+    return cls(**kw)
+
+
+def _point(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in p) + ")"
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedSurface:
+    """A checked structure surface in millimetres and what was done to it."""
+
+    vertices: np.ndarray  # (V, 3) float64, mm
+    faces: np.ndarray  # (F, 3) int64, outward
+    report: MeshReport
+    repairs: tuple[str, ...]
+
+
+def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool = False
+                    ) -> LoadedSurface:
+    """Weld, close small holes, orient outward and check: the mesh must end up closed and 2-manifold
+    (or, with `allow_open`, 2-manifold with its large holes left open)."""
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    if diag <= 0:
+        raise MeshError("mesh is degenerate (all vertices coincide)", source)
+    tri = vertices[faces]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    degenerate = np.flatnonzero(area2 <= (TOL.weld_frac * diag) ** 2)
+    vertices, faces = weld(vertices, faces, TOL.weld_frac * diag)
+    if len(faces) == 0:
+        raise InputError("mesh is empty after removing degenerate faces", source)
+    repairs: list[str] = []
+    if len(degenerate):
+        repairs.append(f"dropped {len(degenerate)} degenerate (zero-area) faces: "
+                       + ", ".join(f"face {i}" for i in degenerate[:5]) + (" ..." if len(degenerate) > 5 else ""))
+    edges, _, counts = unique_edges(faces)  # topology first; the full report (self-intersections) once, at the end
+    if (counts > 2).any():
+        shown = "; ".join(f"{_point(vertices[a])}-{_point(vertices[b])}" for a, b in edges[counts > 2][:3])
+        raise MeshError(f"non-manifold mesh: {int((counts > 2).sum())} edges are shared by more than two faces, "
+                        f"e.g. {shown}", source)
+    if (counts == 1).any():
+        holes = len(boundary_loops(faces))
+        vertices, faces, closed, left = close_small_holes(vertices, faces, SMALL_HOLE_FRAC * diag)
+        if left and not allow_open:
+            raise MeshError(f"mesh has {holes} holes; {len(left)} too large to close "
+                            f"(largest perimeter {max(left):.4g}, limit {SMALL_HOLE_FRAC * diag:.4g})", source)
+        if closed:
+            repairs.append(f"closed {closed} small holes")
+        if left:
+            repairs.append(f"left {len(left)} holes open (allow_open)")
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        repairs.append("made face winding consistent")
+    if mesh.is_watertight and mesh.volume < 0:
+        mesh.invert()
+        repairs.append("flipped faces outward")
+    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    report = mesh_report(vertices, faces)
+    if (report.boundary_edges and not allow_open) or report.non_manifold_edges:
+        raise MeshError(f"mesh is not closed and 2-manifold after repair ({report.boundary_edges} boundary, "
+                        f"{report.non_manifold_edges} non-manifold edges)", source)
+    return LoadedSurface(vertices, faces, report, tuple(repairs))
+
+
+def surface_dataset(surface: LoadedSurface, name: str, source_sha256: str) -> xr.Dataset:
+    """The `surface` artifact: vertices, faces and the check report as attributes.
+
+    Content-addressed: the source is recorded by its bytes' hash, not its path, so moving a catalog
+    folder changes nothing downstream.
+    """
+    return xr.Dataset(
+        {
+            "vertices": (("vertex", "xyz"), surface.vertices.astype(np.float64)),
+            "faces": (("face", "corner"), surface.faces.astype(np.int64)),
+        },
+        attrs={
+            "name": name,
+            "source_sha256": source_sha256,
+            "report": dataclasses.asdict(surface.report),
+            "repairs": list(surface.repairs),
+        },
+    )
+
+
+# -- Prefect task ---------------------------------------------------------------------------------------------
+
+
+@step_task("load", version="1", file_params=("path",))
+def load_structure(name: str, path: str | None, source: dict, store_url: str, allow_open: bool = False) -> dict:
+    """Read one catalog structure (mesh file, volume selection or procedural shape) and store its checked
+    surface. A procedural source has no file: `path` is None (not hashed; the cache key covers `source`)."""
+    logger = get_run_logger()
+    vertices, faces, notes = read_structure(path, source)
+    label = path or f"{name} (procedural {source.get('procedural')})"
+    surface = prepare_surface(vertices, faces, source=label, allow_open=allow_open)
+    digest = file_digest(path) if path else hashlib.sha256(canonical_json(source).encode()).hexdigest()
+    ref, created = Store(store_url).put("surface", surface_dataset(surface, name, digest))
+    r = surface.report
+    logger.info("%s: %d faces, %d components, genus %s, volume %.4g, %d self-intersecting faces%s",
+                name, r.n_faces, r.components, r.genus, r.volume, r.self_intersections,
+                "; " + "; ".join(surface.repairs + tuple(notes)) if surface.repairs or notes else "")
+    return {"ref": ref, "created": [ref] if created else [], "report": dataclasses.asdict(r),
+            "extent": float(np.ptp(surface.vertices, axis=0).max()), "repairs": list(surface.repairs) + notes}

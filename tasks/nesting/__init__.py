@@ -1,0 +1,1 @@
+"""Step c, hierarchy: which papermesh encloses which, and inner papermeshes fitted inside their parents."""

@@ -1,0 +1,161 @@
+"""Exact proximity kernels for triangle surfaces (float64): point-mesh distance, surface-surface
+distance, winding numbers. Candidate pairs are pruned with KD-trees and a proven upper bound, so the
+results are exact (up to floating point) yet fast for papermeshes of hundreds to thousands of faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nestcraft.meshcheck import cross, triangles_intersect
+from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles
+
+_CHUNK = 200_000  # pair rows per vectorised batch
+
+
+def _face_spheres(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tri = V[F]
+    center = tri.mean(axis=1)
+    radius = np.linalg.norm(tri - center[:, None], axis=2).max(axis=1)
+    return center, radius
+
+
+class PointMeshQuery:
+    """Exact closest points on one triangle mesh, for many queries: the KD-trees and face spheres are built once.
+
+    V : (V, 3) float64; F : (F, 3) int64. Calling it gives what `point_mesh_distance` gives for that mesh.
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray):
+        self.V, self.F = V, F
+        center, radius = _face_spheres(V, F)
+        self.vertex_tree = cKDTree(V[np.unique(F)])  # a vertex is a surface point: an upper bound
+        self.center_tree = cKDTree(center)
+        self.reach = radius.max() * (1 + 1e-12)
+
+    def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        V, F = self.V, self.F
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        ub, _ = self.vertex_tree.query(points, workers=1)
+        lists = self.center_tree.query_ball_point(points, ub + self.reach + 1e-300, workers=1)
+        counts = np.fromiter((len(x) for x in lists), np.int64, len(points))
+        pi = np.repeat(np.arange(len(points)), counts)
+        fi = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+        best = np.full(len(points), np.inf)
+        closest = np.zeros_like(points)
+        face = np.zeros(len(points), np.int64)
+        order = np.lexsort((fi, pi))
+        pi, fi = pi[order], fi[order]
+        for lo in range(0, len(pi), _CHUNK):
+            p, f = pi[lo : lo + _CHUNK], fi[lo : lo + _CHUNK]
+            tri = V[F[f]]
+            q = closest_on_triangles(points[p], tri[:, 0], tri[:, 1], tri[:, 2])
+            d = np.linalg.norm(points[p] - q, axis=1)
+            # per point minimum within this chunk (stable: first of equal distances)
+            o = np.lexsort((d, p))
+            first = np.concatenate([[True], p[o][1:] != p[o][:-1]])
+            sel = o[first]
+            better = d[sel] < best[p[sel]]
+            tgt = p[sel][better]
+            best[tgt], closest[tgt], face[tgt] = d[sel][better], q[sel][better], f[sel][better]
+        return best, closest, face
+
+
+def point_mesh_distance(points: np.ndarray, V: np.ndarray, F: np.ndarray):
+    """Exact closest points on a triangle mesh (`PointMeshQuery` to query one mesh many times).
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    V : (V, 3) float64
+    F : (F, 3) int64
+
+    Returns
+    -------
+    distance : (P,) float64
+    closest : (P, 3) float64
+    face : (P,) int64, the face the closest point lies on
+    """
+    return PointMeshQuery(V, F)(points)
+
+
+def winding_number(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(P,) float64 generalized winding number (1 inside, 0 outside an outward closed surface)."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    out = np.zeros(len(points))
+    tri = V[F]
+    step = max(1, _CHUNK // max(len(F), 1))
+    for lo in range(0, len(points), step):
+        a = tri[None, :, 0] - points[lo : lo + step, None]
+        b = tri[None, :, 1] - points[lo : lo + step, None]
+        c = tri[None, :, 2] - points[lo : lo + step, None]
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, cross(b, c))
+        den = la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc + np.einsum("pfi,pfi->pf", a, c) * lb
+        den += np.einsum("pfi,pfi->pf", b, c) * la
+        out[lo : lo + step] = 2 * np.arctan2(det, den).sum(axis=1) / (4 * np.pi)
+    return out
+
+
+def _segment_distance(p1, q1, p2, q2):
+    """(N,) float64: distance between segments p1q1 and p2q2 (Ericson 5.1.9, clamped)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    tiny = np.finfo(float).tiny
+    denom = a * e - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(denom > 1e-14 * np.maximum(a * e, tiny), np.clip((b * f - c * e) / denom, 0, 1), 0.0)
+        t = (b * s + f) / np.maximum(e, tiny)
+        s_lo = np.clip(-c / np.maximum(a, tiny), 0, 1)
+        s_hi = np.clip((b - c) / np.maximum(a, tiny), 0, 1)
+        s = np.where(t < 0, s_lo, np.where(t > 1, s_hi, s))
+        t = np.clip(t, 0, 1)
+    return np.linalg.norm(p1 + d1 * s[:, None] - (p2 + d2 * t[:, None]), axis=1)
+
+
+def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """(N,) float64: distance between triangles ta[i] and tb[i] ((N, 3, 3) each); 0 when they meet."""
+    best = np.full(len(ta), np.inf)
+    for k in range(3):
+        for x, t in ((ta[:, k], tb), (tb[:, k], ta)):
+            q = closest_on_triangles(x, t[:, 0], t[:, 1], t[:, 2])
+            best = np.minimum(best, np.linalg.norm(x - q, axis=1))
+        for j in range(3):
+            best = np.minimum(best, _segment_distance(ta[:, k], ta[:, (k + 1) % 3], tb[:, j], tb[:, (j + 1) % 3]))
+    return np.where(triangles_intersect(ta, tb), 0.0, best)
+
+
+def surface_gap(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray) -> tuple[float, int, int]:
+    """Exact minimum distance between two triangle surfaces and the face pair that attains it.
+
+    Returns
+    -------
+    distance : 0.0 when the surfaces intersect or touch
+    face_a, face_b : indices of a closest face pair
+    """
+    VA, VB = np.asarray(VA, np.float64), np.asarray(VB, np.float64)
+    FA, FB = np.asarray(FA, np.int64), np.asarray(FB, np.int64)
+    da, _, _ = point_mesh_distance(VA[np.unique(FA)], VB, FB)
+    db, _, _ = point_mesh_distance(VB[np.unique(FB)], VA, FA)
+    ub = min(da.min(), db.min())
+    ca, ra = _face_spheres(VA, FA)
+    cb, rb = _face_spheres(VB, FB)
+    lists = cKDTree(cb).query_ball_point(ca, ub + ra + rb.max() * (1 + 1e-12) + 1e-300, workers=1)
+    counts = np.fromiter((len(x) for x in lists), np.int64, len(FA))
+    ia = np.repeat(np.arange(len(FA)), counts)
+    ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= ub * (1 + 1e-12)
+    ia, ib = ia[keep], ib[keep]
+    best, pair = np.inf, (0, 0)
+    for lo in range(0, len(ia), _CHUNK // 16):
+        a, b = ia[lo : lo + _CHUNK // 16], ib[lo : lo + _CHUNK // 16]
+        d = triangle_pair_distance(VA[FA[a]], VB[FB[b]])
+        k = int(d.argmin())
+        if d[k] < best:
+            best, pair = float(d[k]), (int(a[k]), int(b[k]))
+    return best, pair[0], pair[1]

@@ -1,0 +1,326 @@
+"""Papermesh approximation (step b of Schindler et al.): shrink-wrap, quadric decimation, quality fix-up.
+
+A structure, or a group of structures (several closed meshes concatenated), becomes one closed genus-0
+papermesh with at most `face_budget` faces, every angle >= TOL.min_angle_deg and every edge
+>= `tol.min_edge_mm` at print scale (TOL's 5 mm, or a group's own `min_edge_mm`), oriented outward and free of
+self-intersections.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pymeshlab
+import xarray as xr
+from prefect import get_run_logger
+from scipy.spatial import cKDTree
+
+from nestcraft.caching import step_task
+from nestcraft.errors import BudgetError, MeshError, NestcraftError
+from nestcraft.meshcheck import join_meshes, mesh_report, papermesh_problems, self_intersecting_faces
+from nestcraft.store import Store
+from nestcraft.tasks.papermesh.quality import enforce_quality
+from nestcraft.tasks.papermesh.refine import refine_fit, untangle
+from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles, sample_surface, shrink_wrap
+from nestcraft.tolerances import TOL
+
+DENSE_SAMPLES = 100_000  # closest-point sample of the structure
+ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
+STATS_SAMPLES = 30_000  # per surface, for the reported mean and Hausdorff distances
+REFINE_ITERATIONS = 12  # least-squares fitting rounds of the decimated mesh against the structure
+REFINE_DAMPING = 0.3
+POLISH_ITERATIONS = 4  # fitting rounds after the quality fix-up, guarded by the papermesh limits
+
+
+@dataclass(frozen=True)
+class ApproximationStats:
+    """Figures of one approximation; distances in model units, `min_edge_mm` at print scale."""
+
+    faces: int
+    seconds: float
+    mean_error: float  # symmetric mean surface distance to the input
+    hausdorff: float
+    bbox_diag: float  # of the input
+    min_angle_deg: float
+    min_edge_mm: float
+    genus: int
+    self_intersections: int
+    notes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Approximation:
+    """A papermesh and how well it approximates its structure."""
+
+    vertices: np.ndarray  # (V, 3) float64
+    faces: np.ndarray  # (F, 3) int64, outward
+    stats: ApproximationStats
+
+
+def approximate(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    face_budget: int,
+    mm_per_unit: float,
+    tol=TOL,
+    seed: int = 0,
+) -> Approximation:
+    """Approximate a structure (or a group of disjoint closed structures) by one papermesh.
+
+    Shrink-wrap (an icosphere mapped onto the convex hull, pulled onto the structure, remeshed between
+    rounds), quadric edge collapse to the budget (pymeshlab, topology kept), a least-squares fit of the
+    coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
+    the limits, then a last fit that may not break them. Up to three decimation settings are tried.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, model units
+    faces : (F, 3) int64; several components are wrapped together
+    face_budget : maximum face count (an odd budget gives one face fewer: closed meshes have even counts)
+    mm_per_unit : print scale
+    tol : tolerances (min angle, min edge)
+    seed : seed of the surface sampling
+
+    Returns
+    -------
+    Approximation
+
+    Raises
+    ------
+    BudgetError
+        budget under 4, or no mesh within the budget meets the angle/edge limits at this scale.
+    MeshError
+        empty or zero-area input, face indices out of range, non-finite coordinates.
+    """
+    t0 = time.perf_counter()
+    if face_budget < 4:
+        raise BudgetError(f"face budget {face_budget} is below 4, the smallest closed triangle mesh")
+    if not mm_per_unit > 0:
+        raise BudgetError(f"print scale must be positive, got {mm_per_unit} mm per unit")
+    V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(F) == 0 or len(V) == 0:
+        raise MeshError("empty mesh: nothing to approximate")
+    if F.min() < 0 or F.max() >= len(V):
+        raise MeshError(f"face indices out of range 0..{len(V) - 1}")
+    used = np.zeros(len(V), bool)
+    used[F.ravel()] = True
+    if not np.isfinite(V[used]).all():
+        raise MeshError("vertex coordinates are not all finite")
+    diag = float(np.linalg.norm(V[used].max(axis=0) - V[used].min(axis=0)))
+    min_edge = tol.min_edge_mm / mm_per_unit
+    if diag < min_edge:
+        raise BudgetError(
+            f"face budget {face_budget} cannot be met: the structure spans {diag * mm_per_unit:.2f} mm at "
+            f"print scale, less than the {tol.min_edge_mm} mm minimum edge of even a tetrahedron"
+        )
+    sample = sample_surface(V, F, DENSE_SAMPLES, seed)
+    W, WF = shrink_wrap(sample, sample.points[::ATTRACT_EVERY])
+    notes: list[str] = []
+    target = face_budget - face_budget % 2
+    cap = _face_cap(W, WF, min_edge)
+    if cap < target:
+        notes.append(f"decimating to {cap} faces: more would need edges under {tol.min_edge_mm} mm")
+        target = cap
+    attempts = ((0.5, target), (1.0, target), (0.3, max(4, target - 2)))  # (QEM qualitythr, faces)
+    best = None
+    for attempt, (quality_thr, tgt) in enumerate(attempts):
+        P, PF, log = _papermesh(W, WF, sample, tgt, quality_thr, min_edge, diag, tol, seed)
+        report = mesh_report(P, PF)
+        problems = papermesh_problems(report, mm_per_unit, tol)
+        if report.n_faces > target:
+            problems += (f"decimation stopped at {report.n_faces} faces",)
+        notes.extend(log)
+        if problems:
+            notes.append(f"attempt {attempt} (qualitythr={quality_thr}, {tgt} faces): " + "; ".join(problems))
+        if best is None or len(problems) < len(best[3]):
+            best = (P, PF, report, problems)
+        if not problems:
+            break
+    P, PF, report, problems = best
+    if problems:
+        raise BudgetError(
+            f"face budget {face_budget} cannot be met at {mm_per_unit:.4g} mm/unit (structure spans "
+            f"{diag * mm_per_unit:.1f} mm diagonal): reached {report.n_faces} faces with "
+            + "; ".join(problems)
+        )
+    if report.n_faces < target:
+        notes.append(f"{report.n_faces} faces: fewer than the budget to keep edges >= {tol.min_edge_mm} mm")
+    # the structure side reuses the dense sample (its prefix is itself an area-weighted sample)
+    own = sample_surface(P, PF, STATS_SAMPLES, seed + 1)
+    d_sp = _one_sided(sample.points[:STATS_SAMPLES], own, P, PF, 6)
+    d_ps = _one_sided(own.points, sample, V, F, 6)
+    mean, haus = float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
+    if mean > tol.mean_error_frac * diag:
+        notes.append(f"mean error {mean / diag:.2%} of the diagonal exceeds {tol.mean_error_frac:.0%}")
+    if haus > tol.hausdorff_frac * diag:
+        notes.append(f"Hausdorff {haus / diag:.2%} of the diagonal exceeds {tol.hausdorff_frac:.0%}")
+    stats = ApproximationStats(
+        faces=report.n_faces,
+        seconds=time.perf_counter() - t0,
+        mean_error=mean,
+        hausdorff=haus,
+        bbox_diag=diag,
+        min_angle_deg=report.min_angle_deg,
+        min_edge_mm=float(report.min_edge * mm_per_unit),
+        genus=int(report.genus),
+        self_intersections=report.self_intersections,
+        notes=tuple(notes),
+    )
+    return Approximation(P, PF, stats)
+
+
+def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed):
+    """Decimate the wrap, fit it to the structure, enforce the papermesh limits, polish the fit.
+
+    Returns vertices, faces and notes on what was done.
+    """
+    project = _projector(sample)
+    P, PF = _decimate(W, WF, target, quality_thr)
+    P = refine_fit(P, PF, sample, iterations=REFINE_ITERATIONS, damping=REFINE_DAMPING, seed=seed)
+    notes = []
+    for _ in range(3):
+        P, PF, log = enforce_quality(P, PF, project, target, tol.min_angle_deg, min_edge * 1.001, 0.005 * diag)
+        notes.append(f"quality: {log.flips} flips, {log.collapses} collapses, {log.splits} splits, {log.relaxed} moves")
+        if not self_intersecting_faces(P, PF).any():
+            break
+        P, PF = untangle(P, PF)
+        notes.append("untangled self-intersections")
+    # polish: a last fit that may not break any limit (angles, edges, no new self-intersection)
+    P = refine_fit(
+        P, PF, sample, iterations=POLISH_ITERATIONS, damping=REFINE_DAMPING, seed=seed,
+        min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001,
+    )
+    return P, PF, notes
+
+
+def _face_cap(W, WF, min_edge):
+    """Even face count whose equilateral triangles of edge 1.5 * min_edge tile the wrap's area (>= 4)."""
+    tri = W[WF]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2
+    n = int(area / (np.sqrt(3) / 4 * (1.5 * min_edge) ** 2))
+    return max(4, n - n % 2)
+
+
+def _projector(sample):
+    def project(points: np.ndarray) -> np.ndarray:
+        return sample.closest(np.asarray(points, dtype=np.float64).reshape(-1, 3))[0]
+
+    return project
+
+
+def _decimate(V, F, target, quality_thr):
+    """Quadric edge collapse to `target` faces (pymeshlab), keeping the topology; outward orientation."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32)))
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target), qualitythr=quality_thr, preservetopology=True, optimalplacement=True,
+        autoclean=True,
+    )
+    m = ms.current_mesh()
+    P, PF = m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
+    tri = P[PF]
+    if np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) < 0:
+        PF = PF[:, ::-1].copy()
+    return P, PF
+
+
+def surface_distance(
+    VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, n_samples: int = 50_000, seed: int = 0,
+    k: int = 6,
+) -> tuple[float, float]:
+    """Symmetric mean surface distance and Hausdorff distance between two triangle surfaces.
+
+    Each surface is sampled by area; every sample's distance to the other surface is the exact
+    point-triangle distance to the faces of its `k` nearest samples there (an upper bound that is
+    tight for dense samples). Memory is O(n_samples * k), whatever the face counts.
+
+    Returns
+    -------
+    mean_symmetric : (mean A->B + mean B->A) / 2
+    hausdorff : max of both one-sided maxima
+    """
+    VA, VB = np.asarray(VA, np.float64), np.asarray(VB, np.float64)
+    FA, FB = np.asarray(FA, np.int64), np.asarray(FB, np.int64)
+    sa = sample_surface(VA, FA, n_samples, seed)
+    sb = sample_surface(VB, FB, n_samples, seed + 1)
+    dab = _one_sided(sa.points, sb, VB, FB, k)
+    dba = _one_sided(sb.points, sa, VA, FA, k)
+    return float((dab.mean() + dba.mean()) / 2), float(max(dab.max(), dba.max()))
+
+
+def _one_sided(points, sample, V, F, k):
+    """Distance of each point to the mesh (V, F): exact point-triangle distance to the faces of its
+    `k` nearest samples of that mesh or, when the mesh has many more faces than samples, to the faces
+    of its 2 nearest samples and those around its nearest vertex."""
+    dense = len(F) > len(sample.points) // 4  # samples too sparse to find every face
+    _, idx = sample.tree.query(points, k=2 if dense else k, workers=1)
+    cand = [sample.face_index[idx]]
+    if dense:
+        used = np.zeros(len(V), bool)
+        used[F.ravel()] = True
+        used = np.flatnonzero(used)
+        _, near = cKDTree(V[used]).query(points, workers=1)
+        cand.append(_vertex_faces(F, used[near]))
+    cand = np.sort(np.concatenate(cand, axis=1), axis=1)
+    best = np.full(len(points), np.inf)
+    for j in range(cand.shape[1]):
+        col = cand[:, j]
+        if (j and not (col != cand[:, j - 1]).any()) or (col < 0).all():
+            continue
+        ok = col >= 0
+        tri = V[F[np.where(ok, col, cand[:, -1])]]
+        q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])
+        best = np.minimum(best, np.where(ok, np.linalg.norm(points - q, axis=1), np.inf))
+    return best
+
+
+def _vertex_faces(F, vertices, max_valence=12):
+    """(N, max_valence) int64: faces around each of the given vertices, padded with -1 (faces beyond the
+    cap are dropped: the distance is then an upper bound)."""
+    uniq, inv = np.unique(vertices, return_inverse=True)
+    slot = np.full(int(F.max()) + 1, -1, np.int64)
+    slot[uniq] = np.arange(len(uniq))
+    corner = slot[F.ravel()]
+    hit = np.flatnonzero(corner >= 0)
+    owner = corner[hit]
+    order = np.argsort(owner, kind="stable")
+    owner, face = owner[order], hit[order] // 3
+    counts = np.bincount(owner, minlength=len(uniq))
+    rank = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
+    table = np.full((len(uniq), max_valence), -1, np.int64)
+    keep = rank < max_valence
+    table[owner[keep], rank[keep]] = face[keep]
+    return table[inv.ravel()]
+
+
+# -- Prefect task ---------------------------------------------------------------------------------------------
+@step_task("approximate", version="1")
+def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_per_unit: float, seed: int,
+                      store_url: str, min_edge_mm: float = TOL.min_edge_mm) -> dict:
+    """Approximate one group (its shell structures together) by a papermesh and store it (edges of at least
+    `min_edge_mm` at print scale: a group may go below the default, to what a cut piece may have)."""
+    logger = get_run_logger()
+    store = Store(store_url)
+    parts = [store.get(ref) for ref in surface_refs]
+    vertices, faces = join_meshes((p["vertices"].values, p["faces"].values) for p in parts)
+    try:
+        result = approximate(vertices, faces, face_budget, mm_per_unit, seed=seed,
+                             tol=dataclasses.replace(TOL, min_edge_mm=min_edge_mm))
+    except NestcraftError as exc:
+        raise type(exc)(exc.problem, f"group {name!r}") from None
+    s = result.stats
+    ds = xr.Dataset(
+        {"vertices": (("vertex", "xyz"), result.vertices), "faces": (("face", "corner"), result.faces)},
+        attrs={"name": name, "step": "approximate", "inputs": list(surface_refs),
+               # timings stay out of the artifact: its content (and so its hash) must be deterministic
+               "stats": {k: v for k, v in dataclasses.asdict(s).items() if k != "seconds"}},
+    )
+    ref, created = store.put("papermesh", ds)
+    logger.info("%s: %d faces in %.2f s, mean %.2f %%, Hausdorff %.2f %% of the diagonal, min angle %.1f, "
+                "min edge %.1f mm", name, s.faces, s.seconds, 100 * s.mean_error / s.bbox_diag,
+                100 * s.hausdorff / s.bbox_diag, s.min_angle_deg, s.min_edge_mm)
+    return {"ref": ref, "created": [ref] if created else [], "stats": dataclasses.asdict(s)}

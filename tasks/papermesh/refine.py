@@ -1,0 +1,173 @@
+"""Symmetric least-squares refinement of a coarse mesh's vertex positions against its structure.
+
+Quadric decimation fits the coarse mesh to the wrap, not to the structure, and the wrap bridges deep
+concavities (fissures). Here structure samples are matched to their closest coarse-surface points and
+coarse-surface samples to their closest structure points; with these correspondences fixed (as
+barycentric combinations of coarse vertices) one damped linear least-squares solve moves all vertices
+(an ICP / Gauss-Newton step), and the matching is redone. Residuals larger than the mean get extra
+weight so the worst (Hausdorff) regions move most. Steps that would flip a face, thin an angle or an
+edge below a floor, or create a self-intersection are damped, then undone per vertex.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import cKDTree
+
+from nestcraft.meshcheck import edge_lengths, face_normals, self_intersecting_faces, triangle_angles
+from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, closest_on_triangles, sample_surface
+
+EMPHASIS = 3.0  # residual weight 1 + (d / mean d) ** EMPHASIS: larger values chase the Hausdorff distance
+
+
+def barycentric(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(N, 3) float64: barycentric coordinates of points q[i] in the plane of triangle (a, b, c)[i]."""
+    v0, v1, v2 = b - a, c - a, q - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = np.maximum(d00 * d11 - d01 * d01, np.finfo(float).tiny)
+    w1 = (d11 * d20 - d01 * d21) / den
+    w2 = (d00 * d21 - d01 * d20) / den
+    return np.clip(np.stack([1 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
+
+
+def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
+    """Closest point on a coarse mesh for many points, among the `k` faces with the nearest centroids.
+
+    Exact for faces of similar size (the coarse meshes refined here); otherwise a close upper bound.
+
+    Returns
+    -------
+    closest : (P, 3) float64
+    face : (P,) int64
+    """
+    k = min(k, len(F))
+    _, cand = cKDTree(V[F].mean(axis=1)).query(points, k=k, workers=1)
+    cand = cand.reshape(len(points), k)
+    best = np.full(len(points), np.inf)
+    out = np.zeros_like(points)
+    face = np.zeros(len(points), np.int64)
+    for j in range(k):
+        tri = V[F[cand[:, j]]]
+        q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])
+        d = np.einsum("ij,ij->i", points - q, points - q)
+        better = d < best
+        best[better], out[better], face[better] = d[better], q[better], cand[better, j]
+    return out, face
+
+
+def refine_fit(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    structure: SurfaceSample,
+    iterations: int = 8,
+    n_structure: int = 10_000,
+    min_angle_deg: float = 5.0,
+    damping: float = 0.3,
+    min_edge: float = 0.0,
+    seed: int = 0,
+) -> np.ndarray:
+    """Move the vertices of a coarse closed mesh to reduce its symmetric distance to the structure.
+
+    Each iteration fixes the correspondences (structure samples -> closest coarse face point, coarse
+    samples -> closest structure point, as barycentric combinations of coarse vertices) and solves the
+    weighted linear least-squares problem for all vertex positions at once, damped towards the current
+    positions (an ICP / Gauss-Newton step).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    structure : dense sample of the structure (with closest-point queries)
+    iterations : correspondence / solve rounds
+    n_structure : structure samples used (a fixed, evenly strided subset)
+    min_angle_deg, min_edge : a vertex step that makes an angle or edge of its faces smaller than
+        these (or than before, if that was smaller already) is undone
+    damping : weight of the current positions relative to the mean data weight per vertex
+
+    Returns
+    -------
+    vertices : (V, 3) float64, same connectivity
+    """
+    V = np.array(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    step = max(1, len(structure.points) // n_structure)
+    S = structure.points[::step]
+    floor = np.radians(min_angle_deg)
+    for it in range(iterations):
+        q, f = closest_faces(S, V, F)
+        own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1)
+        target, _ = structure.closest(own.points)
+        points = np.concatenate([q, own.points])
+        face = np.concatenate([f, own.face_index])
+        goal = np.concatenate([S, target])
+        V = _guarded(V, _solve(V, F, points, face, goal, damping), F, floor, min_edge)
+    return V
+
+
+def _solve(V, F, points, face, goal, damping):
+    """Least-squares vertex positions so that each point's barycentric image moves to its goal."""
+    d = np.linalg.norm(goal - points, axis=1)
+    w = 1.0 + (d / max(d.mean(), np.finfo(float).tiny)) ** EMPHASIS
+    tri = V[F[face]]
+    b = barycentric(points, tri[:, 0], tri[:, 1], tri[:, 2])
+    b /= np.maximum(b.sum(axis=1, keepdims=True), np.finfo(float).tiny)
+    sw = np.sqrt(w)
+    rows = np.repeat(np.arange(len(points)), 3)
+    A = sp.csr_matrix(((b * sw[:, None]).ravel(), (rows, F[face].ravel())), shape=(len(points), len(V)))
+    M = (A.T @ A).tocsc()
+    diag = M.diagonal()
+    mu = damping * (diag[diag > 0].mean() if (diag > 0).any() else 1.0)
+    lhs = M + sp.identity(len(V), format="csc") * mu
+    rhs = A.T @ (goal * sw[:, None]) + mu * V
+    return np.asarray(spsolve(lhs, rhs)).reshape(V.shape)
+
+
+def _guarded(old: np.ndarray, new: np.ndarray, F: np.ndarray, floor: float, min_edge: float = 0.0) -> np.ndarray:
+    """Damp, then undo, the moves of vertices whose faces would flip, get an angle under `floor` or an
+    edge under `min_edge` (or under their old value, if that was smaller) or newly self-intersect."""
+    n_old = face_normals(old, F)
+    old_min = np.nan_to_num(triangle_angles(old, F), nan=0.0).min(axis=1)
+    old_edge = edge_lengths(old, F).min(axis=1)
+    si_old = self_intersecting_faces(old, F)
+
+    def bad_faces(X):
+        ang = np.nan_to_num(triangle_angles(X, F), nan=0.0).min(axis=1)
+        flip = np.einsum("ij,ij->i", n_old, face_normals(X, F)) < 0.5
+        short = edge_lengths(X, F).min(axis=1) < np.minimum(min_edge, old_edge)
+        bad = flip | short | (ang < np.minimum(floor, old_min))
+        if bad.any():  # the cheap tests first; the intersection test only for an otherwise valid step
+            return bad
+        return self_intersecting_faces(X, F) & ~si_old
+
+    for _ in range(8):
+        bad = bad_faces(new)
+        if not bad.any():
+            return new
+        idx = np.unique(F[bad])
+        new[idx] = 0.5 * (new[idx] + old[idx])
+    idx = np.unique(F[bad_faces(new)])
+    new[idx] = old[idx]
+    return new
+
+
+def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth the vertices of self-intersecting faces (and their neighbours) towards their neighbours'
+    mean until no face intersects; may leave intersections after `rounds`."""
+    V = np.array(vertices, float)
+    F = np.asarray(faces, np.int64)
+    e = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    A = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(V), len(V)))
+    A = sp.diags(1.0 / np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1)) @ A
+    for _ in range(rounds):
+        hit = self_intersecting_faces(V, F)
+        if not hit.any():
+            break
+        ring = np.unique(F[np.isin(F, np.unique(F[hit])).any(axis=1)])
+        V[ring] = 0.5 * V[ring] + 0.5 * (A @ V)[ring]
+    return V, F

@@ -1,0 +1,123 @@
+"""Export step: write the build's outputs (papermeshes at print scale, in millimetres) to the output folder.
+
+Plain file writing from store artifacts; not cached, because it is cheap and the output folder is the
+user's to delete. Files are written aside and renamed, so an interrupted export leaves no half file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from nestcraft.store import Store
+
+
+def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
+    """Binary PLY with double-precision vertices (float32 would move cut rims by ~1e-5 mm, enough to make
+    the thin wedges along a cap touch), written atomically."""
+    V = np.ascontiguousarray(vertices, "<f8")
+    F = np.asarray(faces, np.int64)
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\nproperty double x\n"
+              f"property double y\nproperty double z\nelement face {len(F)}\n"
+              "property list uchar int vertex_indices\nend_header\n").encode()
+    rows = np.zeros(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+    rows["n"], rows["v"] = 3, F
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(header + V.tobytes() + rows.tobytes())
+    os.replace(tmp, path)
+    return path
+
+
+def export_papermeshes(store: Store, refs: dict[str, str], mm_per_unit: float, out_dir: Path,
+                       folder: str = "papermeshes") -> list[Path]:
+    """One `<name>.ply` per mesh in `out_dir/folder`, scaled to print size (mm); stale ones from earlier
+    builds go."""
+    files = []
+    for name, ref in refs.items():
+        ds = store.get(ref)
+        files.append(write_ply(Path(out_dir) / folder / f"{name}.ply",
+                               ds["vertices"].values * mm_per_unit, ds["faces"].values))
+    _remove_stale(Path(out_dir) / folder, "*.ply", files)
+    return files
+
+
+def _remove_stale(folder: Path, pattern: str, keep: list[Path]) -> None:
+    for old in folder.glob(pattern):
+        if old not in keep:
+            old.unlink()
+
+
+def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[str, str]],
+                    children: dict[str, list[str]], colours: dict[str, str], depth: dict[str, int],
+                    mm_per_unit: float, out_dir: Path) -> list[Path]:
+    """PNG previews beside the PDF.
+
+    - `preview.png`: the assembled model as it stands, every cut level drawn as its pieces;
+    - `preview-cutaway.png`: the assembled papermeshes with each enclosing level cut away, so every
+      inner level shows inside its parent;
+    - `open-<level>.png` for each cut level: its bottom piece(s) with the children in place, and the
+      lid lifted above them (cap faces shaded darker).
+    Stale previews from earlier builds are removed.
+    """
+    from nestcraft.tasks.print.preview import PreviewMesh, cutaway, hex_rgb, render, save_png
+
+    out_dir = Path(out_dir)
+
+    def mesh(ref, colour, lift=0.0, open_shell=False):
+        ds = store.get(ref)
+        V = ds["vertices"].values * mm_per_unit + [0.0, 0.0, lift]
+        F = ds["faces"].values
+        rgb = hex_rgb(colour)
+        if "source" in ds:  # cap faces darker, as the cut surface of the piece
+            cap = ds["source"].values < 0
+            return [PreviewMesh(V, F[~cap], rgb, open_shell=open_shell),
+                    PreviewMesh(V, F[cap], tuple(0.7 * c for c in rgb), open_shell=open_shell)]
+        return [PreviewMesh(V, F, rgb, open_shell=open_shell)]
+
+    roots = [g for g in fitted if depth[g] == 0]
+    assembled = [m for g in roots for ref in (cuts[g].values() if g in cuts else [fitted[g]])
+                 for m in mesh(ref, colours[g])]
+    files = [save_png(render(assembled), out_dir / "preview.png")]
+    enclosing = {g for g in fitted if any(depth[h] > depth[g] for h in fitted)}
+    whole = [m for g, ref in fitted.items() for m in mesh(ref, colours[g], open_shell=g in enclosing)]
+    files.append(save_png(render(cutaway(whole)), out_dir / "preview-cutaway.png"))
+    for g, pieces in cuts.items():
+        bottom = [p for p in pieces if not p.startswith("top")]
+        height = float(np.ptp(store.get(fitted[g])["vertices"].values[:, 2])) * mm_per_unit
+        scene = [m for p in bottom for m in mesh(pieces[p], colours[g])]
+        scene += [m for c in children[g] for m in mesh(fitted[c], colours[c])]
+        scene += [m for p in pieces if p.startswith("top") for m in mesh(pieces[p], colours[g], lift=0.5 * height)]
+        files.append(save_png(render(scene, elevation_deg=25.0, fill=0.95), out_dir / f"open-{g}.png"))
+    _remove_stale(out_dir, "open-*.png", files)
+    return files
+
+
+def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: str,
+                 svg_dir: Path | None = None, net_path: Path | None = None) -> list[Path]:
+    """The print outputs: `<stem>.pdf`, and when asked the `nestcraft-net/1` export and one SVG per sheet."""
+    from nestcraft.net import net_from_dataset
+    from nestcraft.tasks.print.svg import write_svgs
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pdf_path = out_dir / f"{stem}.pdf"
+    tmp = pdf_path.with_name(f".{pdf_path.name}.tmp")
+    tmp.write_bytes(store.get(pdf_ref)["pdf"].values.tobytes())
+    os.replace(tmp, pdf_path)
+    files = [pdf_path]
+    net = net_from_dataset(store.get(net_ref))
+    if net_path is not None:
+        net_path = Path(net_path)
+        net_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = net_path.with_name(f".{net_path.name}.tmp")
+        net.save(tmp)
+        os.replace(tmp, net_path)
+        files.append(net_path)
+    if svg_dir is not None:
+        svgs = write_svgs(net, Path(svg_dir), stem="sheet")
+        _remove_stale(Path(svg_dir), "sheet-*.svg", svgs)
+        files += svgs
+    return files

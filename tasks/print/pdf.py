@@ -1,0 +1,367 @@
+"""The print-ready duplex PDF of a laid-out net (fpdf2, all vector).
+
+Page order: two instruction pages (one sheet: how to print and build, then the legend and sheet index),
+then for every layout page a FRONT (faces filled, cut lines, piece names) and a BACK mirrored for
+long-edge duplex printing (x' = width - x) with the folds coded as seen from the back, the shaded glue
+tabs and the numbers. On the back, i.e. the inside of the model, a fold that is a mountain from the
+outside is a valley. Registration crosshairs sit at mirror-symmetric positions so both sides line up
+when the sheet is held to the light. Same net, same bytes: fixed creation date, producer and file id.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from fpdf import FPDF
+from fpdf.drawing import DeviceRGB
+from prefect import get_run_logger
+
+from nestcraft.caching import step_task
+from nestcraft.errors import InputError, UnfoldError
+from nestcraft.net import Net, net_from_dataset
+from nestcraft.store import Store
+from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
+from nestcraft.tasks.print.sheet import (
+    CAP_EM,
+    FONT_PATH,
+    PT_MM,
+    Label,
+    SheetPlan,
+    edge_label,
+    mirrored,
+    polylines,
+    sheet_plan,
+)
+
+BOLD_PATH = FONT_PATH.replace("DejaVuSans.ttf", "DejaVuSans-Bold.ttf")
+FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
+PALETTE = ((0.90, 0.94, 1.00), (1.00, 0.93, 0.86), (0.89, 0.97, 0.89), (1.00, 0.91, 0.95),
+           (0.96, 0.96, 0.86), (0.91, 0.90, 1.00))  # light face tints, one per piece in turn
+TAB_FRONT, TAB_BACK = 0.86, 0.74  # grey of the glue area (distinct from the light fold grey 0.8)
+CUT = dict(width=0.25, color=(0.0, 0.0, 0.0), dash=None)
+OUTLINE_BACK = dict(width=0.12, color=(0.6, 0.6, 0.6), dash=None)
+VALLEY = dict(width=0.25, color=(0.05, 0.25, 0.75), dash=(2.0, 1.2))
+MOUNTAIN = dict(width=0.25, color=(0.75, 0.1, 0.1), dash=(2.4, 0.8, 0.3, 0.8))
+FLAT = dict(width=0.1, color=(0.8, 0.8, 0.8), dash=None)
+
+
+@dataclass(frozen=True)
+class PdfInfo:
+    """What was written: page count, (width, height) mm per page, layout sheets, instruction pages."""
+
+    pages: int
+    page_sizes: tuple[tuple[float, float], ...]
+    sheets: int
+    instruction_pages: int
+
+
+def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.ndarray] | None = None,
+              legend: bool = True, margin_mm: float | None = None) -> PdfInfo:
+    """Write the duplex PDF of `net` to `path`.
+
+    textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
+    legend : begin with the instruction sheet (two pages, so fronts stay on odd pages).
+    margin_mm : the margin the net was laid out with (default: `net.margin_mm`); the header, footer and
+        crosshairs go inside it.
+    """
+    if not net.pages:
+        raise UnfoldError("the net has no pages: lay it out first", source=str(path))
+    margin_mm = net.margin_mm if margin_mm is None else margin_mm
+    colours = _face_colours(net, textures or {})
+    plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+    pdf = _document(title)
+    if legend:
+        _instructions(pdf, net, plans, title)
+        _legend(pdf, plans)
+    for plan in plans:
+        frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
+        _page(pdf, plan, frame, title, back=False, colours=colours)
+        _page(pdf, plan, frame, title, back=True, colours=colours)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    pdf.output(str(path))
+    sizes = ([tuple(map(float, net.pages[0]))] * 2 if legend else []) + [
+        tuple(map(float, pg)) for pg in net.pages for _ in range(2)]
+    return PdfInfo(pages=pdf.pages_count, page_sizes=tuple(sizes), sheets=len(plans),
+                   instruction_pages=2 if legend else 0)
+
+
+def _face_colours(net: Net, textures: Mapping[str, np.ndarray]) -> list[np.ndarray]:
+    """(F, 3) float RGB in [0, 1] per piece: the texture when given, else the piece's tint."""
+    names = {p.name for p in net.pieces}
+    unknown = sorted(set(textures) - names)
+    if unknown:
+        raise InputError(f"textures for unknown pieces {unknown}", source="write_pdf textures")
+    out = []
+    for k, p in enumerate(net.pieces):
+        n = len(p.faces_3d)
+        if p.name not in textures:
+            out.append(np.tile(PALETTE[k % len(PALETTE)], (n, 1)))
+            continue
+        rgb = np.asarray(textures[p.name])
+        if rgb.shape != (n, 3):
+            raise InputError(f"texture of piece {p.name!r} has shape {rgb.shape}, expected ({n}, 3)",
+                             source="write_pdf textures")
+        out.append(np.clip(rgb / 255.0 if np.issubdtype(rgb.dtype, np.integer) else rgb.astype(float), 0.0, 1.0))
+    return out
+
+
+def _document(title: str) -> FPDF:
+    pdf = FPDF(unit="mm", format="A4")
+    pdf.set_auto_page_break(False)
+    pdf.set_creation_date(FIXED_DATE)
+    pdf.set_producer("nestcraft")
+    pdf.set_creator("nestcraft")
+    pdf.set_title(title)
+    pdf.add_font("DejaVu", fname=FONT_PATH)
+    pdf.add_font("DejaVu", style="B", fname=BOLD_PATH)
+    return pdf
+
+
+def _rgb255(c) -> tuple[int, int, int]:
+    return tuple(int(round(255 * float(v))) for v in c)
+
+
+def _stroke(pdf: FPDF, segments: np.ndarray, width: float, color, dash) -> None:
+    """Stroke (N, 2, 2) segments as one path; `dash` is a dash array in mm or None for solid."""
+    if len(segments) == 0:
+        return
+    with pdf.new_path() as path:
+        path.style.stroke_width = width
+        path.style.stroke_color = DeviceRGB(*color)
+        path.style.fill_color = None
+        path.style.auto_close = False
+        path.style.stroke_dash_pattern = list(dash) if dash else None
+        for line in polylines(segments):
+            path.move_to(float(line[0, 0]), float(line[0, 1]))
+            for x, y in line[1:]:
+                path.line_to(float(x), float(y))
+
+
+def _text(pdf: FPDF, label: Label, bold: bool = False) -> None:
+    pdf.set_font("DejaVu", style="B" if bold else "", size=label.size_pt)
+    w = pdf.get_string_width(label.text)
+    x, y = label.x - w / 2, label.y + 0.5 * CAP_EM * label.size_pt * PT_MM
+    if label.angle_deg == 0:
+        pdf.text(x, y, label.text)
+        return
+    with pdf.rotation(label.angle_deg, label.x, label.y):
+        pdf.text(x, y, label.text)
+
+
+def _mirror_points(points: np.ndarray, width: float, back: bool) -> np.ndarray:
+    if not back:
+        return points
+    out = np.array(points, float)
+    out[..., 0] = width - out[..., 0]
+    return out
+
+
+def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
+          colours: list[np.ndarray]) -> None:
+    pdf.add_page(format=(plan.width, plan.height))
+    w = plan.width
+
+    def m(points):
+        return _mirror_points(points, w, back)
+
+    grey = TAB_BACK if back else TAB_FRONT
+    pdf.set_line_width(0.1)
+    if not back:
+        for piece_index, tris in plan.faces:
+            for tri, rgb in zip(tris, colours[piece_index], strict=True):
+                c = _rgb255(rgb)
+                pdf.set_fill_color(*c)
+                pdf.set_draw_color(*c)  # a hairline of the same colour hides seams between triangles
+                pdf.polygon([tuple(p) for p in tri], style="DF")
+    pdf.set_fill_color(*_rgb255((grey,) * 3))
+    for poly in plan.tabs:
+        pdf.polygon([tuple(p) for p in m(poly)], style="F")
+    if back:
+        _stroke(pdf, m(plan.cut), **OUTLINE_BACK)
+        _stroke(pdf, m(plan.flat), **FLAT)
+        _stroke(pdf, m(plan.mountain), **VALLEY)  # seen from the inside, mountain and valley swap
+        _stroke(pdf, m(plan.valley), **MOUNTAIN)
+        pdf.set_text_color(0)
+        for lab in plan.numbers:
+            _text(pdf, mirrored(lab, w))
+    else:
+        _stroke(pdf, plan.cut, **CUT)
+        pdf.set_text_color(40)
+        for lab in plan.names:
+            _text(pdf, lab, bold=True)
+    _frame(pdf, plan, frame, title, back)
+
+
+def _frame(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool) -> None:
+    """Registration marks, header (sheet and pieces) and footer (scale bar on the front)."""
+    pdf.set_draw_color(0)
+    pdf.set_line_width(0.2)
+    for x, y in frame.registration_marks():
+        pdf.circle(float(x), float(y), MARK_R_MM)
+        pdf.line(x - MARK_ARM_MM, y, x + MARK_ARM_MM, y)
+        pdf.line(x, y - MARK_ARM_MM, x, y + MARK_ARM_MM)
+    left = frame.margin + 12.0
+    room = frame.width - 2 * left
+    side = "back" if back else "front"
+    pdf.set_text_color(0)
+    pdf.set_font("DejaVu", style="B", size=9)
+    pdf.text(left, frame.margin + 4.5, _clip(pdf, f"sheet {plan.page + 1} {side} · {title}", room))
+    pdf.set_font("DejaVu", size=7)
+    pdf.text(left, frame.margin + 8.5, _clip(pdf, "pieces: " + ", ".join(plan.piece_names), room))
+    y = frame.height - frame.margin - FOOTER_MM + 8.0
+    if back:
+        pdf.text(left, y, _clip(pdf, "back (inside): score and fold here · dashed = valley (towards you), "
+                                     "dash-dot = mountain (away) · glue tab N under edge N", room))
+        return
+    x0 = left
+    pdf.set_line_width(0.3)
+    pdf.line(x0, y, x0 + 50.0, y)
+    for x in (x0, x0 + 50.0):
+        pdf.line(x, y - 1.5, x, y + 1.5)
+    pdf.text(x0 + 53.0, y + 1.0, _clip(pdf, "50 mm: measure to check the print is at 100 % · cut the solid "
+                                            "lines", room - 53.0))
+
+
+def _clip(pdf: FPDF, text: str, width: float) -> str:
+    """`text` shortened with an ellipsis to fit `width` mm in the current font."""
+    if pdf.get_string_width(text) <= width:
+        return text
+    while text and pdf.get_string_width(text + "…") > width:
+        text = text[:-1]
+    return text + "…"
+
+
+def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str) -> None:
+    w, h = net.pages[0]
+    pdf.add_page(format=(w, h))
+    extent = net.size_mm or max(float(np.ptp(np.asarray(p.vertices_3d, float), axis=0).max()) for p in net.pieces)
+    pdf.set_xy(20, 22)
+    pdf.set_font("DejaVu", style="B", size=20)
+    pdf.multi_cell(w - 40, 9, title, align="L")
+    pdf.set_font("DejaVu", size=10)
+    pdf.set_x(20)
+    pdf.multi_cell(w - 40, 5.5, f"Papercraft of {len(net.pieces)} piece(s) on {len(plans)} sheet(s) "
+                                f"(+ this instruction sheet). Assembled size about {extent:.0f} mm.",
+                   align="L")
+    sections = [
+        ("How to print", [
+            f"Paper: {_paper_name(w, h)} portrait, 160–220 g/m² card stock.",
+            "Print double-sided, flip on the LONG edge (long-edge duplex).",
+            "Actual size: 100 %, no scaling, no “fit to page”. Measure the 50 mm bar at the bottom of "
+            "each front to check.",
+            "Hold a printed sheet to the light: the crosshairs in the corners of front and back must "
+            "coincide. If not, your printer shifts the back; fold lines may then be slightly off.",
+        ]),
+        ("How to build", [
+            "Front (outside of the model): faces are coloured; cut along the solid black lines, "
+            "around the grey glue tabs.",
+            "Back (inside): score the fold lines with a blunt blade or an empty ball pen, then fold. "
+            "Dashed = valley fold (towards you), dash-dot = mountain fold (away from you), as seen from "
+            "the back. Light grey lines are nearly flat: bend them gently or not at all.",
+            "Every cut edge has a number on the back, e.g. “head/top 12”: glue the grey tab with that "
+            "number under the edge with the same number of the same piece.",
+            "Numbers that could be read upside down carry a dot: “6.” and “9.”.",
+            "Close the last tabs from the outside with tweezers. When pieces nest inside each other, "
+            "build the innermost ones first.",
+        ]),
+    ]
+    for head, items in sections:
+        pdf.ln(4)
+        pdf.set_x(20)
+        pdf.set_font("DejaVu", style="B", size=13)
+        pdf.multi_cell(w - 40, 8, head, align="L")
+        pdf.set_font("DejaVu", size=10)
+        for item in items:
+            pdf.set_x(22)
+            pdf.multi_cell(w - 44, 5.2, "• " + item, align="L")
+            pdf.ln(1)
+
+
+def _paper_name(w: float, h: float) -> str:
+    return next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), f"{w:g} x {h:g} mm")
+
+
+def _legend(pdf: FPDF, plans: list[SheetPlan]) -> None:
+    w, h = plans[0].width, plans[0].height
+    pdf.add_page(format=(w, h))
+    pdf.set_xy(20, 22)
+    pdf.set_font("DejaVu", style="B", size=16)
+    pdf.multi_cell(w - 40, 8, "Legend", align="L")
+    y = 42.0
+    rows = [(CUT, "cut (front)"), (VALLEY, "valley fold: towards you (back)"),
+            (MOUNTAIN, "mountain fold: away from you (back)"), (FLAT, "nearly flat fold (back)")]
+    pdf.set_font("DejaVu", size=10)
+    for style, text in rows:
+        _stroke(pdf, np.array([[[25.0, y], [65.0, y]]]), **style)
+        pdf.text(72, y + 1.3, text)
+        y += 9.0
+    pdf.set_fill_color(*_rgb255((TAB_BACK,) * 3))
+    pdf.polygon([(25, y + 4), (65, y + 4), (60, y - 2), (30, y - 2)], style="F")
+    _stroke(pdf, np.array([[[25.0, y + 4], [65.0, y + 4]]]), **VALLEY)
+    _text(pdf, Label("head/top 12", 45.0, y + 1.0, 0.0, 6.0))
+    pdf.set_font("DejaVu", size=10)
+    pdf.text(72, y + 2.3, "glue tab (shaded) with its number: glue under edge “head/top 12”")
+    y += 12.0
+    tri = np.array([[25.0, y + 12], [65.0, y + 12], [45.0, y - 2]])
+    pdf.set_fill_color(*_rgb255(PALETTE[0]))
+    pdf.polygon([tuple(p) for p in tri], style="F")
+    _stroke(pdf, np.array([[tri[0], tri[1]], [tri[1], tri[2]], [tri[2], tri[0]]]), **OUTLINE_BACK)
+    _text(pdf, edge_label(tri, 0, ("head/top 12", "12")))
+    pdf.set_font("DejaVu", size=10)
+    pdf.text(72, y + 7.3, "edge number, inside the face along its cut edge (back)")
+    y += 20.0
+    pdf.set_draw_color(0)
+    pdf.set_line_width(0.2)
+    pdf.circle(45.0, y, MARK_R_MM)
+    pdf.line(45.0 - MARK_ARM_MM, y, 45.0 + MARK_ARM_MM, y)
+    pdf.line(45.0, y - MARK_ARM_MM, 45.0, y + MARK_ARM_MM)
+    pdf.text(72, y + 1.3, "crosshair: front and back coincide when held to the light")
+    y += 16.0
+    pdf.set_font("DejaVu", style="B", size=13)
+    pdf.text(20, y, "Sheets")
+    pdf.set_font("DejaVu", size=9)
+    pdf.set_xy(22, y + 3)
+    for plan in plans:
+        pdf.set_x(22)
+        pdf.multi_cell(w - 44, 5, f"sheet {plan.page + 1}: " + ", ".join(plan.piece_names), align="L")
+    pdf.set_y(h - 30)
+    pdf.set_x(20)
+    pdf.set_font("DejaVu", size=8)
+    pdf.multi_cell(w - 40, 4.5, f"Top and bottom bands of each sheet ({HEADER_MM:g} and {FOOTER_MM:g} mm "
+                                "inside the margin) hold the sheet number, the pieces and the crosshairs.",
+                   align="L")
+
+
+
+# -- Prefect task ---------------------------------------------------------------------------------------------
+@step_task("pdf", version="1")
+def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None) -> dict:
+    """Write the duplex PDF of a laid-out net and store its bytes (same net, same bytes).
+
+    `colours` maps piece names to '#rrggbb' fills of their faces: recolouring re-runs only this step.
+    """
+    logger = get_run_logger()
+    store = Store(store_url)
+    net = net_from_dataset(store.get(net_ref))
+    textures = {}
+    for piece in net.pieces:
+        colour = (colours or {}).get(piece.name)
+        if colour:
+            rgb = np.array([int(colour.lstrip("#")[i:i + 2], 16) for i in (0, 2, 4)], np.float64) / 255.0
+            textures[piece.name] = np.tile(0.55 + 0.45 * rgb, (len(piece.faces_3d), 1))  # light: print-friendly
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "net.pdf"
+        info = write_pdf(net, path, title, textures=textures)
+        data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
+    ds = xr.Dataset({"pdf": (("byte",), data)},
+                    attrs={"name": title, "net": net_ref, "pages": info.pages, "sheets": info.sheets,
+                           "page_sizes": [list(s) for s in info.page_sizes]})
+    ref, created = store.put("pdf", ds)
+    logger.info("%s: %d pages (%d sheets, duplex), %.0f kB", title, info.pages, info.sheets, len(data) / 1024)
+    return {"ref": ref, "created": [ref] if created else [], "pages": info.pages, "sheets": info.sheets}

@@ -1,0 +1,88 @@
+"""One SVG per layout page for cutting plotters: mm units, a viewBox in mm, one layer (`<g id>`) per tool.
+
+Layers: `cut` (outline, solid), `mountain` and `valley` (as seen from the front, i.e. the outside:
+plotters score the printed side), `flat` (folds under TOL.flat_fold_deg, usually left out), `labels`
+(edge and tab numbers, piece names) and `marks` (registration crosshairs). Coordinates are written with
+fixed precision, so the same net gives the same text.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+from nestcraft.errors import UnfoldError
+from nestcraft.net import Net
+from nestcraft.tasks.print.layout import MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
+from nestcraft.tasks.print.sheet import CAP_EM, PT_MM, Label, polylines, sheet_plan
+
+LAYER_STYLE = {
+    "cut": 'stroke="#000000" stroke-width="0.25"',
+    "mountain": 'stroke="#c01a1a" stroke-width="0.25" stroke-dasharray="2.4 0.8 0.3 0.8"',
+    "valley": 'stroke="#0d40bf" stroke-width="0.25" stroke-dasharray="2 1.2"',
+    "flat": 'stroke="#cccccc" stroke-width="0.1"',
+}
+
+
+def _f(v: float) -> str:
+    s = f"{float(v):.3f}".rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+def _path(segments: np.ndarray) -> str:
+    """One path of the chained segments: an `M x y L x y ...` run per polyline."""
+    if len(segments) == 0:
+        return ""
+    runs = ["M" + "L".join(f"{_f(x)} {_f(y)}" for x, y in line) for line in polylines(segments)]
+    return f'<path d="{" ".join(runs)}"/>'
+
+
+def _text(label: Label) -> str:
+    size_mm = label.size_pt * PT_MM
+    baseline = label.y + 0.5 * CAP_EM * size_mm
+    rot = f' transform="rotate({_f(-label.angle_deg)} {_f(label.x)} {_f(label.y)})"' if label.angle_deg else ""
+    return (f'<text x="{_f(label.x)}" y="{_f(baseline)}" font-size="{_f(size_mm)}"{rot}>'
+            f"{escape(label.text)}</text>")
+
+
+def sheet_svg(net: Net, page: int, margin_mm: float | None = None) -> str:
+    """The SVG document of layout page `page` (front frame, not mirrored)."""
+    if not 0 <= page < len(net.pages):
+        raise UnfoldError(f"page {page} does not exist ({len(net.pages)} pages)", source="sheet_svg")
+    plan = sheet_plan(net, page)
+    w, h = plan.width, plan.height
+    paper = next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), "custom")
+    marks = PageFrame(paper, w, h, float(net.margin_mm if margin_mm is None else margin_mm)).registration_marks()
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{_f(w)}mm" height="{_f(h)}mm" '
+        f'viewBox="0 0 {_f(w)} {_f(h)}">',
+        f"<title>{escape(f'sheet {page + 1}: ' + ', '.join(plan.piece_names))}</title>",
+    ]
+    for layer in ("cut", "mountain", "valley", "flat"):
+        lines.append(f'<g id="{layer}" fill="none" stroke-linecap="round" {LAYER_STYLE[layer]}>'
+                     f"{_path(getattr(plan, layer))}</g>")
+    lines.append(f'<g id="labels" font-family={quoteattr("DejaVu Sans")} text-anchor="middle" fill="#000000">')
+    lines += [_text(lab) for lab in plan.numbers]
+    lines += [_text(lab).replace("<text ", '<text font-weight="bold" ', 1) for lab in plan.names]
+    lines.append("</g>")
+    cross = [f'<circle cx="{_f(x)}" cy="{_f(y)}" r="{_f(MARK_R_MM)}"/>'
+             f'<path d="M{_f(x - MARK_ARM_MM)} {_f(y)}H{_f(x + MARK_ARM_MM)}M{_f(x)} {_f(y - MARK_ARM_MM)}'
+             f'V{_f(y + MARK_ARM_MM)}"/>' for x, y in marks]
+    lines.append('<g id="marks" fill="none" stroke="#000000" stroke-width="0.2">' + "".join(cross) + "</g>")
+    lines.append("</svg>")
+    return "\n".join(lines) + "\n"
+
+
+def write_svgs(net: Net, directory: str | Path, stem: str = "sheet", margin_mm: float | None = None) -> list[Path]:
+    """Write `<stem>-<n>.svg` (n from 1) per layout page into `directory`; returns the paths."""
+    out_dir = Path(directory)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for page in range(len(net.pages)):
+        path = out_dir / f"{stem}-{page + 1}.svg"
+        path.write_text(sheet_svg(net, page, margin_mm), encoding="utf-8")
+        paths.append(path)
+    return paths

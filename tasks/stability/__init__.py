@@ -1,0 +1,1 @@
+"""Step f, stability: a pybullet simulation checks that the pieces stand and stay together."""

@@ -1,0 +1,473 @@
+"""Stability step (paper step f): does the assembled papercraft stand, and does it stay together when opened?
+
+Each piece is a hollow paper shell (mass = area x grammage; thin-shell centre of mass and inertia from
+`tasks.physics.shell_inertia`); concave pieces collide as the convex slabs of `tasks.convex_parts`. The
+bodies stand on a table under the lowest point of the assembly in a deterministic pybullet world (DIRECT
+mode, fixed 240 Hz step, fixed solver iterations, one fresh client per check). Bodies first settle for
+SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); the limits below are measured from the settled
+pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife edge, which an
+exact simulation keeps balanced forever, falls as on a real table, while a body that stands is held by
+friction. A body passes if, after settling, its centre of mass never moves more than `max_move_mm` and it
+never turns more than `max_turn_deg`. Once every body has stayed slower than REST_SPEED_MM_S and
+REST_SPIN_DEG_S for REST_S after settling, the world is at rest and the rest of the run is not simulated.
+
+Lengths are simulated in units of `UNIT_MM` millimetres, with gravity scaled to match (the motion in
+seconds is unchanged); results are converted back to mm. Every hull is shrunk by Bullet's collision
+margin before Bullet rounds it by that margin, so touching pieces start exactly touching.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from nestcraft.errors import InputError, MeshError, NestingError
+from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
+from nestcraft.tasks.stability.physics import quiet_stdout, shell_inertia, shrink_hull, vertex_normals, write_hulls_obj
+
+UNIT_MM = 100.0  # millimetres per simulation length unit: models of 1-2.5 units suit Bullet best
+STEP_HZ = 240  # fixed time step
+SOLVER_ITERATIONS = 50
+SAMPLE_EVERY = 4  # steps between motion samples
+GRAVITY_MM_S2 = 9810.0
+TILT_AZIMUTH_RAD = 1.0  # direction of the table tilt: off every axis and diagonal a model is likely to use
+ROLLING_MM = 0.1  # rolling-resistance lever arm of paper on paper
+MARGIN_MM = 0.1  # Bullet's collision margin; every hull is shrunk by it first, so touching pieces start touching
+CONTACT_MM = 0.1  # contacts farther apart than this are not handed to the solver (Bullet's default: 2 mm here)
+RAMP_S = 0.1  # gravity is ramped up over this simulated time (counted in `seconds`)
+SETTLE_S = 0.5  # simulated time for the bodies to come to rest before the limits are measured
+SETTLE_MOVE_MM = 3.0  # a body may settle by at most this (a cavity gap is <= 1 mm; a fall is more)
+SETTLE_TURN_DEG = 8.0  # ... and turn by at most this while settling (toppling is far more)
+REST_S = 0.25  # simulated time every body must stay below these speeds for the world to be at rest
+REST_SPEED_MM_S = 0.015
+REST_SPIN_DEG_S = 0.015
+SUPPORT_STEPS = 12  # steps over which the contact forces that name a body's support are summed
+TABLE = "the table"
+
+
+@dataclass(frozen=True, eq=False)
+class Body:
+    """A closed paper piece (or a whole inner level) in its display pose, millimetres, z up.
+
+    vertices : (V, 3) float64
+    faces : (F, 3) int64, closed and oriented outward
+    density : areal density of the shell in g/m^2, the paper grammage (for a whole inner level given
+        as its outer shell, scale it by the level's total paper area over the shell's area)
+    fixed : static; collides as its exact triangle mesh and never moves
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    density: float = 160.0
+    fixed: bool = False
+
+
+@dataclass(frozen=True)
+class BodyMotion:
+    """How far one body moved during a check; `reason` is empty when it passed."""
+
+    name: str
+    mass_g: float
+    max_move_mm: float  # largest displacement of the centre of mass over the run, from the display pose
+    max_turn_deg: float  # largest rotation over the run
+    final_move_mm: float
+    final_turn_deg: float
+    support: str  # what it rested on at the start: another body's name, TABLE, or "" (nothing)
+    failed: tuple[str, ...]  # the failed tests: "move", "turn"
+    reason: str
+    settle_move_mm: float = 0.0  # largest displacement while settling (within SETTLE_MOVE_MM to pass)
+    settle_turn_deg: float = 0.0
+    rest_move_mm: float = 0.0  # largest displacement after settling, from the settled pose (the 2 mm test)
+    rest_turn_deg: float = 0.0  # (the 2 degree test)
+
+    @property
+    def stable(self) -> bool:
+        return not self.failed
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """Outcome of one simulated pose; equal inputs give equal results (wall time excluded)."""
+
+    stable: bool
+    pose: str
+    bodies: tuple[BodyMotion, ...]
+    simulated_s: float  # the test's length; steps after the world came to rest are not simulated
+    steps: int  # steps simulated
+    parts: int  # convex hulls simulated in total
+    wall_s: float = field(compare=False)
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        return tuple(f"{self.pose}: {b.reason}" for b in self.bodies if b.failed)
+
+    def body(self, name: str) -> BodyMotion:
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class AssemblyResult:
+    """Both poses of one level: assembled on the table, and opened with the top piece(s) lifted off."""
+
+    assembled: StabilityResult
+    opened: StabilityResult
+    removed: tuple[str, ...]
+
+    @property
+    def stable(self) -> bool:
+        return self.assembled.stable and self.opened.stable
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        return self.assembled.failures + self.opened.failures
+
+
+def _validate(bodies: list[Body]) -> None:
+    if not bodies:
+        raise NestingError("no bodies to simulate", "stability")
+    names = [b.name for b in bodies]
+    if len(set(names)) != len(names) or TABLE in names:
+        raise NestingError(f"body names must be unique and not {TABLE!r}: {names}", "stability")
+    for b in bodies:
+        V, F = np.asarray(b.vertices), np.asarray(b.faces)
+        if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3 or len(F) < 4:
+            raise MeshError(f"expected (V, 3) vertices and (F >= 4, 3) faces, got {V.shape} and {F.shape}", b.name)
+        if not np.all(np.isfinite(V)) or F.min() < 0 or F.max() >= len(V):
+            raise MeshError("non-finite vertices or face indices out of range", b.name)
+
+
+def _turn_deg(q0: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N,) rotation angles in degrees between xyzw quaternion rows of q0 and q."""
+    x0, w0 = -q0[:, :3], q0[:, 3]  # conjugate of q0
+    x, w = q[:, :3], q[:, 3]
+    rel_w = w0 * w - np.einsum("ij,ij->i", x0, x)
+    rel_x = w0[:, None] * x + w[:, None] * x0 + np.cross(x0, x)
+    return np.degrees(2.0 * np.arctan2(np.linalg.norm(rel_x, axis=1), np.abs(rel_w)))
+
+
+def _quaternion(axes: np.ndarray) -> list[float]:
+    """xyzw quaternion of a rotation matrix (columns = body axes in the world)."""
+    m = np.asarray(axes, np.float64)
+    t = np.trace(m)
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i], q[j], q[k] = 0.25 * s, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s
+    return [float(x) for x in q]
+
+
+def _reason(name, move, turn, vector_mm, final_turn, support, max_move, max_turn) -> str:
+    """One line saying what a failed body did, e.g. "piece 'head/top' slid 7.3 mm off 'head/bottom' (...)".
+
+    The verb and its figure describe the end of the run; the largest excursion is added in brackets.
+    """
+    final = float(np.linalg.norm(vector_mm))
+    extra = f"at most {move:.1f} mm and {turn:.1f} deg; limits {max_move:g} mm, {max_turn:g} deg"
+    if not support:
+        return f"piece '{name}' fell {final:.1f} mm: nothing holds it ({extra})"
+    table = support == TABLE
+    on = TABLE if table else f"'{support}'"
+    horizontal, vertical = float(np.hypot(*vector_mm[:2])), float(vector_mm[2])
+    if final_turn > 45.0:
+        what = f"toppled over on {on}" if table else f"toppled off {on}"
+    elif final_turn > max_turn:
+        what = f"tilted {final_turn:.1f} deg on {on}"
+    elif final <= max_move:
+        what = f"rocked on {on}"
+    elif horizontal >= abs(vertical):
+        what = f"slid {final:.1f} mm on {on}" if table else f"slid {final:.1f} mm off {on}"
+    elif vertical < 0:
+        what = f"sank {final:.1f} mm into {on}"
+    else:
+        what = f"was pushed up {final:.1f} mm by {on}"
+    return f"piece '{name}' {what} ({extra})"
+
+
+def check_stability(
+    bodies: list[Body],
+    seconds: float = 3.0,
+    max_move_mm: float = 2.0,
+    max_turn_deg: float = 2.0,
+    ground_z: float | None = None,
+    *,
+    tilt_deg: float = 1.0,
+    friction: float = 0.5,
+    decomposition: Literal["slab", "vhacd"] = "slab",
+    pose: str = "assembly",
+    settle_s: float = SETTLE_S,
+    settle_move_mm: float = SETTLE_MOVE_MM,
+    settle_turn_deg: float = SETTLE_TURN_DEG,
+    hull_cache: dict | None = None,
+) -> StabilityResult:
+    """Simulate bodies standing on a table and report which of them moved or turned too far.
+
+    Parameters
+    ----------
+    bodies : the pieces in display pose; concave dynamic pieces are convex-decomposed (`decomposition`)
+    seconds : simulated time
+    max_move_mm, max_turn_deg : a body is stable if its centre of mass moves and it turns no further
+    ground_z : table height in mm; default the lowest vertex of all bodies
+    tilt_deg : tilt of the table (of gravity) that topples knife-edge balances
+    friction : effective Coulomb friction coefficient of every contact (paper on paper or table)
+    pose : label used in the failure messages
+    settle_s, settle_move_mm, settle_turn_deg : the bodies first settle into contact (a faceted piece
+        rocks onto its facets, an inner level drops through the cavity gap and leans on the wall) for
+        `settle_s` simulated seconds, moving and turning at most this much; the 2 mm / 2 degree limits are
+        measured from the settled pose over the rest of the run
+    hull_cache : a dict kept by the caller across checks of the same Body objects (both poses of a level,
+        its children in every attempt): each body's convex parts and shrunk hulls are computed once
+    """
+    _validate(bodies)
+    start = time.perf_counter()
+    lowest = min(float(np.asarray(b.vertices, np.float64)[np.unique(b.faces), 2].min()) for b in bodies)
+    ground = lowest if ground_z is None else float(ground_z)
+    if decomposition not in ("slab", "vhacd"):
+        raise InputError(f"unknown decomposition {decomposition!r}; expected 'slab' or 'vhacd'", "stability")
+    shell = [shell_inertia(b.vertices, b.faces, b.density, b.name) for b in bodies]
+    split = slab_parts if decomposition == "slab" else vhacd_parts
+    cache = {} if hull_cache is None else hull_cache
+    hulls = [None if b.fixed else _hulls(b, s, split, decomposition, cache) for b, s in zip(bodies, shell, strict=True)]
+    parts = [None if h is None else h[0] for h in hulls]
+    steps = int(round(seconds * STEP_HZ))
+    mu = math.sqrt(friction)  # Bullet multiplies the two bodies' coefficients
+    with tempfile.TemporaryDirectory(prefix="nestcraft-stability-") as tmp, quiet_stdout():
+        import pybullet as pb
+
+        client = pb.connect(pb.DIRECT)
+        try:
+            ids = _build_world(pb, client, bodies, shell, hulls, ground, mu, Path(tmp))
+            tilt, azimuth = math.radians(tilt_deg), TILT_AZIMUTH_RAD
+            down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
+            gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
+            pos, quat, support, simulated = _run(pb, client, ids, steps, gravity,
+                                                 rest_from=int(round(settle_s * STEP_HZ)))
+        finally:
+            pb.disconnect(client)
+    motions = []
+    k0 = min(len(pos) - 1, int(round(settle_s * STEP_HZ / SAMPLE_EVERY)))  # the sample where it has settled
+    for i, b in enumerate(bodies):
+        sup = "" if support[i] < 0 else (TABLE if support[i] == len(bodies) else bodies[support[i]].name)
+        vec = (pos[:, i] - pos[0, i]) * UNIT_MM
+        move = np.linalg.norm(vec, axis=1)
+        turn = _turn_deg(np.broadcast_to(quat[0, i], quat[:, i].shape), quat[:, i])
+        rest_move = float(np.linalg.norm((pos[k0:, i] - pos[k0, i]) * UNIT_MM, axis=1).max())
+        rest_turn = float(_turn_deg(np.broadcast_to(quat[k0, i], quat[k0:, i].shape), quat[k0:, i]).max())
+        settle_move, settle_turn = float(move[: k0 + 1].max()), float(turn[: k0 + 1].max())
+        failed = tuple(t for t, bad in (("move", rest_move > max_move_mm or settle_move > settle_move_mm),
+                                        ("turn", rest_turn > max_turn_deg or settle_turn > settle_turn_deg)) if bad)
+        mmax, tmax = float(move.max()), float(turn.max())
+        reason = _reason(b.name, mmax, tmax, vec[-1], float(turn[-1]), sup, max_move_mm, max_turn_deg) if failed else ""
+        motions.append(BodyMotion(b.name, shell[i].mass_g, mmax, tmax, float(move[-1]), float(turn[-1]), sup, failed,
+                                  reason, settle_move, settle_turn, rest_move, rest_turn))
+    n_parts = sum(len(p) for p in parts if p is not None)
+    return StabilityResult(
+        all(m.stable for m in motions),
+        pose,
+        tuple(motions),
+        steps / STEP_HZ,
+        simulated,
+        n_parts,
+        time.perf_counter() - start,
+    )
+
+
+def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """A dynamic body's convex parts and their hulls shrunk by the margin in its principal frame; cached by
+    the Body object (frozen, compared by identity), which the cache keeps alive."""
+    key = (id(b), decomposition)
+    if key not in cache or cache[key][0] is not b:
+        parts = split(b.vertices, b.faces, source=b.name)
+        local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in parts)  # principal frame at the COM
+        cache[key] = (b, parts, tuple(p for p in local if len(p) >= 4))
+    return cache[key][1:]
+
+
+def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path) -> list[int]:
+    pb.setPhysicsEngineParameter(
+        fixedTimeStep=1.0 / STEP_HZ,
+        numSolverIterations=SOLVER_ITERATIONS,
+        numSubSteps=0,
+        deterministicOverlappingPairs=1,
+        physicsClientId=client,
+    )
+    plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
+    table = pb.createMultiBody(0, plane, basePosition=[0, 0, ground / UNIT_MM], physicsClientId=client)
+    pb.changeDynamics(
+        table,
+        -1,
+        lateralFriction=mu,
+        restitution=0.0,
+        frictionAnchor=1,
+        collisionMargin=MARGIN_MM / UNIT_MM,
+        physicsClientId=client,
+    )
+    ids = []
+    for i, (b, s, h) in enumerate(zip(bodies, shell, hulls, strict=True)):
+        if b.fixed:
+            V = np.asarray(b.vertices, np.float64)
+            V = (V - MARGIN_MM * vertex_normals(V, b.faces)) / UNIT_MM
+            shape = pb.createCollisionShape(
+                pb.GEOM_MESH,
+                vertices=V.tolist(),
+                indices=np.asarray(b.faces, np.int64).ravel().tolist(),
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+                physicsClientId=client,
+            )
+            body = pb.createMultiBody(0, shape, physicsClientId=client)
+        else:
+            local = h[1]
+            if not local:
+                raise MeshError(f"every convex part is thinner than twice the {MARGIN_MM} mm collision margin", b.name)
+            path = tmp / f"body{i}.obj"
+            write_hulls_obj(path, local, 1.0 / UNIT_MM)
+            shape = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=client)
+            body = pb.createMultiBody(
+                s.mass_g * 1e-3,
+                shape,
+                basePosition=(s.centre / UNIT_MM).tolist(),
+                baseOrientation=_quaternion(s.axes),
+                physicsClientId=client,
+            )
+            pb.changeDynamics(
+                body,
+                -1,
+                localInertiaDiagonal=(s.moments * 1e-3 / UNIT_MM**2).tolist(),
+                rollingFriction=ROLLING_MM / UNIT_MM,
+                spinningFriction=ROLLING_MM / UNIT_MM,
+                activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+                physicsClientId=client,
+            )
+        if shape < 0:
+            raise MeshError("pybullet could not create a collision shape", b.name)
+        pb.changeDynamics(
+            body,
+            -1,
+            lateralFriction=mu,
+            restitution=0.0,
+            frictionAnchor=1,
+            collisionMargin=MARGIN_MM / UNIT_MM,
+            contactProcessingThreshold=CONTACT_MM / UNIT_MM,
+            physicsClientId=client,
+        )
+        ids.append(body)
+    ids.append(table)
+    return ids
+
+
+def _run(pb, client, ids, steps, gravity, rest_from: int | None = None):
+    """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support and the
+    steps simulated.
+
+    Gravity ramps up over the first `RAMP_S` seconds: Bullet lets bodies sink a full step of free
+    fall (0.17 mm) into their supports when gravity is switched on at once. After step `rest_from`, once
+    every body has stayed below REST_SPEED_MM_S and REST_SPIN_DEG_S for REST_S, the world is at rest: the
+    remaining samples repeat the last state (a body that slow would creep less than 0.05 mm and 0.05 degrees
+    in the rest of a 3 s test).
+    """
+    ramp = max(1, int(round(RAMP_S * STEP_HZ)))
+    n = len(ids) - 1
+    force = np.zeros((n, n + 1))
+    index = {body: k for k, body in enumerate(ids)}
+    pos, quat = [], []
+    quiet, rest_steps, simulated = 0, max(1, int(round(REST_S * STEP_HZ))), steps
+    for step in range(steps + 1):
+        if step % SAMPLE_EVERY == 0 or step == steps:
+            states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
+            pos.append([s[0] for s in states])
+            quat.append([s[1] for s in states])
+        if step == steps:
+            break
+        if step <= ramp:
+            pb.setGravity(*(gravity * min(1.0, (step + 1) / ramp)).tolist(), physicsClientId=client)
+        pb.stepSimulation(physicsClientId=client)
+        if rest_from is not None and step >= rest_from:
+            quiet = quiet + 1 if _at_rest(pb, client, ids[:-1]) else 0
+            if quiet >= rest_steps:
+                n_samples = steps // SAMPLE_EVERY + (1 if steps % SAMPLE_EVERY else 0) + 1
+                states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
+                while len(pos) < n_samples:
+                    pos.append([s[0] for s in states])
+                    quat.append([s[1] for s in states])
+                simulated = step + 1
+                break
+        if step < SUPPORT_STEPS:
+            for k, b in enumerate(ids[:-1]):
+                for c in pb.getContactPoints(bodyA=b, physicsClientId=client):
+                    mine = c[1] == b  # the normal points from body B to body A
+                    if (c[7][2] if mine else -c[7][2]) > 0:  # the other body pushes this one up
+                        force[k, index[c[2] if mine else c[1]]] += c[9]
+    support = np.where(force.max(axis=1) > 0, force.argmax(axis=1), -1)
+    return np.asarray(pos, np.float64), np.asarray(quat, np.float64), support, simulated
+
+
+def _at_rest(pb, client, ids) -> bool:
+    """Every body slower than REST_SPEED_MM_S and REST_SPIN_DEG_S."""
+    for b in ids:
+        v, w = pb.getBaseVelocity(b, physicsClientId=client)
+        if math.hypot(*v) * UNIT_MM > REST_SPEED_MM_S or math.degrees(math.hypot(*w)) > REST_SPIN_DEG_S:
+            return False
+    return True
+
+
+def check_assembly(
+    pieces: list[Body],
+    inner: list[Body],
+    seconds: float = 3.0,
+    *,
+    removed: list[str] | None = None,
+    on_table_mm: float = 0.5,
+    support: list[Body] | None = None,
+    **options,
+) -> AssemblyResult:
+    """Check the two poses of one level: assembled (pieces + inner level) and opened (top pieces lifted off).
+
+    Parameters
+    ----------
+    pieces : the pieces of the level (e.g. head/top and head/bottom), display pose
+    inner : the inner level resting in the lower piece's cavity (one body or several)
+    removed : names of the pieces lifted off to open the level; default every piece whose lowest
+        point is more than `on_table_mm` above the table
+    support : fixed bodies the level rests in, in both poses (for an inner level: the pieces of its opened
+        parent that stay on the table); the table is then under them
+    options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, ...)
+    """
+    held = [dataclasses.replace(b, fixed=True) for b in support or []]
+    _validate(pieces + inner + held)
+    everything = pieces + inner
+    ground = options.pop("ground_z", None)
+    if ground is None:
+        ground = min(float(np.asarray(b.vertices)[np.unique(b.faces), 2].min()) for b in everything + held)
+    if removed is None:
+        removed = [p.name for p in pieces if np.asarray(p.vertices)[np.unique(p.faces), 2].min() > ground + on_table_mm]
+        if held:  # resting in a support, not on the table: the top pieces are those above the cut
+            raise NestingError("name the top pieces in `removed` when the level rests in a support", "stability")
+    unknown = sorted(set(removed) - {p.name for p in pieces})
+    if unknown:
+        raise NestingError(f"pieces to remove {unknown} are not pieces of the level", "stability")
+    kept = [p for p in pieces if p.name not in removed]
+    if not removed or not kept:
+        raise NestingError(
+            f"cannot open the level: {len(removed)} of {len(pieces)} pieces would be lifted off "
+            f"({sorted(removed)}); name the top pieces in `removed`",
+            "stability",
+        )
+    options.setdefault("hull_cache", {})  # both poses share their bodies' hulls
+    assembled = check_stability(everything + held, seconds, ground_z=ground, pose="assembled", **options)
+    opened = check_stability(kept + inner + held, seconds, ground_z=ground, pose="opened", **options)
+    return AssemblyResult(assembled, opened, tuple(removed))

@@ -1,0 +1,293 @@
+"""Convex decompositions of closed papercraft pieces for Bullet, which collides dynamic bodies only as
+convex hulls or compounds of hulls.
+
+`slab_parts` is our own deterministic decomposition: one thin convex slab under each convex patch
+of the surface, so the collision surface *is* the paper surface and a cavity stays open.
+`vhacd_parts` wraps pybullet's V-HACD (volumetric voxels: slower, approximate, closes small gaps).
+Both are cached in the process by mesh content hash.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from nestcraft.errors import MeshError
+from nestcraft.meshcheck import face_normals, unique_edges
+from nestcraft.tasks.stability.physics import RAY_CHUNK, mesh_digest, quiet_stdout, read_obj_parts
+
+_CACHE_SIZE = 512  # decompositions kept per process, by mesh content hash
+_SLAB_CACHE: dict[str, tuple[np.ndarray, ...]] = {}
+_VHACD_CACHE: dict[str, tuple[np.ndarray, ...]] = {}
+
+
+def is_convex(vertices: np.ndarray, faces: np.ndarray, tol_mm: float) -> bool:
+    """Whether a closed mesh equals its convex hull up to a mean gap of `tol_mm`."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
+    volume = np.einsum("fi,fi->f", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    hull = ConvexHull(np.asarray(vertices, np.float64)[np.unique(faces)])
+    return bool(hull.volume - volume <= tol_mm * hull.area)
+
+
+def inward_thickness(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) float64: material thickness under each face, the shortest inward ray from 4 points of it.
+
+    Rays start at the centroid and at the midpoints between centroid and corners and run along the
+    inward normal to the first other face they hit (inf if none, i.e. an open or inverted mesh).
+    """
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    tri = V[F]
+    centroid = tri.mean(axis=1)
+    origins = np.concatenate([centroid[:, None], 0.5 * (tri + centroid[:, None])], axis=1).reshape(-1, 3)
+    direction = np.repeat(-face_normals(V, F), 4, axis=0)
+    own = np.repeat(np.arange(len(F)), 4)
+    best = np.full(len(origins), np.inf)
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    step = max(1, RAY_CHUNK // max(len(F), 1))
+    for lo in range(0, len(origins), step):
+        o, d = origins[lo : lo + step, None], direction[lo : lo + step, None]
+        p = np.cross(d, e2[None])
+        det = np.einsum("rfi,rfi->rf", p, np.broadcast_to(e1[None], p.shape))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            t0 = o - tri[None, :, 0]
+            u = np.einsum("rfi,rfi->rf", t0, p) * inv
+            q = np.cross(t0, e1[None])
+            v = np.einsum("rfi,rfi->rf", np.broadcast_to(d, q.shape), q) * inv
+            t = np.einsum("rfi,rfi->rf", np.broadcast_to(e2[None], q.shape), q) * inv
+            hit = (np.abs(det) > 1e-300) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        hit &= np.arange(len(F))[None] != own[lo : lo + step, None]
+        best[lo : lo + step] = np.where(hit, t, np.inf).min(axis=1)
+    return best.reshape(-1, 4).min(axis=1)
+
+
+def _is_cap(V, F, normals, members, neighbours, member_mask, tol):
+    """Whether faces `members` form a convex cap: no vertex above a face plane or outside a boundary edge."""
+    idx = np.asarray(members)
+    P = V[np.unique(F[idx])]
+    above = np.einsum("mpi,mi->mp", P[None] - V[F[idx, 0]][:, None], normals[idx])
+    if above.max() > tol:
+        return False
+    corner = np.broadcast_to(np.arange(3), (len(idx), 3))
+    boundary = ~member_mask[neighbours[idx]]  # (m, 3): edge (f[i], f[i+1]) leaves the cluster
+    if not boundary.any():
+        return True
+    fi, ci = np.broadcast_to(idx[:, None], (len(idx), 3))[boundary], corner[boundary]
+    a, b = V[F[fi, ci]], V[F[fi, (ci + 1) % 3]]
+    side = np.cross(b - a, normals[fi])
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    return bool(np.einsum("epi,ei->ep", P[None] - a[:, None], side).max() <= tol)
+
+
+def face_neighbours(faces: np.ndarray, source: str = "mesh") -> np.ndarray:
+    """(F, 3) int64: the face across edge (f[i], f[i+1]) of every face of a closed 2-manifold mesh."""
+    _, edge_of_corner, counts = unique_edges(faces)
+    if not np.all(counts == 2):
+        raise MeshError("not a closed 2-manifold surface (an edge has other than two faces)", source)
+    flat = edge_of_corner.ravel()
+    order = np.argsort(flat, kind="stable")
+    other = np.empty_like(order)
+    other[order[0::2]], other[order[1::2]] = order[1::2], order[0::2]
+    return (other // 3).reshape(-1, 3)
+
+
+def slab_parts(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    slab_mm: float = 3.0,
+    min_slab_mm: float = 0.3,
+    cap_tol_mm: float = 0.05,
+    cone_deg: float = 25.0,
+    inset_mm: float = 0.3,
+    sharp_deg: float = 30.0,
+    source: str = "piece",
+) -> tuple[np.ndarray, ...]:
+    """Convex decomposition of a closed mesh into thin slabs that lie under its surface.
+
+    A convex mesh is returned as its hull. Otherwise faces are grown (largest first, breadth first)
+    into convex caps: patches whose normals stay within `cone_deg` of the seed's, with no vertex above
+    any face plane or outside any boundary edge by more than `cap_tol_mm`, and whose depth stays
+    under a third of the material under them. Each cap becomes the hull of its vertices and of
+    their copies pushed inward along the cap normal by t, a third of the material thickness clipped
+    to [`min_slab_mm`, `slab_mm`], and towards the cap centre by up to t. The slabs' outer sides are
+    the surface itself, so nothing protrudes into a cavity, except that along sharp convex edges
+    (normals more than `sharp_deg` apart, e.g. where a cut meets a wall) each cap is pulled in by
+    `inset_mm`; the inner side is clipped by the planes of the faces across the cap's convex border,
+    so a slab never leaves the material through a neighbouring face at an acute edge. With the
+    tapered sides, this keeps the caps of two pieces that meet along a cut from
+    touching in coplanar faces and edges, to which Bullet gives arbitrary normals (which lock or push
+    pieces) and many contact points (which cost time); smooth borders stay seamless, so nothing
+    catches when it slides across them. The interior deeper than the slabs is hollow, which resting
+    contacts never reach.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, millimetres
+    faces : (F, 3) int64, closed, 2-manifold, oriented outward
+
+    Returns
+    -------
+    parts : tuple of (P_i, 3) float64 point sets, each to be used as its convex hull
+    """
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    key = mesh_digest(V, F, "slab", slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg)
+    if key not in _SLAB_CACHE:
+        if len(_SLAB_CACHE) >= _CACHE_SIZE:
+            del _SLAB_CACHE[next(iter(_SLAB_CACHE))]
+        parts = _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg, source)
+        for p in parts:
+            p.flags.writeable = False
+        _SLAB_CACHE[key] = parts
+    return _SLAB_CACHE[key]
+
+
+def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg, source):
+    if is_convex(V, F, cap_tol_mm):
+        return (V[np.unique(F)],)
+    neighbours = face_neighbours(F, source)
+    normals = face_normals(V, F)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    thick = inward_thickness(V, F)
+    if not np.all(np.isfinite(thick)):
+        raise MeshError("an inward ray leaves the mesh: it is open or oriented inward", source)
+    cos_cone = np.cos(np.radians(cone_deg))
+    cos_sharp = np.cos(np.radians(sharp_deg))
+    cluster = np.full(len(F), -1, np.int64)
+    parts = []
+    for seed in np.lexsort((np.arange(len(F)), -area)):
+        if cluster[seed] >= 0:
+            continue
+        members, mask, tried = [seed], np.zeros(len(F), bool), {int(seed)}
+        mask[seed] = True
+        queue = deque(int(g) for g in neighbours[seed])
+        while queue:
+            g = queue.popleft()
+            if g in tried or cluster[g] >= 0:
+                continue
+            tried.add(g)
+            if normals[g] @ normals[seed] < cos_cone:
+                continue
+            mask[g] = True
+            depth_ok = _cap_depth(V, F, members + [g], normals[seed]) <= thick[members + [g]].min() / 3.0
+            if depth_ok and _is_cap(V, F, normals, members + [g], neighbours, mask, cap_tol_mm):
+                members.append(g)
+                queue.extend(int(h) for h in neighbours[g])
+            else:
+                mask[g] = False
+        cluster[members] = len(parts)
+        idx = np.asarray(members)
+        n = (area[idx, None] * normals[idx]).sum(axis=0)
+        n /= np.linalg.norm(n)
+        t = float(np.clip(thick[idx].min() / 3.0, min_slab_mm, slab_mm))
+        used = np.unique(F[idx])
+        P = V[used]
+        towards = P.mean(axis=0) - P
+        towards -= np.outer(towards @ n, n)
+        reach = np.linalg.norm(towards, axis=1, keepdims=True)
+        unit = np.divide(towards, reach, out=np.zeros_like(towards), where=reach > 0)
+        pull, planes = _border(V, F, normals, neighbours, idx, mask, used, cos_sharp)
+        outer = P + pull * np.minimum(inset_mm, 0.25 * reach)
+        inner = _clip_below(P - t * n + unit * np.minimum(t, 0.5 * reach), planes)
+        parts.append(np.concatenate([outer, inner]))
+    return tuple(parts)
+
+
+def _cap_depth(V, F, members, n):
+    h = V[np.unique(F[np.asarray(members)])] @ n
+    return h.max() - h.min()
+
+
+def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
+    """Where a cap meets the rest of its surface.
+
+    Returns
+    -------
+    pull : (U, 3) unit directions that pull the cap's vertices on sharp convex border edges into
+        the cap (smooth and concave borders stay put, so the surface stays seamless where
+        something may slide across it)
+    planes : (K, 4) planes (n, d) with n . x + d = 0 of the faces across the convex border edges;
+        the material near the cap lies on their negative side
+    """
+    m = len(idx)
+    fi = np.broadcast_to(idx[:, None], (m, 3))
+    ci = np.broadcast_to(np.arange(3), (m, 3))
+    g = neighbours[idx]
+    a, b = V[F[fi, ci]], V[F[fi, (ci + 1) % 3]]
+    c = (V[F[g, 0]] + V[F[g, 1]] + V[F[g, 2]]) / 3.0  # centroid of the face across each edge
+    nf = normals[idx][:, None].repeat(3, axis=1)
+    convex = ~mask[g] & (np.einsum("mki,mki->mk", c - a, nf) < 0)
+    sharp = convex & (np.einsum("mki,mki->mk", nf, normals[g]) < cos_sharp)
+    side = np.cross(b - a, nf)
+    side /= np.maximum(np.linalg.norm(side, axis=2, keepdims=True), 1e-300)
+    pull = np.zeros((len(V), 3))
+    for k in range(3):
+        rows = sharp[:, k]
+        np.add.at(pull, F[idx[rows], k], -side[rows, k])
+        np.add.at(pull, F[idx[rows], (k + 1) % 3], -side[rows, k])
+    pull = pull[used]
+    norm = np.linalg.norm(pull, axis=1, keepdims=True)
+    pull = np.divide(pull, norm, out=np.zeros_like(pull), where=norm > 1e-12)
+    across = np.unique(g[convex])
+    planes = np.c_[normals[across], -np.einsum("ki,ki->k", normals[across], V[F[across, 0]])]
+    return pull, planes
+
+
+def _clip_below(points: np.ndarray, planes: np.ndarray, passes: int = 3) -> np.ndarray:
+    """Move points onto the negative side of every plane (n . x + d <= 0) by repeated projection."""
+    q = points.copy()
+    for _ in range(passes):
+        for n, d in zip(planes[:, :3], planes[:, 3], strict=True):
+            excess = np.maximum(q @ n + d, 0.0)
+            q -= excess[:, None] * n
+    return q
+
+
+def vhacd_parts(
+    vertices: np.ndarray, faces: np.ndarray, *, resolution: int = 50_000, source: str = "piece"
+) -> tuple[np.ndarray, ...]:
+    """Convex decomposition by pybullet's V-HACD, run in a temporary directory, cached by mesh content.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, millimetres
+    faces : (F, 3) int64
+
+    Returns
+    -------
+    parts : tuple of (P_i, 3) float64 point sets in millimetres
+    """
+    key = mesh_digest(vertices, faces, resolution)
+    if key in _VHACD_CACHE:
+        return _VHACD_CACHE[key]
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    lo, size = V.min(axis=0), float(np.ptp(V, axis=0).max())
+    with tempfile.TemporaryDirectory(prefix="nestcraft-vhacd-") as tmp:
+        src, out = Path(tmp) / "in.obj", Path(tmp) / "out.obj"
+        unit = (V - lo) / size  # V-HACD works on a voxel grid; its thresholds assume unit-sized input
+        src.write_text(
+            "".join(f"v {x:.12g} {y:.12g} {z:.12g}\n" for x, y, z in unit)
+            + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F)
+        )
+        with quiet_stdout():
+            import pybullet
+
+            pybullet.vhacd(str(src), str(out), str(Path(tmp) / "log.txt"), resolution=resolution)
+        if not out.exists():
+            raise MeshError("V-HACD wrote no decomposition", source)
+        parts = tuple(p * size + lo for p in read_obj_parts(out) if len(p) >= 4)
+    if not parts:
+        raise MeshError("V-HACD returned no convex hull", source)
+    for p in parts:
+        p.flags.writeable = False
+    if len(_VHACD_CACHE) >= _CACHE_SIZE:
+        del _VHACD_CACHE[next(iter(_VHACD_CACHE))]
+    _VHACD_CACHE[key] = parts
+    return parts
