@@ -14,6 +14,13 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+# `x as x` names are re-exported for callers not yet switched to nestcraft.geometry
+# (tasks/papermesh/approximate.py, the cli's `check`, tests)
+from nestcraft.geometry.measure import edge_lengths, face_cross, signed_volume, triangle_angles
+from nestcraft.geometry.measure import face_normals as face_normals
+from nestcraft.geometry.topology import face_components, unique_edges
+from nestcraft.geometry.topology import join_meshes as join_meshes
+from nestcraft.geometry.topology import weld as weld
 from nestcraft.tolerances import TOL
 
 EXACT_SELF_INTERSECTION_MAX_FACES = 5000  # above this, pymeshlab's grid-accelerated test is used
@@ -100,14 +107,12 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport:
     forward = F < F[:, [1, 2, 0]]
     sign = np.bincount(edge_of_corner.ravel(), weights=np.where(forward, 1.0, -1.0).ravel(), minlength=len(edges))
     consistent = n_nm_edges == 0 and bool(np.all(np.abs(sign) <= 1))
-    n_comp = _components(F, len(V), used)
+    n_comp = face_components(F, len(V))[0]
     genus = None
     if not boundary.any() and n_nm_edges == 0 and n_nm_vertices == 0:
         chi = len(used) - len(edges) + len(F)
         genus = int(n_comp - chi // 2)
-    tri = V[F]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    dbl_area = np.linalg.norm(cross, axis=1)
+    dbl_area = np.linalg.norm(face_cross(V, F), axis=1)
     lengths = edge_lengths(V, F)
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
     flat = dbl_area <= TOL.geometric_eps * np.maximum(lengths.max(axis=1), np.finfo(float).tiny) ** 2
@@ -121,7 +126,7 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport:
         non_manifold_edges=n_nm_edges,
         non_manifold_vertices=n_nm_vertices,
         genus=genus,
-        volume=float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0),
+        volume=signed_volume(V, F),
         area=float(dbl_area.sum() / 2.0),
         consistently_oriented=bool(consistent),
         self_intersections=int(self_intersecting_faces(V, F, _pairs=pairs).sum()),
@@ -129,112 +134,6 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport:
         min_angle_deg=float(np.nanmin(angles)) if np.isfinite(angles).any() else 0.0,
         min_edge=float(lengths.min()),
     )
-
-
-def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Undirected edges of a triangle mesh.
-
-    Returns
-    -------
-    edges : (E, 2) int64, sorted vertex pairs in lexicographic order
-    edge_of_corner : (F, 3) int64, index into `edges` of face edge (f[i], f[i+1])
-    counts : (E,) int64, faces per edge
-    """
-    F = np.asarray(faces, dtype=np.int64)
-    pairs = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    n = int(F.max()) + 1 if len(F) else 1
-    keys = pairs[:, 0] * n + pairs[:, 1]
-    uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    edges = np.stack([uniq // n, uniq % n], axis=1)
-    return edges, inverse.reshape(-1, 3), counts
-
-
-def edge_lengths(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) float64: length of edge (f[i], f[i+1]) of every face."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    return np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)
-
-
-def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F,) float64: area of each triangle."""
-    tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
-    return 0.5 * np.linalg.norm(cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-
-
-def join_meshes(meshes) -> tuple[np.ndarray, np.ndarray]:
-    """One (V, 3), (F, 3) pair from several (vertices, faces) pairs, face indices shifted."""
-    meshes = [(np.asarray(v, np.float64), np.asarray(f, np.int64)) for v, f in meshes]
-    offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])
-    return (np.concatenate([v for v, _ in meshes]),
-            np.concatenate([f + o for (_, f), o in zip(meshes, offsets, strict=True)]))
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis; np.cross's axis handling dominates its cost on small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def triangle_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) float64: interior angle in radians at each corner (NaN for zero-length edges)."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    a = tri[:, [1, 2, 0]] - tri  # corner i -> next corner
-    b = tri[:, [2, 0, 1]] - tri  # corner i -> previous corner
-    sine = np.linalg.norm(cross(a, b), axis=2)
-    dot = np.einsum("fij,fij->fi", a, b)
-    with np.errstate(invalid="ignore"):
-        ang = np.arctan2(sine, dot)
-    degenerate = (np.linalg.norm(a, axis=2) == 0) | (np.linalg.norm(b, axis=2) == 0)
-    return np.where(degenerate, np.nan, ang)
-
-
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) float64 unit normals (zero for degenerate faces)."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
-
-
-def weld(vertices: np.ndarray, faces: np.ndarray, tol: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertices closer than `tol`, then drop degenerate and duplicate faces and unused vertices.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float64
-    faces : (F, 3) int64
-    tol : merge distance in model units; default TOL.weld_frac times the bounding-box diagonal.
-
-    Returns
-    -------
-    vertices : (V2, 3) float64, each merged cluster keeps its lowest-index vertex
-    faces : (F2, 3) int64, first occurrence of each face kept, orientation unchanged
-    """
-    V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if len(V) == 0:
-        return V, F
-    if tol is None:
-        tol = TOL.weld_frac * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    pairs = cKDTree(V).query_pairs(tol, output_type="ndarray") if tol > 0 else np.zeros((0, 2), np.int64)
-    if len(pairs) == 0:
-        # exact duplicates still merge
-        _, first, inv = np.unique(V, axis=0, return_index=True, return_inverse=True)
-        rep = first[inv.ravel()]
-    else:
-        graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(V), len(V)))
-        _, label = connected_components(graph, directed=False)
-        rep = np.full(label.max() + 1, len(V), dtype=np.int64)
-        np.minimum.at(rep, label, np.arange(len(V)))
-        rep = rep[label]
-    F = rep[F]
-    keep = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
-    F = F[keep]
-    _, first = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
-    F = F[np.sort(first)]
-    used, F = np.unique(F, return_inverse=True)
-    return V[used], F.reshape(-1, 3).astype(np.int64)
 
 
 def non_manifold_vertices(
@@ -267,14 +166,6 @@ def _slot_pairs(edge_of_corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     order = np.argsort(e, kind="stable")
     same = e[order][1:] == e[order][:-1]
     return order[:-1][same], order[1:][same]
-
-
-def _components(F: np.ndarray, n_vertices: int, used: np.ndarray) -> int:
-    rows = np.concatenate([F[:, 0], F[:, 1]])
-    cols = np.concatenate([F[:, 1], F[:, 2]])
-    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, n_vertices))
-    _, label = connected_components(graph, directed=False)
-    return len(np.unique(label[used]))
 
 
 def _boundary_loops(boundary_edges: np.ndarray, n_vertices: int) -> int:

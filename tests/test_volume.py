@@ -11,6 +11,7 @@ import pytest
 import trimesh
 
 from nestcraft.errors import CatalogError, InputError, MeshError
+from nestcraft.geometry.topology import topology
 from nestcraft.tasks.input.volume import (
     VolumeSelection,
     label_surfaces,
@@ -18,7 +19,6 @@ from nestcraft.tasks.input.volume import (
     resample_like,
     volume_surface,
 )
-from nestcraft.tasks.input.volume_mesh import topology
 
 COLIN_BRAIN = Path("/usr/share/mricron/templates/ch2bet.nii.gz")  # Debian package mricron-data
 AAL = Path("/usr/share/mricron/templates/aal.nii.gz")

@@ -24,8 +24,9 @@ from scipy import ndimage as ndi
 from skimage import measure
 
 from nestcraft.errors import CatalogError, InputError, MeshError
+from nestcraft.geometry.measure import face_volumes, signed_volume
+from nestcraft.geometry.topology import face_components, topology, weld
 from nestcraft.tasks.input import morphology as morph
-from nestcraft.tasks.input.volume_mesh import face_components, signed_volume, topology, weld
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
 LEVEL_NUDGE = 1e-5  # fraction of the field's range by which samples at the iso-level are lifted
@@ -376,8 +377,7 @@ def _mesh(mask: np.ndarray, origin: np.ndarray, affine: np.ndarray, selection: V
     if selection.largest_component or selection.component_at_mm is not None:
         count, labels = face_components(faces, len(vertices))
         if count > 1:
-            a, b, c = (vertices[faces[:, k]] for k in range(3))
-            per_face = np.einsum("ij,ij->i", a, np.cross(b, c))
+            per_face = face_volumes(vertices, faces)
             biggest = int(np.argmax(np.abs(np.bincount(labels, weights=per_face, minlength=count))))
             vertices, faces = weld(vertices, faces[labels == biggest], tol=0.0)
     if signed_volume(vertices, faces) < 0:  # marching cubes' winding, mirrored by a det < 0 affine

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from nestcraft.errors import MeshError
+from nestcraft.geometry.topology import topology
 from nestcraft.tasks.input.volume import Volume
-from nestcraft.tasks.input.volume_mesh import topology
 
 JITTER = (0.5 + 1e-3 * np.sqrt(2), 0.5 + 1e-3 * np.sqrt(3))  # column centre within its cell, in pitches
 PAD = 2  # empty cells around the surface's box, so closing and growing have room
