@@ -3,7 +3,9 @@
 A step's cache key is the hash of (its input artifacts' content, its parameters, its code version):
 - input artifacts are passed as refs `"<step>/<content hash>"`, so the ref *is* the content hash;
 - input files are hashed by their bytes (a path string alone would hide edits);
-- the code version is the step's `VERSION` string plus a hash of its module's source.
+- the code version is the step's `VERSION` string plus a hash of the source of its module and of the
+  nestcraft modules it imports (the orchestration modules excepted: they decide when a step runs, not what
+  it computes).
 Prefect's default policy includes the run id (nothing cached across runs), so it is replaced by
 `cache_key_fn`. Results are persisted as JSON (small dicts of refs and figures), never pickled.
 """
@@ -19,19 +21,27 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from prefect import task
 
+from nestcraft.hashing import canonical_json, file_digest
 from nestcraft.progress import report
 from nestcraft.settings import results_dir
-from nestcraft.sources import file_digest
-from nestcraft.store import Store, canonical_json
+
+if TYPE_CHECKING:
+    from nestcraft.store import Store
+
+# Modules that decide when and where a step runs, never what it computes: left out of code versions, so
+# editing the scheduling or the progress display re-runs nothing.
+ORCHESTRATION = frozenset({"nestcraft.caching", "nestcraft.progress", "nestcraft.settings", "nestcraft.workers"})
 
 
 def code_version(fn: Callable, version: str) -> str:
     """`version` plus a short hash of the source of the module defining `fn` and of every nestcraft module it
     imports, directly or not (imports inside functions included): a change to the cut geometry or to the
-    stability test re-runs the steps that use them."""
+    stability test re-runs the steps that use them, a change to the catalog schema does not re-run the
+    viewpoint ranking."""
     module = inspect.getmodule(fn)
     h = hashlib.sha256()
     for name in _nestcraft_imports(module.__name__) if module else []:
@@ -56,7 +66,8 @@ def _module_source(name: str) -> str:
 
 @functools.cache
 def _nestcraft_imports(root: str) -> tuple[str, ...]:
-    """`root` and the nestcraft modules it imports transitively, sorted (from their source's AST)."""
+    """`root` and the nestcraft modules it imports transitively, sorted (from their source's AST); the
+    `ORCHESTRATION` modules are neither listed nor followed."""
     seen, todo = set(), [root]
     while todo:
         name = todo.pop()
@@ -71,7 +82,8 @@ def _nestcraft_imports(root: str) -> tuple[str, ...]:
             else:
                 continue
             for mod in found:
-                if mod.split(".")[0] == "nestcraft" and mod not in seen and _spec_origin(mod):
+                if (mod.split(".")[0] == "nestcraft" and mod not in seen and mod not in ORCHESTRATION
+                        and _spec_origin(mod)):
                     todo.append(mod)
     return tuple(sorted(seen))
 

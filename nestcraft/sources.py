@@ -14,11 +14,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from nestcraft.errors import CatalogError, InputError
+from nestcraft.hashing import file_digest
 
 if TYPE_CHECKING:
     from nestcraft.catalog import Entry
-
-_FILE_HASHES: dict[tuple[str, int, int], str] = {}
 
 # Install roots of the Debian data packages the shipped catalog uses.
 DEBIAN_ROOTS: dict[str, tuple[str, ...]] = {
@@ -66,20 +65,6 @@ def resolve_relative(spec: str, catalog_dir: Path, entry: str) -> Path:
     if not path.is_relative_to(base):
         raise CatalogError(f"source path {spec!r} escapes the catalog folder {base}", entry)
     return path
-
-
-def file_digest(path: str | Path) -> str:
-    """sha256 of a file's bytes, memoised on (path, size, mtime) within the process."""
-    p = Path(path)
-    st = p.stat()
-    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _FILE_HASHES:
-        h = hashlib.sha256()
-        with p.open("rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        _FILE_HASHES[key] = h.hexdigest()
-    return _FILE_HASHES[key]
 
 
 def resolve_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:

@@ -23,6 +23,7 @@ import xarray as xr
 import zarr
 
 from nestcraft.errors import InputError
+from nestcraft.hashing import canonical_json
 
 HASH_CHARS = 24  # hex characters of sha256 kept in artifact names (96 bits)
 TMP_PREFIX = ".tmp-"
@@ -40,25 +41,6 @@ def dataset_hash(ds: xr.Dataset) -> str:
         h.update(canonical_json(var.attrs).encode())
     h.update(canonical_json(ds.attrs).encode())
     return h.hexdigest()[:HASH_CHARS]
-
-
-def canonical_json(obj) -> str:
-    """JSON with sorted keys and numpy scalars/arrays turned into plain types: a stable hashing form."""
-    return json.dumps(_plain(obj), sort_keys=True, separators=(",", ":"))
-
-
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from nestcraft.caching import _nestcraft_imports, code_version, step_key
+import ast
+import importlib.util
+
+import pytest
+
+from nestcraft import caching
+from nestcraft.caching import ORCHESTRATION, _nestcraft_imports, code_version, step_key
 from nestcraft.tasks.cut.level_cut import cut_level_step
 from nestcraft.tasks.print.pdf import print_pdf
 
@@ -14,6 +20,47 @@ def test_code_version_covers_the_modules_a_step_imports():
         assert module in used  # a change to the geometry or the physics re-runs the cut step
     assert "nestcraft.tasks.unfold.unfolder" not in used and "nestcraft.tasks.print.pdf" not in used
     assert "nestcraft.tasks.stability.assembly" not in _nestcraft_imports("nestcraft.tasks.print.pdf")
+
+
+UNRELATED = ("nestcraft.catalog", "nestcraft.sources", "nestcraft.tasks.input.procedural", "nestcraft.shapes",
+             "nestcraft.tasks.papermesh.shrinkwrap")
+
+
+@pytest.mark.parametrize("module", ["nestcraft.tasks.viewpoint.entropy", "nestcraft.tasks.print.pdf"])
+def test_code_version_leaves_out_the_catalog_schema(module):
+    used = _nestcraft_imports(module)
+    assert module in used and "nestcraft.store" in used
+    for unrelated in UNRELATED + tuple(ORCHESTRATION):
+        assert unrelated not in used  # editing the catalog schema re-runs no viewpoint ranking, no PDF
+
+
+def test_editing_the_catalog_schema_keeps_the_viewpoint_and_pdf_code_versions(monkeypatch):
+    from nestcraft.tasks.viewpoint.entropy import rank_level_views
+
+    def versions(edited: tuple[str, ...]) -> tuple[str, str]:
+        real = caching._module_source
+        monkeypatch.setattr(caching, "_module_source", lambda name: real(name) + ("\n#" if name in edited else ""))
+        caching._nestcraft_imports.cache_clear()
+        try:
+            return code_version(rank_level_views.fn, "1"), code_version(print_pdf.fn, "1")
+        finally:
+            monkeypatch.setattr(caching, "_module_source", real)
+            caching._nestcraft_imports.cache_clear()
+
+    before = versions(())
+    assert versions(UNRELATED) == before
+    assert versions(("nestcraft.store",)) != before  # both read and write the store: its code counts
+    viewpoint, pdf = versions(("nestcraft.tasks.viewpoint.entropy",))
+    assert viewpoint != before[0] and pdf == before[1]
+
+
+def test_hashing_helpers_import_no_nestcraft_module():
+    source = open(importlib.util.find_spec("nestcraft.hashing").origin).read()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            assert not (node.module or "").startswith("nestcraft")
+        elif isinstance(node, ast.Import):
+            assert not any(a.name.startswith("nestcraft") for a in node.names)
 
 
 def test_code_version_depends_on_the_version_and_the_code():

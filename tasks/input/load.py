@@ -19,8 +19,10 @@ from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, MeshError
-from nestcraft.meshcheck import MeshReport, mesh_report, unique_edges, weld
-from nestcraft.sources import file_digest
+from nestcraft.geometry.solids import to_manifold
+from nestcraft.geometry.topology import unique_edges, weld
+from nestcraft.hashing import file_digest
+from nestcraft.meshcheck import MeshReport, mesh_report
 from nestcraft.store import Store, canonical_json
 from nestcraft.tolerances import TOL
 
@@ -265,13 +267,8 @@ def flat_base(vertices: np.ndarray, faces: np.ndarray, height_mm: float, source:
     """The closed surface cut by the horizontal plane `height_mm` above its lowest point, the part above
     kept and capped flat (manifold3d, double precision): a base for the model to stand on, e.g. for a
     head that ends in a rounded neck."""
-    import manifold3d as m3d
-
     V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    solid = m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(V), tri_verts=np.ascontiguousarray(F,
-                                                                                                         np.uint64)))
-    if solid.status() != m3d.Error.NoError:
-        raise MeshError(f"cannot cut a flat base: not a closed 2-manifold solid ({solid.status().name})", source)
+    solid = to_manifold(V, F, f"{source} (flat base)", double=True)
     z0 = float(V[:, 2].min()) + height_mm
     if z0 >= float(V[:, 2].max()):
         raise MeshError(f"flat_base_mm {height_mm:g} is not below the top of the surface "
