@@ -10,10 +10,15 @@ Conventions checked (one word per concept, as in the README glossary):
   its signed area in the page frame (origin top-left, y down) is negative. An unfolder's local frame may
   be mathematical (y up, counter-clockwise = positive area): check it with `y_down=False`.
 - Mountain and valley are as seen from the front (the outside): a convex edge is a mountain fold.
+- A piece the unfolder had to split is given as its patches, pieces named `<name>.1` .. `<name>.<n>`
+  (n >= 2) with the same `vertices_3d`. Each patch is checked as a piece except that it may be open:
+  an edge it shares with another patch must be one of its cuts. Together the patches must form the
+  closed papermesh, and every cut edge has exactly one tab among them, with labels unique among them.
 """
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -26,6 +31,7 @@ from nestcraft.net import Net, Piece
 from nestcraft.tolerances import TOL, Tolerances
 
 MAX_LISTED = 8  # items named per kind of violation before "... and N more" (readability, not a tolerance)
+PATCH_NAME = re.compile(r"^(?P<base>.+)\.(?P<k>[1-9][0-9]*)$")  # `<piece>.<k>`: patch k of a split piece
 
 
 @dataclass(frozen=True)
@@ -85,20 +91,89 @@ def check_net(net: Net, tol: Tolerances = TOL, y_down: bool = True, allow_open: 
 
     `y_down` says whether the 2D frame's y axis points down (the page frame, the default) or up;
     `allow_open` accepts boundary edges (a mesh unfolded with `--allow-open`): they are neither cut nor fold.
+    The patches of a split piece (see the module docstring) are checked together.
     """
     problems: list[str] = []
     names = [p.name for p in net.pieces]
     for name in sorted({n for n in names if names.count(n) > 1}):
         problems.append(f"piece name {name!r} is used by {names.count(name)} pieces")
-    for piece in net.pieces:
-        problems += [f"piece {piece.name!r}: {m}" for m in check_piece(piece, tol, y_down, allow_open)]
+    for group in split_groups(net.pieces):
+        if len(group) == 1:
+            piece = group[0]
+            problems += [f"piece {piece.name!r}: {m}" for m in check_piece(piece, tol, y_down, allow_open)]
+        else:
+            problems += check_split(group, tol, y_down, allow_open)
     problems += _check_pages(net, tol)
     problems += _check_overlaps(net, tol)
     return problems
 
 
+def split_groups(pieces: list[Piece]) -> list[list[Piece]]:
+    """The pieces grouped into split pieces (patches `<name>.1` .. `<name>.<n>`, n >= 2, all present, same
+    `vertices_3d`, in patch order) and single pieces (groups of one), in the order of their first piece."""
+    by_base: dict[str, dict[int, Piece]] = defaultdict(dict)
+    for p in pieces:
+        m = PATCH_NAME.match(p.name)
+        if m:
+            by_base[m["base"]][int(m["k"])] = p
+    split: dict[int, list[Piece]] = {}
+    for patches in by_base.values():
+        n = len(patches)
+        first = np.asarray(patches[min(patches)].vertices_3d)
+        if n >= 2 and sorted(patches) == list(range(1, n + 1)) and all(
+                np.array_equal(np.asarray(q.vertices_3d), first) for q in patches.values()):
+            group = [patches[k] for k in range(1, n + 1)]
+            for q in group:
+                split[id(q)] = group
+    out, seen = [], set()
+    for p in pieces:
+        group = split.get(id(p), [p])
+        if id(group[0]) not in seen:
+            seen.add(id(group[0]))
+            out.append(group)
+    return out
+
+
 def check_piece(piece: Piece, tol: Tolerances = TOL, y_down: bool = True, allow_open: bool = False) -> list[str]:
     """Violations inside one piece, except overlaps and page bounds (see `check_net`)."""
+    bad = _shape_problems(piece)
+    if bad:
+        return bad
+    f3 = np.asarray(piece.faces_3d, np.int64)
+    edges = mesh_edges(f3)
+    out = _check_topology(np.asarray(piece.vertices_3d, float), f3, edges, allow_open)
+    exempt = _pairs(edges, edges.counts == 1) if allow_open else set()
+    inner, cut_set = _check_patch(piece, edges, exempt, tol, y_down)
+    by_edge = _tabs_by_edge(piece.tabs)
+    return out + inner + _check_tab_counts(by_edge, cut_set) + _check_tab_labels(by_edge)
+
+
+def check_split(patches: list[Piece], tol: Tolerances = TOL, y_down: bool = True,
+                allow_open: bool = False) -> list[str]:
+    """Violations of the patches of one split piece (see the module docstring), except overlaps and pages."""
+    out: list[str] = []
+    for p in patches:
+        out += [f"piece {p.name!r}: {m}" for m in _shape_problems(p)]
+    if out:
+        return out
+    name = PATCH_NAME.match(patches[0].name)["base"]
+    whole = np.concatenate([np.asarray(p.faces_3d, np.int64) for p in patches])
+    union = mesh_edges(whole)
+    out += [f"split piece {name!r}: {m}"
+            for m in _check_topology(np.asarray(patches[0].vertices_3d, float), whole, union, allow_open)]
+    exempt = _pairs(union, union.counts == 1) if allow_open else set()
+    cut_set: set = set()
+    for p in patches:
+        inner, cuts = _check_patch(p, mesh_edges(p.faces_3d), exempt, tol, y_down, patch=True)
+        out += [f"piece {p.name!r}: {m}" for m in inner]
+        cut_set |= cuts
+    by_edge = _tabs_by_edge([t for p in patches for t in p.tabs])
+    out += [f"split piece {name!r}: {m}"
+            for m in _check_tab_counts(by_edge, cut_set) + _check_tab_labels(by_edge)]
+    return out
+
+
+def _shape_problems(piece: Piece) -> list[str]:
     v3 = np.asarray(piece.vertices_3d, float)
     f3 = np.asarray(piece.faces_3d, np.int64)
     f2 = np.asarray(piece.faces_2d, float)
@@ -108,19 +183,38 @@ def check_piece(piece: Piece, tol: Tolerances = TOL, y_down: bool = True, allow_
         return [f"faces_2d has shape {f2.shape}, expected {(len(f3), 3, 2)}"]
     if f3.min() < 0 or f3.max() >= len(v3):
         return [f"faces_3d indexes vertices outside 0..{len(v3) - 1}"]
+    return []
+
+
+def _pairs(edges: MeshEdges, mask: np.ndarray) -> set:
+    return {(int(a), int(b)) for a, b in edges.pairs[mask]}
+
+
+def _check_patch(piece: Piece, edges: MeshEdges, exempt: set, tol: Tolerances, y_down: bool,
+                 patch: bool = False) -> tuple[list[str], set]:
+    """Violations of one connected patch and its cut set; `exempt` edges (mesh boundary) are neither cut
+    nor fold. A `patch` of a split piece may be open: its one-sided edges that are not exempt must be cuts
+    (its topology as a whole is checked on the union of the patches)."""
+    v3 = np.asarray(piece.vertices_3d, float)
+    f3 = np.asarray(piece.faces_3d, np.int64)
+    f2 = np.asarray(piece.faces_2d, float)
     out: list[str] = []
-    edges = mesh_edges(f3)
-    out += _check_topology(v3, f3, edges, allow_open)
+    if patch:
+        out += _listed("edges used by more than two faces", [f"{_e(p)} x{c}" for p, c in
+                                                             zip(edges.pairs, edges.counts, strict=True) if c > 2])
     out += _check_lengths(v3, f3, f2, tol)
     out += _check_winding(f2, tol, y_down)
-    cut_set, fold_map, set_problems = _edge_sets(piece, edges, allow_open)
+    cut_set, fold_map, set_problems = _edge_sets(piece, edges, exempt)
     out += set_problems
+    if patch:
+        out += _listed("folds on edges with one face in this patch (must be cut)",
+                       [_e(e) for e in sorted(set(fold_map) & _pairs(edges, edges.counts == 1))])
     copies = edge_copies_2d(piece, edges)
     out += _check_shared_edges(edges, copies, cut_set, tol)
     out += _check_fold_kinds(v3, f3, edges, fold_map, tol)
     out += _check_connected(len(f3), edges, cut_set)
     out += _check_tabs(piece, edges, copies, cut_set, tol)
-    return out
+    return out, cut_set
 
 
 def _listed(what: str, items: list[str]) -> list[str]:
@@ -183,10 +277,10 @@ def _check_winding(f2: np.ndarray, tol: Tolerances, y_down: bool) -> list[str]:
     return out
 
 
-def _edge_sets(piece: Piece, edges: MeshEdges, allow_open: bool = False) -> tuple[set, dict, list[str]]:
-    """Cut set and fold map (sorted pairs), and violations of 'cuts + folds = mesh edges, disjoint'."""
-    mesh = {(int(a), int(b)) for a, b, c in zip(*edges.pairs.T, edges.counts, strict=True)
-            if not (allow_open and c == 1)}
+def _edge_sets(piece: Piece, edges: MeshEdges, exempt: set) -> tuple[set, dict, list[str]]:
+    """Cut set and fold map (sorted pairs), and violations of 'cuts + folds = mesh edges (less the
+    `exempt` boundary edges), disjoint'."""
+    mesh = _pairs(edges, np.ones(len(edges.pairs), bool)) - exempt
     cuts = [tuple(sorted((int(a), int(b)))) for a, b in np.asarray(piece.cuts, np.int64).reshape(-1, 2)]
     folds = [(tuple(sorted((int(f.edge[0]), int(f.edge[1])))), f) for f in piece.folds]
     cut_set, fold_map = set(cuts), {}
@@ -273,23 +367,41 @@ def _attached(poly: np.ndarray, seg: np.ndarray, tol: float) -> bool:
     return base_side(poly, seg, tol) >= 0
 
 
+def _tabs_by_edge(tabs) -> dict[tuple[int, int], list]:
+    by_edge: dict[tuple[int, int], list] = defaultdict(list)
+    for t in tabs:
+        by_edge[tuple(sorted((int(t.edge[0]), int(t.edge[1]))))].append(t)
+    return by_edge
+
+
+def _check_tab_counts(by_edge: dict, cut_set: set) -> list[str]:
+    out = _listed("cut edges without a tab", [_e(e) for e in sorted(cut_set) if not by_edge.get(e)])
+    return out + _listed("cut edges with more than one tab",
+                         [f"{_e(e)} x{len(ts)}" for e, ts in sorted(by_edge.items()) if len(ts) > 1])
+
+
+def _check_tab_labels(by_edge: dict) -> list[str]:
+    labels = defaultdict(list)
+    for e, ts in sorted(by_edge.items()):
+        for t in ts:
+            if str(t.label).strip():
+                labels[str(t.label)].append(_e(e))
+    return _listed("tab labels used more than once",
+                   [f"{lab!r} on {', '.join(es)}" for lab, es in sorted(labels.items()) if len(es) > 1])
+
+
 def _check_tabs(piece: Piece, edges: MeshEdges, copies: np.ndarray, cut_set: set,
                 tol: Tolerances) -> list[str]:
+    """Each tab of the piece: on one of its cut edges, labelled, a simple polygon, attached to a 2D copy
+    of its edge in this piece (tab counts and label uniqueness are checked by the caller)."""
     index = {(int(a), int(b)): i for i, (a, b) in enumerate(edges.pairs)}
-    by_edge: dict[tuple[int, int], list] = defaultdict(list)
-    for t in piece.tabs:
-        by_edge[tuple(sorted((int(t.edge[0]), int(t.edge[1]))))].append(t)
-    out = _listed("cut edges without a tab", [_e(e) for e in sorted(cut_set) if not by_edge.get(e)])
-    out += _listed("cut edges with more than one tab",
-                   [f"{_e(e)} x{len(ts)}" for e, ts in sorted(by_edge.items()) if len(ts) > 1])
-    out += _listed("tabs on edges that are not cut", [_e(e) for e in sorted(set(by_edge) - cut_set)])
-    no_label, bad_poly, loose, labels = [], [], [], defaultdict(list)
+    by_edge = _tabs_by_edge(piece.tabs)
+    out = _listed("tabs on edges that are not cut", [_e(e) for e in sorted(set(by_edge) - cut_set)])
+    no_label, bad_poly, loose = [], [], []
     for e, ts in sorted(by_edge.items()):
         for t in ts:
             if not str(t.label).strip():
                 no_label.append(_e(e))
-            else:
-                labels[str(t.label)].append(_e(e))
             poly = np.asarray(t.polygon, float)
             if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2:
                 bad_poly.append(f"{_e(e)} shape {poly.shape}")
@@ -298,13 +410,11 @@ def _check_tabs(piece: Piece, edges: MeshEdges, copies: np.ndarray, cut_set: set
             if not shape.is_valid or shape.area <= tol.overlap_area_mm2:
                 bad_poly.append(f"{_e(e)} {shapely.is_valid_reason(shape)}, area {shape.area:.3g}")
             i = index.get(e)
-            if i is not None and edges.counts[i] == 2 and not any(
-                _attached(poly, copies[i, s], tol.edge_length_mm) for s in range(2)
+            if i is not None and not any(
+                _attached(poly, copies[i, s], tol.edge_length_mm) for s in range(2) if edges.faces[i, s] >= 0
             ):
                 loose.append(_e(e))
     out += _listed("tabs without a label", no_label)
-    out += _listed("tab labels used more than once",
-                   [f"{lab!r} on {', '.join(es)}" for lab, es in sorted(labels.items()) if len(es) > 1])
     out += _listed("tab polygons that are not simple polygons", bad_poly)
     out += _listed("tabs not attached to either 2D copy of their edge", loose)
     return out
