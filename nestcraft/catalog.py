@@ -31,6 +31,8 @@ from nestcraft.tolerances import TOL
 
 NAME = r"^[a-z0-9][a-z0-9_-]*$"
 COLOUR = re.compile(r"^#[0-9a-fA-F]{6}$")
+DEFAULT_MODE = "inflation"  # smooth and seamless on any papermesh (see catalog/README.md, "Textures")
+MAX_TEXTURES = 3  # one per process ink: C, M, Y
 
 
 class _Strict(BaseModel):
@@ -102,7 +104,7 @@ class Bumps(_Strict):
 class ProceduralSource(_Strict):
     """A dense closed genus-0 surface generated at build time from parameters (see tasks/input/procedural.py)."""
 
-    procedural: Literal["ellipsoid", "superellipsoid", "bean", "lens"]
+    procedural: Literal["ellipsoid", "superellipsoid", "bean", "lens", "chamber"]
     radii_mm: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
         description="half extents along x, y, z before rotation (lens: z is the half thickness)"
     )
@@ -168,6 +170,12 @@ class Structure(_Strict):
     group: str | None = Field(None, pattern=NAME, description="papermesh this structure belongs to; default: name")
     role: Literal["shell", "texture"] = "shell"
     colour: str = "#d9d9d9"
+    detail: bool = Field(False, description="shell only: also print this surface's own detail onto its papermesh")
+    ink: Literal["C", "M", "Y"] | None = Field(None, description="texture (or detail) ink: cyan, magenta, yellow")
+    mode: Literal["inflation", "clipping", "cube"] | None = Field(
+        None, description=f"how the texture is projected (default {DEFAULT_MODE}; see tasks/projection/rays.py)")
+    near_mm: float | None = Field(None, ge=0, description="clipping: shallowest depth shown, mm below the paper")
+    far_mm: float | None = Field(None, gt=0, description="clipping: deepest depth shown, mm below the paper")
 
     @field_validator("colour")
     @classmethod
@@ -176,9 +184,45 @@ class Structure(_Strict):
             raise ValueError(f"expected a colour like '#a1b2c3', got {v!r}")
         return v.lower()
 
+    @field_validator("ink", mode="before")
+    @classmethod
+    def _ink(cls, v):
+        return v.upper() if isinstance(v, str) else v
+
+    @model_validator(mode="after")
+    def _projection(self):
+        if self.detail and self.role != "shell":
+            raise ValueError("`detail` applies to shell structures (a texture is printed anyway)")
+        set_fields = [f for f in ("ink", "mode", "near_mm", "far_mm") if getattr(self, f) is not None]
+        if not self.textured:
+            if set_fields:
+                raise ValueError(f"`{set_fields[0]}` applies only to `role: texture` or a shell with `detail: true`")
+            return self
+        if self.ink is None:
+            raise ValueError("`ink` is required on a texture: C, M or Y")
+        window = [f for f in ("near_mm", "far_mm") if getattr(self, f) is not None]
+        if window and self.projection_mode != "clipping":
+            raise ValueError(f"`{window[0]}` applies only to `mode: clipping` (mode is {self.projection_mode})")
+        if self.projection_mode == "clipping":
+            if self.far_mm is None:
+                raise ValueError("`far_mm` is required with `mode: clipping` (deepest depth shown, mm)")
+            if not (self.near_mm or 0.0) < self.far_mm:
+                raise ValueError(f"`near_mm`..`far_mm` is an empty or negative depth range ({self.near_mm or 0:g} "
+                                 f"to {self.far_mm:g} mm): far_mm must be deeper than near_mm")
+        return self
+
     @property
     def group_name(self) -> str:
         return self.group or self.name
+
+    @property
+    def textured(self) -> bool:
+        """Printed onto its group's papermesh: a texture, or a shell's own detail."""
+        return self.role == "texture" or self.detail
+
+    @property
+    def projection_mode(self) -> str:
+        return self.mode or DEFAULT_MODE
 
 
 class GroupOptions(_Strict):
@@ -201,6 +245,8 @@ class Options(_Strict):
     cut_attempts: int = Field(6, ge=1, le=64, description="planes cut (and tested) per level before giving up")
     stability: bool = Field(True, description="accept a cut only if the model stands, assembled and opened")
     grammage_gsm: float = Field(160.0, gt=0, description="paper grammage (masses in the stability test)")
+    dpi: int = Field(300, ge=150, le=1200, description="print resolution of projected textures (pixels per inch)")
+    bleed_mm: float = Field(1.0, ge=0, le=5, description="projected textures extend this far past the cut lines")
 
 
 class Entry(_Strict):
@@ -232,9 +278,16 @@ class Entry(_Strict):
             if g not in shells:
                 raise ValueError(f"groups.{g}: no shell structure belongs to this group (empty group)")
         for g in shells:
-            textures = [s.name for s in self.structures if s.role == "texture" and s.group_name == g]
-            if len(textures) > 3:
-                raise ValueError(f"group {g!r} has {len(textures)} texture structures; at most 3 (C, M, Y)")
+            textures = [(i, s) for i, s in enumerate(self.structures) if s.textured and s.group_name == g]
+            if len(textures) > MAX_TEXTURES:
+                raise ValueError(f"group {g!r} has {len(textures)} textures ({', '.join(s.name for _, s in textures)}"
+                                 f"); at most {MAX_TEXTURES}, one per ink C, M, Y")
+            inks: dict[str, str] = {}
+            for i, s in textures:
+                if s.ink in inks:
+                    raise ValueError(f"structures[{i}].ink: {s.ink} is already the ink of {inks[s.ink]!r} on group "
+                                     f"{g!r}; each texture of a group needs its own ink (C, M, Y)")
+                inks[s.ink] = s.name
         return self
 
     def face_budget(self, group: str) -> int:
@@ -248,6 +301,10 @@ class Entry(_Strict):
     def view_start(self, group: str) -> int:
         opts = self.groups.get(group)
         return opts.view if opts else 0
+
+    def textures(self, group: str) -> list[Structure]:
+        """The structures printed onto a group's papermesh (textures and detail shells), in catalog order."""
+        return [s for s in self.structures if s.textured and s.group_name == group]
 
     def group_names(self) -> list[str]:
         """Shell groups in catalog order."""

@@ -1,0 +1,143 @@
+"""Ray directions per projection mode, and casting them at a structure's surface with Embree.
+
+Every printed point p of a piece gets a ray p + t d; its *depth* is t in mm (t = 0 on the papermesh, or on
+the bounding-box side in cube mode). Modes:
+
+- **inflation**: d is minus the normalised, barycentrically interpolated, area-weighted vertex normal of the
+  piece, as if the papermesh were inflated onto the structure. The field is continuous over the piece
+  (across folds and, since both sides of a cut edge share its vertices, across cuts), so the texture is
+  seamless. Rays start `BACK_MM` behind the paper, so a structure poking out of the papermesh still shows.
+- **clipping**: the inflation rays, but only the part of the structure between `near_mm` and `far_mm` deep:
+  rays start at `near_mm`, where a ray starts inside the structure it shows the cut face (depth `near_mm`);
+  hits deeper than `far_mm` are misses.
+- **cube**: each face takes the parallel projection of the side of the piece's bounding box whose outward
+  normal best matches the face normal: d = minus that side's normal, depth from that side. Seamless within a
+  side; where neighbouring faces pick different sides the texture jumps.
+
+A ray that starts inside the structure (its first hit leaves the solid) reports its start depth: the
+structure is cut open there, its section shown at full ink.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+MODES = ("inflation", "clipping", "cube")
+BACK_MM = 3.0  # inflation and cube rays start this far outside the paper
+CHUNK = 1 << 20  # rays per Embree call (bounds the float32 copies)
+AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
+_EMBREE = threading.Lock()  # one Embree call at a time per process
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) unnormalised face normals (length = twice the area), outward for counter-clockwise faces."""
+    tri = np.asarray(vertices, float)[np.asarray(faces)]
+    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals."""
+    n = face_normals(vertices, faces)
+    out = np.zeros((len(vertices), 3))
+    for k in range(3):
+        np.add.at(out, np.asarray(faces)[:, k], n)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), np.finfo(float).tiny)
+
+
+def inflation_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Origins (P, 3) on the faces and inward directions (P, 3) from interpolated vertex normals."""
+    V, F = np.asarray(vertices, float), np.asarray(faces)
+    corners = F[face]
+    origins = np.einsum("pi,pij->pj", bary, V[corners])
+    n = np.einsum("pi,pij->pj", bary, vertex_normals(V, F)[corners])
+    return origins, -n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.finfo(float).tiny)
+
+
+def cube_sides(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) index into AXES of the bounding-box side each face takes (best-matching outward normal)."""
+    n = face_normals(vertices, faces)
+    return np.argmax(n @ AXES.T, axis=1)
+
+
+def cube_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Origins (P, 3) on the bounding-box side of each point's face and directions (P, 3) into the box."""
+    V, F = np.asarray(vertices, float), np.asarray(faces)
+    side = cube_sides(V, F)[face]
+    origins = np.einsum("pi,pij->pj", bary, V[F[face]])
+    axis, positive = side // 2, side % 2 == 0
+    bound = np.where(positive, V.max(axis=0)[axis], V.min(axis=0)[axis])
+    origins[np.arange(len(origins)), axis] = bound
+    return origins, -AXES[side]
+
+
+def mode_rays(mode: str, vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Depth-0 origins and unit directions (P, 3) of `mode` for points `bary` (P, 3) of faces `face` (P,)."""
+    if mode in ("inflation", "clipping"):
+        return inflation_rays(vertices, faces, face, bary)
+    if mode == "cube":
+        return cube_rays(vertices, faces, face, bary)
+    raise ValueError(f"unknown projection mode {mode!r}; expected one of {', '.join(MODES)}")
+
+
+def depth_window(mode: str, near_mm: float | None = None, far_mm: float | None = None) -> tuple[float, float]:
+    """(start, stop) depths in mm a mode's rays look between."""
+    if mode == "clipping":
+        start = 0.0 if near_mm is None else float(near_mm)
+        stop = np.inf if far_mm is None else float(far_mm)
+        if not 0 <= start < stop:
+            raise ValueError(f"clipping needs 0 <= near_mm < far_mm, got {start:g}..{stop:g}")
+        return start, stop
+    return -BACK_MM, np.inf
+
+
+class Caster:
+    """One structure surface in an Embree scene (float32, shifted to its own corner for precision)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
+        if len(F) == 0:
+            raise ValueError("cannot cast rays at an empty surface")
+        self.shift = V.min(axis=0)
+        self.normals = face_normals(V, F)
+        with _EMBREE:
+            self.scene = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene=self.scene, vertices=(V - self.shift).astype(np.float32),
+                         indices=F.astype(np.int32))
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) int64 first face hit (-1: none) and (P,) float64 ray parameter of the hit (inf: none)."""
+        n = len(origins)
+        face, t = np.full(n, -1, np.int64), np.full(n, np.inf)
+        for s in range(0, n, CHUNK):
+            o = (origins[s:s + CHUNK] - self.shift).astype(np.float32)
+            d = directions[s:s + CHUNK].astype(np.float32)
+            with _EMBREE:
+                out = self.scene.run(o, d, output=1)
+            hit = out["geomID"] >= 0
+            face[s:s + CHUNK][hit] = out["primID"][hit]
+            t[s:s + CHUNK][hit] = out["tfar"][hit]
+        return face, t
+
+
+def cast(caster: Caster, origins: np.ndarray, directions: np.ndarray, start: float, stop: float
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Cast rays o + t d for t in [start, stop]; (P,) bool hit and (P,) float32 depth t (NaN on a miss).
+
+    A ray whose first hit leaves the solid started inside it: its depth is `start` (the cut face).
+    """
+    o = np.asarray(origins, float) + start * np.asarray(directions, float)
+    face, t = caster.first_hits(o, np.asarray(directions, float))
+    hit = face >= 0
+    leaving = np.zeros(len(face), bool)
+    leaving[hit] = np.einsum("pj,pj->p", caster.normals[face[hit]], directions[hit]) > 0
+    depth = np.where(leaving, start, start + t)
+    hit &= depth <= stop
+    return hit, np.where(hit, depth, np.nan).astype(np.float32)

@@ -1,0 +1,209 @@
+"""Step g as two cached tasks: rays (hit, depth per printed pixel) apart from their colours.
+
+`project_textures` rasterises every piece of a textured group at print resolution and casts one ray per
+pixel at each texture structure; its artifact keeps the raw hit and depth, so a new ink or colour re-runs
+only `colour_textures` (and the PDF), while a new mode, depth range or resolution re-runs the rays.
+
+Frames: a piece's `vertices_3d` are print millimetres of the fitted, cut papermesh; structure surfaces are
+stored in model millimetres. The build scales the model by `mm_per_unit` (unfold) and lays it out at scale 1
+(`layout_pieces` is called with `size_mm == model_extent`); the fit step may have shrunk or pushed an inner
+papermesh, and the similarity (uniform scale + shift, least squares over its vertices) from the group's
+papermesh to its fitted papermesh is applied to the group's texture structures as well.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from prefect import get_run_logger
+
+from nestcraft.caching import step_task
+from nestcraft.errors import InputError
+from nestcraft.net import Piece, net_from_dataset
+from nestcraft.store import Store
+from nestcraft.tasks.projection.colour import depth_range, ink_layer, ink_strength, mix, to_uint8
+from nestcraft.tasks.projection.raster import Raster, rasterize
+from nestcraft.tasks.projection.rays import MODES, Caster, cast, depth_window, mode_rays
+
+DEFAULT_DPI = 300
+BLEED_MM = 1.0  # texture past the cut lines
+
+
+@dataclass(frozen=True)
+class Texture:
+    """One texture structure in the frame of the pieces (print mm): its surface, mode and depth range."""
+
+    name: str
+    caster: Caster
+    mode: str = "inflation"
+    near_mm: float | None = None
+    far_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Raw projection of one piece: its raster and, per texture, hit (T, P) bool and depth (T, P) float32 mm."""
+
+    raster: Raster
+    hit: np.ndarray
+    depth: np.ndarray
+
+
+def group_of(piece_name: str) -> str:
+    """The group a piece belongs to: `brain/top.2` -> `brain`."""
+    return re.split(r"[/.]", piece_name, maxsplit=1)[0]
+
+
+def similarity(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
+    """(s, t) minimising |s * source + t - target| over corresponding points (V, 3); identity if they differ."""
+    X, Y = np.asarray(source, float), np.asarray(target, float)
+    if X.shape != Y.shape or len(X) == 0:
+        return 1.0, np.zeros(3)
+    Xc, Yc = X - X.mean(axis=0), Y - Y.mean(axis=0)
+    s = float((Xc * Yc).sum() / max((Xc * Xc).sum(), np.finfo(float).tiny))
+    return s, Y.mean(axis=0) - s * X.mean(axis=0)
+
+
+def to_piece_frame(vertices: np.ndarray, mm_per_unit: float, fit: tuple[float, np.ndarray] = (1.0, np.zeros(3))
+                   ) -> np.ndarray:
+    """(V, 3) structure vertices (model mm) in the pieces' print mm, after the fit's move of their group."""
+    s, t = fit
+    return mm_per_unit * (s * np.asarray(vertices, float) + t)
+
+
+def project_piece(piece: Piece, textures: Sequence[Texture], dpi: float = DEFAULT_DPI,
+                  bleed_mm: float = BLEED_MM) -> Projection:
+    """Rasterise one piece at `dpi` (with bleed) and cast each texture's rays from its pixels."""
+    raster = rasterize(piece.faces_2d, dpi, bleed_mm)
+    hits, depths = [], []
+    for tex in textures:
+        origins, dirs = mode_rays(tex.mode, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary)
+        start, stop = depth_window(tex.mode, tex.near_mm, tex.far_mm)
+        hit, depth = cast(tex.caster, origins, dirs, start, stop)
+        hits.append(hit)
+        depths.append(depth)
+    P = len(raster.rows)
+    return Projection(raster, np.array(hits, bool).reshape(-1, P), np.array(depths, np.float32).reshape(-1, P))
+
+
+def ramp_ranges(specs: Sequence[Mapping], depths: Mapping[str, list[np.ndarray]]) -> dict[str, tuple[float, float]]:
+    """Per texture name, the (near, far) depths of its ink ramp: clipping's own window, else the range hit."""
+    out = {}
+    for spec in specs:
+        name = spec["name"]
+        if spec.get("mode") == "clipping" and spec.get("far_mm") is not None:
+            out[name] = (float(spec.get("near_mm") or 0.0), float(spec["far_mm"]))
+        else:
+            out[name] = depth_range(depths.get(name, []))
+    return out
+
+
+def colour_piece(hit: np.ndarray, depth: np.ndarray, inks: Sequence[str], ranges: Sequence[tuple[float, float]],
+                 base=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """(P, 3) uint8 RGB of one piece's pixels: each texture's ink ramp, multiplied (subtractive)."""
+    layers = [ink_layer(ink_strength(h, d, lo, hi), ink)
+              for h, d, ink, (lo, hi) in zip(hit, depth, inks, ranges, strict=True)]
+    return to_uint8(mix(layers, base) * np.ones((hit.shape[1], 1), np.float32))
+
+
+def _raster_attrs(r: Raster) -> dict:
+    return {"x0": r.x0, "y0": r.y0, "px": r.px, "shape": list(r.shape)}
+
+
+def _grid(ds: xr.Dataset, values: np.ndarray, fill) -> np.ndarray:
+    """(..., P) per-pixel values back on the covered pixels of an artifact's grid: (..., H, W)."""
+    covered = ds["covered"].values.astype(bool)
+    out = np.full(values.shape[:-1] + covered.shape, fill, values.dtype)
+    out[..., covered] = values
+    return out
+
+
+# -- Prefect tasks --------------------------------------------------------------------------------------------
+@step_task("project", version="1")
+def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit: float, store_url: str,
+                     dpi: int = DEFAULT_DPI, bleed_mm: float = BLEED_MM,
+                     frames: dict[str, list[str]] | None = None) -> dict:
+    """Cast every texture of every textured group from each printed pixel of its pieces; store hit and depth.
+
+    textures : group -> [{"name", "ref" (a loaded surface), "mode", "near_mm", "far_mm"}] (no inks: colour is
+        the next step's).
+    frames : group -> [papermesh ref, fitted ref]: the fit's move of that group, applied to its textures.
+    """
+    logger = get_run_logger()
+    store = Store(store_url)
+    net = net_from_dataset(store.get(net_ref))
+    t0 = time.perf_counter()
+    refs, created, rays = {}, [], 0
+    for group, specs in sorted(textures.items()):
+        pieces = [p for p in net.pieces if group_of(p.name) == group]
+        if not pieces or not specs:
+            continue
+        fit = (1.0, np.zeros(3))
+        if frames and group in frames:
+            a, b = (store.get(r)["vertices"].values for r in frames[group])
+            fit = similarity(a, b)
+        texs = []
+        for spec in specs:
+            if spec.get("mode", "inflation") not in MODES:
+                raise InputError(f"unknown mode {spec.get('mode')!r} (expected {', '.join(MODES)})",
+                                 f"texture {spec['name']!r}")
+            surface = store.get(spec["ref"])
+            V = to_piece_frame(surface["vertices"].values, mm_per_unit, fit)
+            texs.append(Texture(spec["name"], Caster(V, surface["faces"].values), spec.get("mode", "inflation"),
+                                spec.get("near_mm"), spec.get("far_mm")))
+        for piece in pieces:
+            pr = project_piece(piece, texs, dpi, bleed_mm)
+            rays += pr.hit.size
+            covered = pr.raster.image(np.ones(len(pr.raster.rows), np.uint8))
+            ds = xr.Dataset(
+                {"covered": (("y", "x"), covered),
+                 "hit": (("texture", "pixel"), pr.hit.astype(np.uint8)),
+                 "depth": (("texture", "pixel"), pr.depth),
+                 "inside": (("pixel",), pr.raster.inside.astype(np.uint8))},
+                attrs={"piece": piece.name, "group": group, "page": int(piece.page), "dpi": float(dpi),
+                       "bleed_mm": float(bleed_mm), "net": net_ref, **_raster_attrs(pr.raster),
+                       "textures": [dict(t) for t in specs]})
+            refs[piece.name], new = store.put("projection", ds)
+            created += [refs[piece.name]] if new else []
+    seconds = time.perf_counter() - t0
+    logger.info("projected %d textures onto %d pieces: %d rays in %.2f s (%.2g rays/s) at %d dpi",
+                sum(len(s) for s in textures.values()), len(refs), rays, seconds, rays / max(seconds, 1e-9), dpi)
+    return {"refs": refs, "created": created,
+            "stats": {"rays": rays, "seconds": seconds, "rays_per_s": rays / max(seconds, 1e-9), "dpi": dpi}}
+
+
+@step_task("colour", version="1")
+def colour_textures(projection_refs: dict[str, str], inks: dict[str, str], store_url: str) -> dict:
+    """Colour the raw projections: each texture's depths on its ink's ramp (normalised per texture over all
+    pieces), inks multiplied; one RGB image per piece, covering the patch and its bleed."""
+    logger = get_run_logger()
+    store = Store(store_url)
+    raws = {p: store.get(r) for p, r in sorted(projection_refs.items())}
+    depths: dict[str, list[np.ndarray]] = {}
+    specs: dict[str, dict] = {}
+    for ds in raws.values():
+        for k, spec in enumerate(ds.attrs["textures"]):
+            specs[spec["name"]] = spec
+            depths.setdefault(spec["name"], []).append(ds["depth"].values[k])
+    missing = sorted(set(specs) - set(inks))
+    if missing:
+        raise InputError(f"no ink for texture(s) {', '.join(missing)}", "colour_textures")
+    ranges = ramp_ranges(list(specs.values()), depths)
+    refs, created = {}, []
+    for piece, ds in raws.items():
+        names = [s["name"] for s in ds.attrs["textures"]]
+        rgb = colour_piece(ds["hit"].values, ds["depth"].values, [inks[n] for n in names], [ranges[n] for n in names])
+        out = xr.Dataset({"rgb": (("y", "x", "rgb"), np.moveaxis(_grid(ds, rgb.T, np.uint8(255)), 0, -1)),
+                          "covered": ds["covered"]},
+                         attrs={"piece": piece, "page": ds.attrs["page"], "x0": ds.attrs["x0"],
+                                "y0": ds.attrs["y0"], "px": ds.attrs["px"], "inks": {n: inks[n] for n in names},
+                                "ranges_mm": {n: list(ranges[n]) for n in names}, "projection": projection_refs[piece]})
+        refs[piece], new = store.put("texture", out)
+        created += [refs[piece]] if new else []
+    logger.info("coloured %d pieces (%s)", len(refs), ", ".join(f"{n}: {inks[n]}" for n in sorted(specs)))
+    return {"refs": refs, "created": created, "ranges_mm": {n: list(r) for n, r in ranges.items()}}

@@ -1,0 +1,258 @@
+"""Texture projection (step g): raster, rays per mode, colour ramps and filters, seams, cached tasks, catalog, PDF."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from shapely import Point, Polygon
+
+from nestcraft.net import Piece
+from nestcraft.tasks.projection.colour import (
+    FILTER_OF_INK,
+    INKS,
+    MAX_INK,
+    filter_view,
+    ink_layer,
+    ink_strength,
+    mix,
+)
+from nestcraft.tasks.projection.raster import barycentric, points_3d, rasterize
+from nestcraft.tasks.projection.rays import Caster, cast, cube_rays, cube_sides, depth_window, inflation_rays
+from nestcraft.tasks.projection.step import (
+    Texture,
+    colour_piece,
+    group_of,
+    project_piece,
+    ramp_ranges,
+    similarity,
+)
+from nestcraft.tasks.unfold.unfolder import unfold
+from tests.conftest import icosphere
+
+
+def grid_cube(n: int, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cube of side `size` centred at 0, each side an n x n grid of squares split into two triangles."""
+    verts, faces = [], []
+    s = np.linspace(-size / 2, size / 2, n + 1)
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            u, v = [a for a in range(3) if a != axis]
+            base = len(verts)
+            for i in range(n + 1):
+                for j in range(n + 1):
+                    p = np.zeros(3)
+                    p[axis], p[u], p[v] = sign * size / 2, s[i], s[j]
+                    verts.append(p)
+            for i in range(n):
+                for j in range(n):
+                    a, b, c, d = (base + i * (n + 1) + j, base + (i + 1) * (n + 1) + j,
+                                  base + (i + 1) * (n + 1) + j + 1, base + i * (n + 1) + j + 1)
+                    faces += [(a, b, c), (a, c, d)]
+    m = trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
+    trimesh.repair.fix_normals(m)
+    assert m.is_watertight and m.volume > 0
+    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+
+def unfolded(V, F, name="piece") -> Piece:
+    result = unfold(V, F, name, seed=0, workers=1, max_iterations=400)
+    assert len(result.pieces) == 1
+    return result.pieces[0]
+
+
+def sphere_caster(radius: float, centre=(0.0, 0.0, 0.0), subdivisions: int = 4) -> Caster:
+    V, F = icosphere(subdivisions, radius, centre)
+    return Caster(V, F)
+
+
+# -- raster ---------------------------------------------------------------------------------------------------
+def test_raster_covers_a_triangle_and_its_bleed():
+    tri = np.array([[[2.0, 3.0], [22.0, 3.0], [2.0, 13.0]]])  # legs 20 and 10 mm: 100 mm^2
+    dpi, bleed = 254.0, 1.0  # 0.1 mm pixels
+    r = rasterize(tri, dpi, bleed)
+    assert r.px == pytest.approx(0.1)
+    assert abs(r.inside.sum() * r.px**2 - 100.0) < 0.5 * (20 + 10 + np.hypot(20, 10)) * r.px  # area within a
+    # half-pixel band along the perimeter
+    assert r.x0 / r.px == pytest.approx(round(r.x0 / r.px))  # the grid is the page's pixel grid
+    outline = Polygon(tri[0])
+    centres = r.centres()
+    dist = np.array([outline.distance(Point(p)) for p in centres])
+    assert (dist[r.inside] < 1e-9).all() and dist.max() <= bleed + r.px
+    assert not r.inside[dist > 1e-6].any()
+    # every pixel centre within the bleed (less one pixel) of the outline is covered
+    H, W = r.shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    grid = np.stack([r.x0 + (xx.ravel() + 0.5) * r.px, r.y0 + (yy.ravel() + 0.5) * r.px], axis=1)
+    near = np.array([outline.distance(Point(p)) <= bleed - r.px for p in grid[::7]])
+    covered = r.image(np.ones(len(r.rows), bool), False).ravel()[::7]
+    assert covered[near].all()
+
+
+def test_pixel_to_3d_is_the_face_map_extrapolated_in_the_bleed():
+    rng = np.random.default_rng(3)
+    tri2 = np.array([[[0.0, 0.0], [12.0, 1.0], [3.0, 9.0]], [[12.0, 1.0], [14.0, 10.0], [3.0, 9.0]]])
+    A, b = rng.normal(size=(3, 2)), rng.normal(size=3)  # one affine map of the plane into 3D
+    V = np.array([A @ p + b for p in [tri2[0, 0], tri2[0, 1], tri2[0, 2], tri2[1, 1]]])
+    F = np.array([[0, 1, 2], [1, 3, 2]])
+    r = rasterize(tri2, 300, 1.0)
+    P = points_3d(V, F, r.face, r.bary)
+    assert np.allclose(P, r.centres() @ A.T + b, atol=1e-9)
+    assert np.allclose(r.bary.sum(axis=1), 1.0)
+    assert (r.bary[r.inside] >= -1e-9).all() and (r.bary[~r.inside] < 0).any(axis=1).all()
+    counts = np.bincount(r.rows.astype(np.int64) * r.shape[1] + r.cols)
+    assert counts.max() == 1  # a pixel samples one face only
+    pts = np.array([[1.0, 1.0], [5.0, 5.0]])
+    assert np.allclose(barycentric(pts, tri2[[0, 0]]) @ tri2[0], pts)
+
+
+# -- rays -----------------------------------------------------------------------------------------------------
+def test_inflation_rays_are_continuous_and_point_inward():
+    V, F = icosphere(2, 30.0)
+    face = np.repeat(np.arange(len(F)), 3)
+    bary = np.tile(np.eye(3), (len(F), 1))  # each face's three corners
+    origins, dirs = inflation_rays(V, F, face, bary)
+    assert np.allclose(origins, V[F].reshape(-1, 3))
+    radial = -origins / np.linalg.norm(origins, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip((dirs * radial).sum(axis=1), -1, 1))).max() < 2.0
+    by_vertex = {}
+    for v, d in zip(F.ravel(), dirs, strict=True):  # one direction per vertex, whichever face asks
+        assert np.allclose(by_vertex.setdefault(v, d), d, atol=1e-12)
+
+
+def test_cube_rays_take_the_best_matching_side():
+    V, F = grid_cube(2, 40.0)
+    sides = cube_sides(V, F)
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert np.allclose(np.abs(n).max(axis=1), np.abs(n[np.arange(len(F)), sides // 2]))
+    face = np.arange(len(F))
+    origins, dirs = cube_rays(V, F, face, np.full((len(F), 3), 1 / 3))
+    axis = sides // 2
+    assert np.allclose(np.abs(origins[face, axis]), 20.0) and np.allclose(np.abs(dirs).sum(axis=1), 1.0)
+    assert (np.sign(origins[face, axis]) == -np.sign(dirs[face, axis])).all()  # into the box
+
+
+def test_cast_depth_misses_and_sections():
+    caster = sphere_caster(10.0, subdivisions=5)
+    o = np.array([[-30.0, 0, 0], [-30.0, 0, 0], [-30.0, 15.0, 0], [-5.0, 0, 0]])
+    d = np.array([[1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0]])
+    hit, depth = cast(caster, o[:1], d[:1], 0.0, np.inf)
+    assert hit[0] and depth[0] == pytest.approx(20.0, abs=0.01)
+    hit, depth = cast(caster, o, d, 0.0, 19.0)  # stops short of the sphere: a miss
+    assert not hit[:3].any() and np.isnan(depth[:3]).all()
+    assert hit[3] and depth[3] == 0.0  # starts inside: the section, at the start depth
+    hit, depth = cast(caster, o[:1], d[:1], 25.0, 40.0)  # clipped: the ray starts at 25 mm, inside the ball
+    assert hit[0] and depth[0] == 25.0
+    with pytest.raises(ValueError, match="near_mm < far_mm"):
+        depth_window("clipping", 5.0, 3.0)
+
+
+# -- projection geometry --------------------------------------------------------------------------------------
+SIDE, RADIUS, DPI = 60.0, 10.0, 100.0  # a 60 mm cube of 3 x 3 squares per side, a 10 mm ball in the middle
+
+
+@pytest.fixture(scope="module")
+def cube_piece() -> Piece:
+    return unfolded(*grid_cube(3, SIDE), "cube")
+
+
+def test_cube_mode_projects_a_disc_on_each_side(cube_piece):
+    pr = project_piece(cube_piece, [Texture("ball", sphere_caster(RADIUS), "cube")], dpi=DPI, bleed_mm=0.0)
+    r = pr.raster
+    origins, _ = cube_rays(cube_piece.vertices_3d, cube_piece.faces_3d, r.face, r.bary)
+    sides = cube_sides(cube_piece.vertices_3d, cube_piece.faces_3d)[r.face]
+    hit = pr.hit[0]
+    for side in range(6):
+        on = sides == side
+        axis = side // 2
+        radial = np.linalg.norm(np.delete(origins[on], axis, axis=1), axis=1)  # from the side's centre
+        assert hit[on].any()
+        assert radial[hit[on]].max() == pytest.approx(RADIUS, abs=2 * r.px)
+        assert radial[~hit[on]].min() == pytest.approx(RADIUS, abs=2 * r.px)
+        assert np.allclose(pr.depth[0][on & hit].min(), SIDE / 2 - RADIUS, atol=0.05)
+    tri = cube_piece.vertices_3d[cube_piece.faces_3d]
+    for f in range(len(tri)):  # faces whose square keeps off the disc see nothing
+        a = cube_sides(cube_piece.vertices_3d, cube_piece.faces_3d)[f] // 2
+        nearest = Polygon(np.delete(tri[f], a, axis=1)).distance(Point(0.0, 0.0))
+        if nearest > RADIUS + 2 * r.px:
+            assert not hit[r.face == f].any()
+
+
+def test_clipping_shows_only_the_depth_window(cube_piece):
+    ball = sphere_caster(RADIUS)
+    depth_to_ball = SIDE / 2 - RADIUS  # 20 mm below the middle of each side
+    shallow = project_piece(cube_piece, [Texture("ball", ball, "clipping", 0.0, depth_to_ball - 5)], dpi=50)
+    assert not shallow.hit.any()
+    deep = project_piece(cube_piece, [Texture("ball", ball, "clipping", 0.0, depth_to_ball + 5)], dpi=50)
+    assert deep.hit.any() and np.nanmin(deep.depth) >= depth_to_ball - 0.05
+    cut = project_piece(cube_piece, [Texture("ball", ball, "clipping", depth_to_ball + 2, 40.0)], dpi=50)
+    section = cut.depth[cut.hit] == depth_to_ball + 2  # the ball cut open at near_mm: its section, full ink
+    assert section.sum() > 100 and (cut.depth[cut.hit] >= depth_to_ball + 2).all()
+
+
+def test_both_sides_of_every_cut_edge_show_the_same_colours():
+    V, F = icosphere(1, 40.0)
+    piece = unfolded(V, F, "ball")
+    egg = trimesh.creation.icosphere(4, radius=1.0)
+    egg.vertices = egg.vertices * [22.0, 15.0, 10.0] + [6.0, -4.0, 3.0]  # off centre: depths vary everywhere
+    tex = [Texture("egg", Caster(egg.vertices, egg.faces), "inflation")]
+    pr = project_piece(piece, tex, dpi=150, bleed_mm=1.0)
+    ranges = ramp_ranges([{"name": "egg", "mode": "inflation"}], {"egg": [pr.depth[0]]})
+    rgb = pr.raster.image(colour_piece(pr.hit, pr.depth, ["C"], [ranges["egg"]]), 0).astype(int)
+    covered = pr.raster.image(np.ones(len(pr.raster.rows), bool), False)
+    r, diffs = pr.raster, []
+    F3, F2 = np.asarray(piece.faces_3d), np.asarray(piece.faces_2d)
+    for a, b in np.asarray(piece.cuts):
+        sides = []
+        for f in np.flatnonzero(np.isin(F3, [a, b]).sum(axis=1) == 2):
+            ia, ib = int(np.flatnonzero(F3[f] == a)[0]), int(np.flatnonzero(F3[f] == b)[0])
+            sides.append((F2[f, ia], F2[f, ib]))
+        assert len(sides) == 2
+        for t in np.linspace(0.05, 0.95, 19):
+            px = [np.floor(((pa + t * (pb - pa)) - (r.x0, r.y0)) / r.px).astype(int) for pa, pb in sides]
+            assert all(covered[y, x] for x, y in px)  # the bleed covers the pixels along the cut line
+            diffs.append(np.abs(rgb[px[0][1], px[0][0]] - rgb[px[1][1], px[1][0]]).max())
+    diffs = np.array(diffs)
+    # corresponding points differ by at most a pixel's offset: the ramp changes < 3 % of full ink per pixel here
+    assert len(diffs) > 100 and diffs.max() <= 8 and diffs.mean() < 2
+
+
+# -- colour ---------------------------------------------------------------------------------------------------
+def test_ramp_nearer_is_stronger_white_at_the_far_end():
+    depth = np.array([0.0, 5.0, 10.0, 12.0, np.nan])
+    hit = np.array([True, True, True, True, False])
+    s = ink_strength(hit, depth, 0.0, 10.0)
+    assert s[0] == pytest.approx(MAX_INK) and s[1] == pytest.approx(MAX_INK / 2) and (s[2:] == 0).all()
+    for ink, rgb in INKS.items():
+        layer = ink_layer(s, ink)
+        assert np.allclose(layer[2:], 1.0)  # white paper
+        assert np.allclose(layer[0], 1.0 - MAX_INK * (1.0 - np.array(rgb)))
+        assert (np.diff(layer[:3], axis=0) >= 0).all()  # one hue, monotone
+
+
+def test_filters_isolate_one_ink_each():
+    V, F = grid_cube(3, SIDE)
+    piece = unfolded(V, F, "cube")
+    balls = {"C": sphere_caster(8.0, (-15.0, 0.0, 0.0)), "M": sphere_caster(8.0, (0.0, 0.0, 10.0)),
+             "Y": sphere_caster(8.0, (15.0, 5.0, -5.0))}
+    pr = project_piece(piece, [Texture(k, c, "inflation") for k, c in balls.items()], dpi=50)
+    ranges = ramp_ranges([{"name": k} for k in balls], {k: [pr.depth[i]] for i, k in enumerate(balls)})
+    inks = list(balls)
+    layers = {k: ink_layer(ink_strength(pr.hit[i], pr.depth[i], *ranges[k]), k) for i, k in enumerate(inks)}
+    everything = mix(list(layers.values()))
+    assert np.allclose(everything, colour_piece(pr.hit, pr.depth, inks, [ranges[k] for k in inks]) / 255, atol=0.003)
+    for ink, layer in layers.items():
+        view = filter_view(everything, FILTER_OF_INK[ink])
+        assert np.array_equal(view, filter_view(layer, FILTER_OF_INK[ink]))  # only that ink shows through it
+        assert view.min() < 1 - 0.8 * MAX_INK and view.max() == 1.0  # and keeps its contrast
+        for other in set(inks) - {ink}:
+            assert np.ptp(filter_view(layer, FILTER_OF_INK[other])) == 0  # while it vanishes under the others
+
+
+# -- frames ---------------------------------------------------------------------------------------------------
+def test_similarity_undoes_a_shrink_about_the_centroid():
+    V, _ = icosphere(2, 30.0, (5.0, 1.0, -2.0))
+    c = V.mean(axis=0)
+    s, t = similarity(V, c + 0.8 * (V - c) + [1.0, 0, 0])
+    assert s == pytest.approx(0.8) and np.allclose(s * V + t, c + 0.8 * (V - c) + [1.0, 0, 0])
+    assert group_of("brain/top.2") == "brain" and group_of("thalamus") == "thalamus"
