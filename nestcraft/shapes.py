@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nestcraft.tasks.papermesh.shrinkwrap import icosphere
+from nestcraft.geometry.creation import icosphere
 
 
 def bumpy(level: int = 5, seed: int = 0, bumps: int = 12, max_freq: float = 6.0, scale=50.0,

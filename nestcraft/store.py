@@ -111,6 +111,21 @@ class Store:
         with xr.open_dataset(self._zstore(ref), engine="zarr", consolidated=False, chunks=None) as ds:
             return ds.load()
 
+    def get_mesh(self, ref: str) -> tuple[np.ndarray, np.ndarray]:
+        """The `vertices : (V, 3)` and `faces : (F, 3)` of a mesh artifact (as stored: float64, int64)."""
+        ds = self.get(ref)
+        if "vertices" not in ds or "faces" not in ds:
+            raise InputError(f"artifact {ref!r} is not a mesh (expected `vertices` and `faces`)", self.url)
+        return ds["vertices"].values, ds["faces"].values
+
+    def put_mesh(self, step: str, vertices: np.ndarray, faces: np.ndarray, attrs: dict | None = None,
+                 **per_face: np.ndarray) -> tuple[str, bool]:
+        """Store a mesh under `step`, with `attrs` and `(F,)` arrays per face (e.g. `source=`); returns
+        (ref, created) as `put` does. Dtypes are kept: the same arrays give the same ref as before."""
+        data = {"vertices": (("vertex", "xyz"), vertices), "faces": (("face", "corner"), faces)}
+        data.update({name: (("face",), values) for name, values in per_face.items()})
+        return self.put(step, xr.Dataset(data, attrs=attrs or {}))
+
     def delete(self, ref: str) -> None:
         if self.fs.exists(self._path(ref)):
             self.fs.rm(self._path(ref), recursive=True)

@@ -23,6 +23,12 @@ class Tolerances:
     flat_fold_deg: float = 3.0  # folds flatter than this are drawn light
     weld_frac: float = 1e-8  # vertex welding distance / bounding-box diagonal
     geometric_eps: float = 1e-9  # relative epsilon for predicates on unit-scaled coordinates
+    search_slack: float = 1e-12  # relative growth of a proven distance bound or search radius, so that
+    # rounding never drops a candidate face pair (exact distance kernels)
+    parallel_eps: float = 1e-14  # relative cross term below which two segments count as parallel
+    boolean_residual_frac: float = 1e-6  # share of an inner solid's volume that may stick out of its outer in
+    # a manifold3d boolean (the solids are stored in float32)
+    hull_cos_eps: float = 1e-12  # a facet this close to parallel to a ray from the hull's centre never stops it
 
 
 TOL = Tolerances()

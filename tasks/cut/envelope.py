@@ -43,16 +43,18 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from nestcraft.errors import BudgetError, MeshError, NestingError
-from nestcraft.meshcheck import MeshReport, face_normals, mesh_report, papermesh_problems, triangle_angles
+from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.measure import face_normals, triangle_angles
+from nestcraft.geometry.solids import to_manifold
+from nestcraft.meshcheck import MeshReport, mesh_report, papermesh_problems
 from nestcraft.tasks.cut.cap import plane_basis, triangle_quality, triangulate_cap
 from nestcraft.tasks.cut.rim import Limits, Reference
 from nestcraft.tasks.cut.section import Section, insert_section, repair_section, slide_rim_vertex, split_rim_edge
 from nestcraft.tasks.nesting.fit import min_distance
-from nestcraft.tasks.nesting.hierarchy import to_manifold
 from nestcraft.tasks.nesting.proximity import winding_number
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import closest_faces
-from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles, sample_surface
+from nestcraft.tasks.papermesh.shrinkwrap import sample_surface
 from nestcraft.tolerances import TOL
 
 CAVITY_GAP_FRAC = 0.35  # a cavity is its child grown by at least this share of the clearance

@@ -21,12 +21,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import xarray as xr
 from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
-from nestcraft.meshcheck import face_areas, join_meshes
+from nestcraft.geometry.measure import face_areas
+from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
 from nestcraft.tasks.cut.envelope import CutAttempt, CutResult, cut_with_fallback, plane_point
 from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
@@ -164,10 +164,7 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     logger = get_run_logger()
     store = Store(store_url)
 
-    def mesh(ref):
-        ds = store.get(ref)
-        return ds["vertices"].values, ds["faces"].values
-
+    mesh = store.get_mesh
     outer = mesh(outer_ref)
     kids = {g: mesh(r) for g, r in child_refs.items()}
     areas = {g: float(face_areas(*mesh(r)).sum()) for g, r in subtree_refs.items()}
@@ -178,10 +175,9 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
                        max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support)
     refs, created = {}, []
     for p in level.cut.pieces:
-        ds = xr.Dataset({"vertices": (("vertex", "xyz"), p.vertices), "faces": (("face", "corner"), p.faces),
-                         "source": (("face",), p.source)},
-                        attrs={"name": f"{name}/{p.name}", "step": "cut", "level": name, "outer": outer_ref})
-        refs[p.name], new = store.put("piece", ds)
+        refs[p.name], new = store.put_mesh("piece", p.vertices, p.faces, source=p.source,
+                                           attrs={"name": f"{name}/{p.name}", "step": "cut", "level": name,
+                                                  "outer": outer_ref})
         created += [refs[p.name]] if new else []
     plane = level.cut.plane
     chosen = next(a for a in level.attempts if a.ok)

@@ -15,7 +15,7 @@ import itertools
 
 import numpy as np
 
-from nestcraft.meshcheck import triangle_angles
+from nestcraft.geometry.measure import triangle_angles
 from nestcraft.tasks.cut.rim import Limits, Reference, RimMesh, min_angle, min_edge, unit_normal
 
 SIDE_MARGIN = 0.01  # off-plane vertices keep at least this many min edges from the plane

@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nestcraft.meshcheck import cross
+from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.measure import cross
 from nestcraft.tasks.nesting.proximity import PointMeshQuery, triangle_pair_distance
 from nestcraft.tasks.papermesh.quality import EditableMesh
-from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles
 
 SHIFTS = (1.0, 2.0, 4.0, 8.0)  # outward offsets (in keep-out distances) tried so chords do not cut inward
 
@@ -66,7 +66,7 @@ def unit_normal(p: np.ndarray) -> np.ndarray:
 
 def min_angle(tris: np.ndarray) -> float:
     """Smallest interior angle (radians) of (T, 3, 3) triangles, 0 for a zero-length edge; the arithmetic of
-    `meshcheck.triangle_angles`, without its gather and NaN pass (this runs for every repair candidate)."""
+    `geometry.measure.triangle_angles`, without its gather and NaN pass (this runs for every repair candidate)."""
     tri = np.asarray(tris, np.float64)
     a = tri[:, [1, 2, 0]] - tri
     b = tri[:, [2, 0, 1]] - tri

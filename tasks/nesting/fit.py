@@ -12,18 +12,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import manifold3d as m3d
 import numpy as np
-import xarray as xr
 from prefect import get_run_logger
 
 from nestcraft.caching import step_task
-from nestcraft.errors import MeshError, NestingError
-from nestcraft.meshcheck import face_normals, self_intersecting_faces, triangle_angles
+from nestcraft.errors import NestingError
+from nestcraft.geometry.distance import barycentric
+from nestcraft.geometry.measure import face_normals, triangle_angles
+from nestcraft.geometry.solids import to_manifold
+from nestcraft.meshcheck import self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.nesting.hierarchy import depths
 from nestcraft.tasks.nesting.proximity import point_mesh_distance, surface_gap, winding_number
-from nestcraft.tasks.papermesh.refine import barycentric
 from nestcraft.tolerances import TOL
 
 MARGIN = 1.05  # pushes aim at this multiple of the clearance, so rounding never leaves it short
@@ -59,13 +59,6 @@ def min_distance(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray)
     return surface_gap(VA, FA, VB, FB)[0]
 
 
-def _manifold(V, F):
-    m = m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(V, np.float32), tri_verts=np.asarray(F, np.uint32)))
-    if m.status() != m3d.Error.NoError:
-        raise MeshError(f"papermesh is not a closed manifold for booleans ({m.status()})")
-    return m
-
-
 def inside(V_in: np.ndarray, F_in: np.ndarray, V_out: np.ndarray, F_out: np.ndarray) -> bool:
     """True when the inner closed surface lies strictly inside the outer one.
 
@@ -77,9 +70,9 @@ def inside(V_in: np.ndarray, F_in: np.ndarray, V_out: np.ndarray, F_out: np.ndar
         return False
     if winding_number(np.asarray(V_in, float)[F_in[0, :1]], V_out, F_out)[0] < 0.5:
         return False
-    inner = _manifold(V_in, F_in)
-    residual = (inner - _manifold(V_out, F_out)).volume()
-    return bool(residual <= 1e-6 * max(inner.volume(), np.finfo(float).tiny))
+    inner = to_manifold(V_in, F_in, "inner papermesh")
+    residual = (inner - to_manifold(V_out, F_out, "outer papermesh")).volume()
+    return bool(residual <= TOL.boolean_residual_frac * max(inner.volume(), np.finfo(float).tiny))
 
 
 def fit_inside(
@@ -407,19 +400,14 @@ def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], 
     `min_edge_mm` gives a group's shortest edge where it is not the default (`groups.<g>.min_edge_mm`)."""
     logger = get_run_logger()
     store = Store(store_url)
-    meshes = {}
-    for g, ref in papermesh_refs.items():
-        ds = store.get(ref)
-        meshes[g] = (ds["vertices"].values, ds["faces"].values)
+    meshes = {g: store.get_mesh(ref) for g, ref in papermesh_refs.items()}
     edges = {g: (min_edge_mm or {}).get(g, TOL.min_edge_mm) / mm_per_unit for g in meshes}
     fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges)
     refs, created = {}, []
     for g in order:
-        v, f = fitted[g]
-        ds = xr.Dataset({"vertices": (("vertex", "xyz"), v), "faces": (("face", "corner"), f)},
-                        # geometry and provenance only: an unchanged mesh keeps its ref, so nothing after re-runs
-                        attrs={"name": g, "step": "fit", "parent": parents[g], "input": papermesh_refs[g]})
-        refs[g], new = store.put("fitted", ds)
+        # geometry and provenance only: an unchanged mesh keeps its ref, so nothing after re-runs
+        refs[g], new = store.put_mesh("fitted", *fitted[g], attrs={"name": g, "step": "fit", "parent": parents[g],
+                                                                  "input": papermesh_refs[g]})
         created += [refs[g]] if new else []
         if moves[g]["method"] != "none":
             logger.info("%s: %s, max move %.2f mm, %d vertices", g, moves[g]["method"],

@@ -14,21 +14,12 @@ import numpy as np
 from prefect import get_run_logger
 
 from nestcraft.caching import step_task
-from nestcraft.errors import MeshError, NestingError
+from nestcraft.errors import NestingError
+from nestcraft.geometry.solids import to_manifold
 from nestcraft.store import Store
 
 INSIDE_FRAC = 1e-4  # residual volume fraction below which A counts as inside B
 DISJOINT_FRAC = 1e-4  # A minus B may lose at most this fraction of A for A and B to count as disjoint
-
-
-def to_manifold(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh") -> m3d.Manifold:
-    """A manifold3d solid from a closed, oriented triangle mesh (several disjoint components allowed)."""
-    mesh = m3d.Mesh(vert_properties=np.ascontiguousarray(vertices, np.float32),
-                    tri_verts=np.ascontiguousarray(faces, np.uint32))
-    solid = m3d.Manifold(mesh)
-    if solid.status() != m3d.Error.NoError:
-        raise MeshError(f"not a closed 2-manifold solid for booleans ({solid.status().name})", name)
-    return solid
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nestcraft.meshcheck import cross, triangles_intersect
-from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles
+from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.measure import cross
+from nestcraft.meshcheck import triangles_intersect
+from nestcraft.tolerances import TOL
 
 _CHUNK = 200_000  # pair rows per vectorised batch
 
@@ -32,7 +34,7 @@ class PointMeshQuery:
         center, radius = _face_spheres(V, F)
         self.vertex_tree = cKDTree(V[np.unique(F)])  # a vertex is a surface point: an upper bound
         self.center_tree = cKDTree(center)
-        self.reach = radius.max() * (1 + 1e-12)
+        self.reach = radius.max() * (1 + TOL.search_slack)
 
     def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         V, F = self.V, self.F
@@ -109,7 +111,7 @@ def _segment_distance(p1, q1, p2, q2):
     tiny = np.finfo(float).tiny
     denom = a * e - b * b
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(denom > 1e-14 * np.maximum(a * e, tiny), np.clip((b * f - c * e) / denom, 0, 1), 0.0)
+        s = np.where(denom > TOL.parallel_eps * np.maximum(a * e, tiny), np.clip((b * f - c * e) / denom, 0, 1), 0.0)
         t = (b * s + f) / np.maximum(e, tiny)
         s_lo = np.clip(-c / np.maximum(a, tiny), 0, 1)
         s_hi = np.clip((b - c) / np.maximum(a, tiny), 0, 1)
@@ -145,11 +147,11 @@ def surface_gap(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray) 
     ub = min(da.min(), db.min())
     ca, ra = _face_spheres(VA, FA)
     cb, rb = _face_spheres(VB, FB)
-    lists = cKDTree(cb).query_ball_point(ca, ub + ra + rb.max() * (1 + 1e-12) + 1e-300, workers=1)
+    lists = cKDTree(cb).query_ball_point(ca, ub + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
     counts = np.fromiter((len(x) for x in lists), np.int64, len(FA))
     ia = np.repeat(np.arange(len(FA)), counts)
     ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
-    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= ub * (1 + 1e-12)
+    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= ub * (1 + TOL.search_slack)
     ia, ib = ia[keep], ib[keep]
     best, pair = np.inf, (0, 0)
     for lo in range(0, len(ia), _CHUNK // 16):

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nestcraft.meshcheck import triangle_angles
-from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles
+from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.measure import triangle_angles
 
 Project = Callable[[np.ndarray], np.ndarray]  # (N, 3) points -> (N, 3) closest structure points
 SPLIT_FACTOR = 2.2  # only edges longer than this many minimum edges are split (halves keep a margin)

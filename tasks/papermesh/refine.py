@@ -16,24 +16,12 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from nestcraft.meshcheck import edge_lengths, face_normals, self_intersecting_faces, triangle_angles
-from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, closest_on_triangles, sample_surface
+from nestcraft.geometry.distance import barycentric, closest_on_triangles
+from nestcraft.geometry.measure import edge_lengths, face_normals, triangle_angles
+from nestcraft.meshcheck import self_intersecting_faces
+from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, sample_surface
 
 EMPHASIS = 3.0  # residual weight 1 + (d / mean d) ** EMPHASIS: larger values chase the Hausdorff distance
-
-
-def barycentric(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(N, 3) float64: barycentric coordinates of points q[i] in the plane of triangle (a, b, c)[i]."""
-    v0, v1, v2 = b - a, c - a, q - a
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    den = np.maximum(d00 * d11 - d01 * d01, np.finfo(float).tiny)
-    w1 = (d11 * d20 - d01 * d21) / den
-    w2 = (d00 * d21 - d01 * d20) / den
-    return np.clip(np.stack([1 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
 
 
 def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):

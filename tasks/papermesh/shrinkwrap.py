@@ -17,7 +17,11 @@ import scipy.sparse as sp
 from scipy.spatial import ConvexHull, cKDTree
 
 from nestcraft.errors import MeshError
-from nestcraft.meshcheck import face_normals
+from nestcraft.geometry.creation import icosphere
+from nestcraft.geometry.distance import closest_on_triangles as closest_on_triangles  # for approximate.py
+from nestcraft.geometry.measure import face_cross, face_normals
+from nestcraft.geometry.topology import vertex_adjacency
+from nestcraft.tolerances import TOL
 
 HULL_POINTS = 1000  # the wrap starts on the hull of this many sample points (hull cost grows with it)
 TANGENTIAL_PULL = 0.2  # share of the tangential part of the closest-point pull (more bunches vertices)
@@ -59,7 +63,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
     tri = V[F]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cross = face_cross(V, F)
     dbl = np.linalg.norm(cross, axis=1)
     total = dbl.sum()
     if not total > 0:
@@ -73,38 +77,6 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     pts = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
     normals = cross[fi] / np.maximum(dbl[fi], np.finfo(float).tiny)[:, None]
     return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts))
-
-
-def icosphere(level: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit icosphere subdivided `level` times: (10 * 4**level + 2, 3) vertices, (20 * 4**level, 3) faces."""
-    p = (1 + 5**0.5) / 2
-    V = np.array(
-        [[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0], [0, -1, p], [0, 1, p],
-         [0, -1, -p], [0, 1, -p], [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]], float
-    )
-    F = np.array(
-        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
-         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], np.int64
-    )
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(level):
-        V, F = subdivide(V, F)
-        V /= np.linalg.norm(V, axis=1, keepdims=True)
-    return V, F
-
-
-def subdivide(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoint subdivision (1 to 4); the old vertices keep their indices, edge midpoints follow."""
-    V, F = vertices, faces
-    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    uniq, inv = np.unique(e[:, 0] * len(V) + e[:, 1], return_inverse=True)
-    mid = (V[uniq // len(V)] + V[uniq % len(V)]) / 2
-    m = inv.reshape(-1, 3) + len(V)
-    a, b, c = F[:, 0], F[:, 1], F[:, 2]
-    ab, bc, ca = m[:, 0], m[:, 1], m[:, 2]
-    F = np.concatenate([np.stack(x, axis=1) for x in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
-    return np.vstack([V, mid]), F
 
 
 def hull_wrap(points: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
@@ -125,16 +97,14 @@ def hull_wrap(points: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
     for lo in range(0, len(U), 2048):
         cos = U[lo : lo + 2048] @ normal.T
         with np.errstate(divide="ignore", invalid="ignore"):
-            dist = np.where(cos > 1e-12, slack / cos, np.inf)
+            dist = np.where(cos > TOL.hull_cos_eps, slack / cos, np.inf)
         t[lo : lo + 2048] = dist.min(axis=1)
     return center + t[:, None] * U, F
 
 
 def umbrella(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     """(V, V) row-normalised adjacency: `A @ X` is the mean of each vertex's neighbours."""
-    e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices)).tocsr()
-    A = ((A + A.T) > 0).astype(np.float64)
+    A = vertex_adjacency(faces, n_vertices)
     return sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
 
 
@@ -227,36 +197,3 @@ def _revert_flips(old: np.ndarray, new: np.ndarray, faces: np.ndarray) -> np.nda
     bad = np.einsum("ij,ij->i", n_old, face_normals(new, faces)) < 0.2
     new[np.unique(faces[bad])] = old[np.unique(faces[bad])]
     return new
-
-
-def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(N, 3) float64: closest point of triangle (a, b, c)[i] to p[i] (Ericson's region tests)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    tiny = np.finfo(float).tiny
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = np.maximum(va + vb + vc, tiny)
-        out = a + (vb / denom)[:, None] * ab + (vc / denom)[:, None] * ac  # interior
-        # edges
-        w_ab = d1 / np.maximum(d1 - d3, tiny)
-        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        out[m] = a[m] + w_ab[m, None] * ab[m]
-        w_ac = d2 / np.maximum(d2 - d6, tiny)
-        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        out[m] = a[m] + w_ac[m, None] * ac[m]
-        w_bc = (d4 - d3) / np.maximum((d4 - d3) + (d5 - d6), tiny)
-        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-        out[m] = b[m] + w_bc[m, None] * (c[m] - b[m])
-    # vertices last: they take precedence
-    m = (d1 <= 0) & (d2 <= 0)
-    out[m] = a[m]
-    m = (d3 >= 0) & (d4 <= d3)
-    out[m] = b[m]
-    m = (d6 >= 0) & (d5 <= d6)
-    out[m] = c[m]
-    return out

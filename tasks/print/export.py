@@ -37,9 +37,8 @@ def export_papermeshes(store: Store, refs: dict[str, str], mm_per_unit: float, o
     builds go."""
     files = []
     for name, ref in refs.items():
-        ds = store.get(ref)
-        files.append(write_ply(Path(out_dir) / folder / f"{name}.ply",
-                               ds["vertices"].values * mm_per_unit, ds["faces"].values))
+        V, F = store.get_mesh(ref)
+        files.append(write_ply(Path(out_dir) / folder / f"{name}.ply", V * mm_per_unit, F))
     _remove_stale(Path(out_dir) / folder, "*.ply", files)
     return files
 
@@ -86,7 +85,7 @@ def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[s
     files.append(save_png(render(cutaway(whole)), out_dir / "preview-cutaway.png"))
     for g, pieces in cuts.items():
         bottom = [p for p in pieces if not p.startswith("top")]
-        height = float(np.ptp(store.get(fitted[g])["vertices"].values[:, 2])) * mm_per_unit
+        height = float(np.ptp(store.get_mesh(fitted[g])[0][:, 2])) * mm_per_unit
         scene = [m for p in bottom for m in mesh(pieces[p], colours[g])]
         scene += [m for c in children[g] for m in mesh(fitted[c], colours[c])]
         scene += [m for p in pieces if p.startswith("top") for m in mesh(pieces[p], colours[g], lift=0.5 * height)]

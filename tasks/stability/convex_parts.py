@@ -17,7 +17,8 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from nestcraft.errors import MeshError
-from nestcraft.meshcheck import face_normals, unique_edges
+from nestcraft.geometry.measure import face_normals, signed_volume
+from nestcraft.geometry.topology import unique_edges
 from nestcraft.tasks.stability.physics import RAY_CHUNK, mesh_digest, quiet_stdout, read_obj_parts
 
 _CACHE_SIZE = 512  # decompositions kept per process, by mesh content hash
@@ -27,8 +28,7 @@ _VHACD_CACHE: dict[str, tuple[np.ndarray, ...]] = {}
 
 def is_convex(vertices: np.ndarray, faces: np.ndarray, tol_mm: float) -> bool:
     """Whether a closed mesh equals its convex hull up to a mean gap of `tol_mm`."""
-    tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
-    volume = np.einsum("fi,fi->f", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    volume = signed_volume(vertices, faces)
     hull = ConvexHull(np.asarray(vertices, np.float64)[np.unique(faces)])
     return bool(hull.volume - volume <= tol_mm * hull.area)
 

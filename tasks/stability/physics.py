@@ -21,7 +21,7 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from nestcraft.errors import MeshError
-from nestcraft.meshcheck import face_areas
+from nestcraft.geometry.measure import face_areas
 
 RAY_CHUNK = 2_000_000  # ray-triangle pairs per vectorised batch
 

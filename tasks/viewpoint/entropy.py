@@ -18,7 +18,8 @@ import xarray as xr
 from prefect import get_run_logger
 
 from nestcraft.caching import step_task
-from nestcraft.meshcheck import face_areas, join_meshes
+from nestcraft.geometry.measure import face_areas
+from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -163,7 +164,7 @@ def rank_level_views(name: str, child_refs: list[str], n_views: int, store_url: 
     """Rank the views of a level's children (together) by viewpoint entropy; store the ranking."""
     logger = get_run_logger()
     store = Store(store_url)
-    V, F = join_meshes((m["vertices"].values, m["faces"].values) for m in map(store.get, child_refs))
+    V, F = join_meshes(map(store.get_mesh, child_refs))
     t0 = time.perf_counter()
     ranking = rank_views(V, F, n_views, size)
     seconds = time.perf_counter() - t0
