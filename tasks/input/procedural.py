@@ -11,6 +11,12 @@ shape is built the same way, so every output is closed, genus 0, outward and fre
 3. axis scaling by `radii_mm` (a linear map keeps that property), for a bean a bend of its long x axis
    towards +y (a diffeomorphism, kept far from its fold), then rotation and translation.
 
+The chamber is the exception: a heart chamber with vessel stumps (far from its convex hull), made as an
+implicit surface (an ellipsoid smoothly united with capsules along fixed polylines scaled by the radii: two
+vessels leave the top, a third arches over and runs down beside the chamber without touching it, so the
+union is one ball) and meshed by marching cubes on a grid offset from the shape's symmetry planes (no
+vertex of the level set falls exactly on a grid point, so no face is degenerate).
+
 The result depends on the parameters only (no randomness beyond the ripples' seed).
 """
 
@@ -21,11 +27,23 @@ from scipy.spatial.transform import Rotation
 
 from nestcraft.errors import CatalogError
 
-SHAPES = ("ellipsoid", "superellipsoid", "bean", "lens")
+SHAPES = ("ellipsoid", "superellipsoid", "bean", "lens", "chamber")
 DEFAULT_POWER = 4.0  # superellipsoid exponent: a rounded box
 DEFAULT_BEND_DEG = 60.0  # bean: angle subtended by its bent long axis
 BEND_SAFETY = 0.8  # a bean's inner side may reach at most this share of the way to its bend centre
 MAX_BEND_DEG = 180.0  # beyond a half circle the two ends of a long bean may meet
+# chamber vessels: polylines in units of the chamber's radii, and tube radii in units of its smallest radius;
+# the arch runs down 0.6 x-radii outside the chamber, the two top vessels end 0.7 y-radii apart, so no two
+# parts meet beyond the smooth fillet (CHAMBER_FILLET) whatever the radii
+CHAMBER_VESSELS = (
+    (((0.0, 0.0, 0.0), (0.1, 0.05, 1.875), (0.83, 0.1, 2.4), (1.67, 0.1, 1.875), (1.6, 0.2, -0.2)), 0.25),
+    (((0.0, 0.0, 0.0), (-0.67, 0.54, 2.08)), 0.25),
+    (((0.0, 0.0, 0.0), (-0.67, -0.16, 2.17)), 0.21),
+)
+CHAMBER_FILLET = 0.125  # smooth-union blend width, in units of the smallest radius
+CHAMBER_CELLS_PER_LEVEL = 24  # marching-cubes cells across the largest extent per `subdivisions` level
+GRID_PHASE = 0.381966  # grid offset in cells (1 - 1/golden ratio): off the shape's symmetry planes
+# (no segment is parallel to an axis either: axis-parallel walls give coplanar facet pairs)
 
 
 def max_bend_deg(radii: tuple[float, float, float], amplitude: float = 0.0) -> float:
@@ -135,6 +153,53 @@ def bend(points: np.ndarray, bend_deg: float, half_length: float) -> np.ndarray:
     return np.stack([arm * np.sin(theta), R - arm * np.cos(theta), points[:, 2]], axis=1)
 
 
+def _segment_distance(X: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(...,) float64: distance of points X (..., 3) to the segment ab."""
+    ab = b - a
+    t = np.clip(((X - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(X - a - t[..., None] * ab, axis=-1)
+
+
+def chamber_surface(radii: np.ndarray, subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """A chamber with three vessel stumps (see CHAMBER_VESSELS), centred at the origin, before rotation.
+
+    The zero set of a signed distance: the ellipsoid of half extents `radii` (a distance bound scaled by
+    the smallest radius) smoothly united (polynomial smooth minimum) with one capsule per vessel, meshed by
+    marching cubes with CHAMBER_CELLS_PER_LEVEL * subdivisions cells across the largest extent
+    (subdivisions 4: about 35 k faces), and at least four across the thinnest vessel.
+
+    Parameters
+    ----------
+    radii : (3,) float64, positive
+    subdivisions : resolution level, >= 1
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64, outward
+    """
+    from skimage.measure import marching_cubes  # imported here: only this shape needs it
+
+    r_min = float(radii.min())
+    vessels = [(np.asarray(poly, dtype=np.float64) * radii, rad * r_min) for poly, rad in CHAMBER_VESSELS]
+    ends = np.concatenate([poly for poly, _ in vessels] + [np.diag(radii), -np.diag(radii)])
+    margin = 2.0 * max(rad for _, rad in vessels) + CHAMBER_FILLET * r_min
+    lo, hi = ends.min(axis=0) - margin, ends.max(axis=0) + margin
+    h = float((hi - lo).max()) / (CHAMBER_CELLS_PER_LEVEL * max(1, int(subdivisions)))
+    h = min(h, min(rad for _, rad in vessels) / 2)  # at least 4 cells across the thinnest vessel
+    lo = lo - GRID_PHASE * h
+    axes = [lo[i] + h * np.arange(int(np.ceil((hi[i] - lo[i]) / h)) + 2) for i in range(3)]
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    field = (np.linalg.norm(X / radii, axis=-1) - 1.0) * r_min
+    k = CHAMBER_FILLET * r_min
+    for poly, rad in vessels:
+        tube = np.min([_segment_distance(X, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0) - rad
+        w = np.clip(0.5 + 0.5 * (tube - field) / k, 0.0, 1.0)
+        field = tube * (1 - w) + field * w - k * w * (1 - w)
+    V, F, _, _ = marching_cubes(field, 0.0, spacing=(h, h, h))
+    return V + lo, F.astype(np.int64)  # skimage orients the faces towards increasing field: outward
+
+
 def procedural_surface(
     shape: str,
     radii_mm,
@@ -151,13 +216,14 @@ def procedural_surface(
     ----------
     shape : one of SHAPES
     radii_mm : (3,) half extents along x, y, z before rotation (a bean: before bending; a lens: z is its
-        half thickness)
+        half thickness; a chamber: of its ellipsoid, which also scale its vessels)
     centre_mm : (3,) where the shape's centre goes (a bean: the middle of its bent long axis)
     rotate_deg : (3,) rotation about the fixed x, then y, then z axes, degrees
     power : superellipsoid exponent p or (p, q) for (xy, z); default 4
     bend_deg : bean bend angle, default 60; at most `max_bend_deg(radii_mm, amplitude)`
     bumps : {amplitude (share of the radius), count, frequency, seed} or None
-    subdivisions : icosphere level: 20 * 4**subdivisions faces
+    subdivisions : icosphere level: 20 * 4**subdivisions faces (a chamber: its marching-cubes resolution,
+        see `chamber_surface`)
 
     Returns
     -------
@@ -179,8 +245,13 @@ def procedural_surface(
         raise CatalogError("power applies only to a superellipsoid", f"procedural {shape}")
     if bend_deg is not None and shape != "bean":
         raise CatalogError("bend_deg applies only to a bean", f"procedural {shape}")
-    directions, faces, radius = unit_directions(int(subdivisions), bumps)
-    points = directions * (unit_extent(shape, directions, power) * radius)[:, None] * radii
+    if shape == "chamber":
+        if bumps:
+            raise CatalogError("bumps do not apply to a chamber", f"procedural {shape}")
+        points, faces = chamber_surface(radii, int(subdivisions))
+    else:
+        directions, faces, radius = unit_directions(int(subdivisions), bumps)
+        points = directions * (unit_extent(shape, directions, power) * radius)[:, None] * radii
     if shape == "bean":
         angle = DEFAULT_BEND_DEG if bend_deg is None else float(bend_deg)
         limit = max_bend_deg(radii, float((bumps or {}).get("amplitude", 0.0)))

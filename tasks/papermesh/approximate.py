@@ -1,5 +1,12 @@
 """Papermesh approximation (step b of Schindler et al.): shrink-wrap, quadric decimation, quality fix-up.
 
+Two candidates are made when the input is one closed genus-0 surface: the shrink-wrap's (decimate the wrap)
+and the direct one (decimate the structure itself). The wrap starts on the convex hull and cannot follow
+shapes far from it (a vessel arching back beside a heart chamber stays bridged: 12 % Hausdorff where the
+direct one has 2.5 %); the direct one keeps the input's topology and is skipped for groups of several
+structures, handles or holes. Both go through the same fit and quality fix-up, and the one with the lower
+measured symmetric error (mean and Hausdorff, each relative to its tolerance) is kept.
+
 A structure, or a group of structures (several closed meshes concatenated), becomes one closed genus-0
 papermesh with at most `face_budget` faces, every angle >= TOL.min_angle_deg and every edge
 >= `tol.min_edge_mm` at print scale (TOL's 5 mm, or a group's own `min_edge_mm`), oriented outward and free of
@@ -20,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from nestcraft.caching import step_task
 from nestcraft.errors import BudgetError, MeshError, NestcraftError
+from nestcraft.geometry.topology import face_components, unique_edges
 from nestcraft.meshcheck import join_meshes, mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
@@ -32,7 +40,8 @@ ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
 STATS_SAMPLES = 30_000  # per surface, for the reported mean and Hausdorff distances
 REFINE_ITERATIONS = 12  # least-squares fitting rounds of the decimated mesh against the structure
 REFINE_DAMPING = 0.3
-POLISH_ITERATIONS = 4  # fitting rounds after the quality fix-up, guarded by the papermesh limits
+POLISH_ITERATIONS = 12  # fitting rounds after the quality fix-up, guarded by the papermesh limits (4 left the
+# chamber's direct candidate at 2.6 % Hausdorff, 12 reach 1.9 %)
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,7 @@ class ApproximationStats:
     genus: int
     self_intersections: int
     notes: tuple[str, ...]
+    candidate: str = "shrink-wrap"  # which decimation source won: "shrink-wrap" or "direct" (the structure)
 
 
 @dataclass(frozen=True)
@@ -74,6 +84,8 @@ def approximate(
     rounds), quadric edge collapse to the budget (pymeshlab, topology kept), a least-squares fit of the
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
+    When the structure is one closed genus-0 surface it is also decimated directly the same way; of the
+    valid candidates the one with the lower `_score` is kept (a tie keeps the shrink-wrap's).
 
     Parameters
     ----------
@@ -118,42 +130,38 @@ def approximate(
             f"print scale, less than the {tol.min_edge_mm} mm minimum edge of even a tetrahedron"
         )
     sample = sample_surface(V, F, DENSE_SAMPLES, seed)
-    W, WF = shrink_wrap(sample, sample.points[::ATTRACT_EVERY])
     notes: list[str] = []
-    target = face_budget - face_budget % 2
-    cap = _face_cap(W, WF, min_edge)
-    if cap < target:
-        notes.append(f"decimating to {cap} faces: more would need edges under {tol.min_edge_mm} mm")
-        target = cap
-    attempts = ((0.5, target), (1.0, target), (0.3, max(4, target - 2)))  # (QEM qualitythr, faces)
+    sources = [("shrink-wrap", *shrink_wrap(sample, sample.points[::ATTRACT_EVERY]))]
+    if _is_sphere(F, len(V)):
+        sources.append(("direct", V, F))
+    else:
+        notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
+    first = None  # the shrink-wrap's result, for the error message when no candidate is valid
     best = None
-    for attempt, (quality_thr, tgt) in enumerate(attempts):
-        P, PF, log = _papermesh(W, WF, sample, tgt, quality_thr, min_edge, diag, tol, seed)
-        report = mesh_report(P, PF)
-        problems = papermesh_problems(report, mm_per_unit, tol)
-        if report.n_faces > target:
-            problems += (f"decimation stopped at {report.n_faces} faces",)
-        notes.extend(log)
+    target = face_budget - face_budget % 2
+    for label, S, SF in sources:
+        P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit)
+        notes.extend(f"{label}: {line}" for line in log)
+        first = first or (report, problems)
         if problems:
-            notes.append(f"attempt {attempt} (qualitythr={quality_thr}, {tgt} faces): " + "; ".join(problems))
-        if best is None or len(problems) < len(best[3]):
-            best = (P, PF, report, problems)
-        if not problems:
-            break
-    P, PF, report, problems = best
-    if problems:
+            continue
+        mean, haus = _fidelity(P, PF, sample, V, F, seed)
+        score = _score(mean, haus, diag, tol)
+        notes.append(f"{label}: mean {mean / diag:.3%}, Hausdorff {haus / diag:.3%} of the diagonal")
+        if best is None or score < best[0]:
+            best = (score, label, P, PF, report, mean, haus, tgt)
+    if best is None:
+        report, problems = first
         raise BudgetError(
             f"face budget {face_budget} cannot be met at {mm_per_unit:.4g} mm/unit (structure spans "
             f"{diag * mm_per_unit:.1f} mm diagonal): reached {report.n_faces} faces with "
             + "; ".join(problems)
         )
-    if report.n_faces < target:
+    _, label, P, PF, report, mean, haus, tgt = best
+    if len(sources) > 1:
+        notes.append(f"kept the {label} candidate (lower measured error)")
+    if report.n_faces < tgt:
         notes.append(f"{report.n_faces} faces: fewer than the budget to keep edges >= {tol.min_edge_mm} mm")
-    # the structure side reuses the dense sample (its prefix is itself an area-weighted sample)
-    own = sample_surface(P, PF, STATS_SAMPLES, seed + 1)
-    d_sp = _one_sided(sample.points[:STATS_SAMPLES], own, P, PF, 6)
-    d_ps = _one_sided(own.points, sample, V, F, 6)
-    mean, haus = float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
     if mean > tol.mean_error_frac * diag:
         notes.append(f"mean error {mean / diag:.2%} of the diagonal exceeds {tol.mean_error_frac:.0%}")
     if haus > tol.hausdorff_frac * diag:
@@ -169,8 +177,62 @@ def approximate(
         genus=int(report.genus),
         self_intersections=report.self_intersections,
         notes=tuple(notes),
+        candidate=label,
     )
     return Approximation(P, PF, stats)
+
+
+def _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit):
+    """Papermesh from one decimation source (the wrap or the structure): up to three QEM settings.
+
+    Returns vertices, faces, report and problems of the best attempt (no problems: valid), its notes and
+    the face target (the budget, or less when the source's area allows only fewer `min_edge` triangles).
+    """
+    notes: list[str] = []
+    cap = _face_cap(S, SF, min_edge)
+    if cap < target:
+        notes.append(f"decimating to {cap} faces: more would need edges under {tol.min_edge_mm} mm")
+        target = cap
+    attempts = ((0.5, target), (1.0, target), (0.3, max(4, target - 2)))  # (QEM qualitythr, faces)
+    best = None
+    for attempt, (quality_thr, tgt) in enumerate(attempts):
+        P, PF, log = _papermesh(S, SF, sample, tgt, quality_thr, min_edge, diag, tol, seed)
+        report = mesh_report(P, PF)
+        problems = papermesh_problems(report, mm_per_unit, tol)
+        if report.n_faces > target:
+            problems += (f"decimation stopped at {report.n_faces} faces",)
+        notes.extend(log)
+        if problems:
+            notes.append(f"attempt {attempt} (qualitythr={quality_thr}, {tgt} faces): " + "; ".join(problems))
+        if best is None or len(problems) < len(best[3]):
+            best = (P, PF, report, problems)
+        if not problems:
+            break
+    return (*best, notes, target)
+
+
+def _fidelity(P, PF, sample, V, F, seed):
+    """Symmetric mean and Hausdorff distance of a papermesh to its structure (the structure side reuses the
+    dense sample: its prefix is itself an area-weighted sample)."""
+    own = sample_surface(P, PF, STATS_SAMPLES, seed + 1)
+    d_sp = _one_sided(sample.points[:STATS_SAMPLES], own, P, PF, 6)
+    d_ps = _one_sided(own.points, sample, V, F, 6)
+    return float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
+
+
+def _score(mean: float, hausdorff: float, diag: float, tol) -> float:
+    """Error of a candidate: mean and Hausdorff distance, each as a share of its tolerance, summed."""
+    return mean / (tol.mean_error_frac * diag) + hausdorff / (tol.hausdorff_frac * diag)
+
+
+def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
+    """One closed 2-manifold surface of Euler characteristic 2 (edges with exactly two faces; a pinched
+    vertex would still pass, and the decimated candidate is checked in full anyway)."""
+    edges, _, counts = unique_edges(F)
+    if not (counts == 2).all():
+        return False
+    used = np.unique(F)
+    return face_components(F, n_vertices)[0] == 1 and len(used) - len(edges) + len(F) == 2
 
 
 def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed):
@@ -298,7 +360,7 @@ def _vertex_faces(F, vertices, max_valence=12):
 
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
-@step_task("approximate", version="1")
+@step_task("approximate", version="2")
 def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_per_unit: float, seed: int,
                       store_url: str, min_edge_mm: float = TOL.min_edge_mm) -> dict:
     """Approximate one group (its shell structures together) by a papermesh and store it (edges of at least
