@@ -7,7 +7,10 @@ labels, fold kinds; and by `nestcraft.netcheck.check_net`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +20,7 @@ import shapely
 from nestcraft.errors import MeshError
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
+from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.unfold.cuttree import kruskal, tree_order
 from nestcraft.tasks.unfold.folds import fold_angles
 from nestcraft.tasks.unfold.leaves import LeafCounter, repair_leaves
@@ -30,7 +34,6 @@ from nestcraft.tolerances import TOL
 DATA = Path(__file__).parent / "data" / "takahashi"
 TAKAHASHI = sorted(p.stem for p in DATA.glob("*.off"))
 SIZE_MM = 175.0  # largest dimension at print scale
-BUDGET_S = 300.0  # generous, so that a loaded machine does not force the multi-patch fallback
 MIN_TAB_MM = 2.0  # and at least half the edge on edges shorter than 4 mm
 
 
@@ -187,7 +190,7 @@ def verify_net(pieces, v3, f3, closed: bool = True) -> Net:
 @pytest.mark.parametrize("name", TAKAHASHI + list(SOLIDS))
 def test_unfolds_into_one_patch(name):
     v, f = mesh(name)
-    result = unfold(v, f, name, seed=0, max_seconds=BUDGET_S, workers=2)
+    result = unfold(v, f, name, seed=0, workers=2)  # the default iteration budget
     assert result.stats.n_patches == 1 and len(result.pieces) == 1
     assert result.stats.overlaps_final == 0
     piece = result.piece
@@ -196,29 +199,88 @@ def test_unfolds_into_one_patch(name):
     assert check_net(net) == []
 
 
-def test_same_seed_same_net_and_labels_prefix():
-    v, f = mesh("star-9split")  # needs more than SOLO_ITERATIONS, so a second stream is forked
+def canonical(result) -> str:
+    """The net of an unfold as bytes to compare: the JSON export plus the edge labels (not exported)."""
+    labels = [sorted((list(e), lab) for e, lab in p.edge_labels.items()) for p in result.pieces]
+    return json.dumps([Net([], result.pieces).to_json(), labels])
+
+
+def test_same_net_under_load_and_with_one_worker():
+    """The net does not depend on the machine's load nor on the number of worker processes."""
+    v, f = mesh("star-9split")  # needs more than SOLO_ITERATIONS, so the second stream runs
     a = unfold(v, f, "star", seed=0, workers=2)
-    b = unfold(v, f, "star", seed=0, workers=2)
-    assert a.stats.iterations > SOLO_ITERATIONS
-    assert json.dumps(Net([], a.pieces).to_json()) == json.dumps(Net([], b.pieces).to_json())
+    assert a.stats.iterations > SOLO_ITERATIONS and a.stats.n_patches == 1
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]  # both cores
+    try:
+        b = unfold(v, f, "star", seed=0, workers=2)
+        assert all(h.poll() is None for h in hogs), "the busy loops ran during the whole unfold"
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    c = unfold(v, f, "star", seed=0, workers=1)
+    assert canonical(a) == canonical(b) == canonical(c)
+    assert (a.stats.iterations, a.stats.stream) == (b.stats.iterations, b.stats.stream) \
+        == (c.stats.iterations, c.stats.stream)
     pre = prefix_labels(a.piece, "B")
     assert all(t.label == "B" + s.label for t, s in zip(pre.tabs, a.piece.tabs, strict=True))
     assert set(pre.edge_labels.values()) == {"B" + x for x in a.piece.edge_labels.values()}
 
 
-def test_budget_exhausted_splits_into_overlap_free_patches():
+def test_forced_fallback_gives_valid_patches():
+    """A tiny iteration budget forces the split: overlap-free patches, one tab per cut edge, congruent
+    faces, and the net (alone and laid out on pages) passes the independent check."""
+    v, f = mesh("snail-574")  # needs well over a hundred iterations
+    result = unfold(v, f, "snail", seed=0, workers=2, max_iterations=8)
+    pieces = result.pieces
+    assert result.stats.n_patches == len(pieces) > 1
+    assert [p.name for p in pieces] == [f"snail.{i + 1}" for i in range(len(pieces))]
+    assert sorted(map(tuple, np.concatenate([p.faces_3d for p in pieces]).tolist())) \
+        == sorted(map(tuple, f.tolist())), "every face in exactly one patch"
+    nxt = [1, 2, 0]
+    for p in pieces:
+        f3, f2 = np.asarray(p.faces_3d), np.asarray(p.faces_2d)
+        sides3 = np.linalg.norm(v[f3[:, nxt]] - v[f3], axis=2)
+        sides2 = np.linalg.norm(f2[:, nxt] - f2, axis=2)
+        assert np.abs(sides2 - sides3).max() <= TOL.edge_length_mm, "2D faces congruent to the 3D faces"
+        polys = list(f2) + [t.polygon for t in p.tabs]
+        assert overlapping(polys) == [], f"{p.name} overlaps itself"
+    net = verify_net(pieces, v, f, closed=False)  # each patch connected, tabs attached, one tab per cut edge
+    patch_of = {tuple(t): k for k, p in enumerate(pieces) for t in np.asarray(p.faces_3d).tolist()}
+    edge_patches: dict[tuple[int, int], set] = {}
+    for t, k in patch_of.items():
+        for i in range(3):
+            edge_patches.setdefault(sorted_pair((t[i], t[nxt[i]])), set()).add(k)
+    between = {e for e, ks in edge_patches.items() if len(ks) == 2}
+    assert between, "the patches share edges"
+    for p in pieces:  # an edge between two patches is a cut in both
+        own = {e for t in np.asarray(p.faces_3d).tolist() for e in (sorted_pair((t[i], t[nxt[i]])) for i in range(3))}
+        assert own & between <= {sorted_pair(e) for e in p.cuts}
+    assert check_net(net) == []
+    laid = layout(pieces, "A4", None, SIZE_MM, seed=0)
+    assert check_net(laid) == []
+    again = unfold(v, f, "snail", seed=0, workers=1, max_iterations=8)
+    assert canonical(again) == canonical(result), "the fallback does not depend on the workers either"
+    # the checker sees the patches as one piece: a lost tab, or a patch missing, is reported
+    broken = [dataclasses.replace(p) for p in pieces]
+    k = next(i for i, p in enumerate(broken) if p.tabs)
+    lost = broken[k].tabs[0]
+    broken[k] = dataclasses.replace(broken[k], tabs=broken[k].tabs[1:])
+    assert any(f"cut edges without a tab: {_pair(lost.edge)}" in m for m in check_net(Net([], broken)))
+    assert any("not shared by exactly two faces" in m for m in check_net(Net([], pieces[:-1])))
+
+
+def _pair(e) -> str:
+    a, b = sorted_pair(e)
+    return f"({a}, {b})"
+
+
+def test_budget_zero_splits_the_initial_tree():
     v, f = mesh("bunny-348")
     result = unfold(v, f, "bunny", seed=0, workers=1, max_iterations=0)
-    assert result.stats.n_patches == len(result.pieces) > 1
-    assert [p.name for p in result.pieces] == [f"bunny.{i + 1}" for i in range(len(result.pieces))]
-    assert sum(len(p.faces_3d) for p in result.pieces) == len(f)
-    for p in result.pieces:  # each patch on its own: connected, overlap-free, tabs attached
-        verify_piece(p, v, f, closed=False)
-        assert overlapping(list(p.faces_2d) + [t.polygon for t in p.tabs]) == []
-    tabs = [sorted_pair(t.edge) for p in result.pieces for t in p.tabs]
-    cuts = {sorted_pair(e) for p in result.pieces for e in p.cuts}
-    assert sorted(tabs) == sorted(cuts)
+    assert result.stats.n_patches == len(result.pieces) > 1 and result.stats.iterations == 0
+    verify_net(result.pieces, v, f, closed=False)
+    assert check_net(Net([], result.pieces)) == []
 
 
 def test_open_mesh_is_rejected_with_its_holes_unless_allowed():

@@ -1,7 +1,10 @@
 """From a searched cut tree to pieces: full re-layout, the exact final check, tab growth, labels, folds.
 
 Also the fallback when no single patch was found in the budget: `split_patches` cuts fold edges greedily
-(each cut separating the most overlapping pairs) until every patch is overlap-free.
+(each cut separating the most overlapping pairs) until every patch is overlap-free. The patches become
+pieces `name.1` .. `name.n` sharing the vertices: each lists all its cut edges (those it shares with
+another patch too) and the tabs its faces carry, so every cut edge has one tab among them, and
+`netcheck.check_net` checks them together as the one closed papermesh they are.
 """
 
 from __future__ import annotations

@@ -1,19 +1,25 @@
 """Unfold a closed triangle mesh into one overlap-free patch with glue tabs (the unfolding engine).
 
-`unfold` checks the mesh, then runs seeded search *streams*: each starts from a minimum spanning tree
-of the dual graph (fold weights from edge lengths with seeded noise), removes leaves of the cut tree
+`unfold` checks the mesh, then runs `streams` seeded search *streams*: each starts from a minimum spanning
+tree of the dual graph (fold weights from edge lengths with seeded noise), removes leaves of the cut tree
 where no tab fits (`leaves.repair_leaves`) and runs the tabu search (`unfold_search`) until faces and
-tabs are overlap-free, restarting from a fresh tree when it stalls. Stream 0 runs alone first; if it
-has not succeeded after `SOLO_ITERATIONS`, streams 1 .. workers-1 start in forked processes while it
-continues. The result is the stream that succeeded in the fewest iterations (ties: lower stream), and
-a stream stops as soon as another has succeeded in fewer, so the net does not depend on which process
-finished first. The winner's tree is laid out again from scratch, checked exactly, its
-tabs grown to the largest size that fits, labelled and returned as `Piece`s. If no stream succeeds in
-time, the best tree is split greedily (each cut separating the most overlapping pairs) into patches
-that are each overlap-free.
+tabs are overlap-free, restarting from a fresh tree when it stalls. Every budget counts iterations,
+never seconds. The result is defined as for a serial run of the streams:
 
-Determinism: the same mesh, seed, `workers` and budgets give the same net bit for bit, as long as a
-stream succeeds within `max_seconds` (the time budget is the only non-deterministic stop).
+- stream 0 runs first; if it succeeds within `SOLO_ITERATIONS`, it is the result (most meshes end there);
+- otherwise every stream runs for up to `max_iterations` (stream 0 continuing), and the result is the
+  stream that succeeded in the fewest iterations (ties: lower stream);
+- if none succeeded, the tree with the fewest overlapping pairs and blocked tabs (ties: lower stream) is
+  split greedily into patches that are each overlap-free (`finish.split_patches`).
+
+After the solo phase the streams are spread over `workers` forked processes (each process steps its
+streams in turn, one iteration at a time). A stream stops early only when it can no longer be the
+result: another stream has succeeded in fewer iterations than it could. So the net does not depend on
+`workers`, on which process runs faster or on the machine's load; a worker that makes no progress for
+`HANG_S` seconds is an error, never a different result. The chosen tree is laid out again from scratch,
+checked exactly, its tabs grown to the largest size that fits, labelled and returned as `Piece`s.
+
+Determinism: the same mesh, seed, `streams` and `max_iterations` give the same net bit for bit.
 """
 
 from __future__ import annotations
@@ -39,8 +45,11 @@ from nestcraft.tasks.unfold.search import CutTreeSearch, SearchParams
 from nestcraft.tasks.unfold.tabs import TabShaper, TabSpec, leaf_fit
 
 NOISE = 0.25  # seeded noise on the fold weights, relative to the mean edge length
-GRACE_S = 30.0  # extra wait for a worker process beyond the budget before it is stopped
-SOLO_ITERATIONS = 60  # stream 0 runs alone this long before other streams are forked
+SOLO_ITERATIONS = 60  # stream 0 runs alone this long; if it succeeds, the other streams never run
+STREAMS = 2  # seeded search streams
+MAX_ITERATIONS = 4000  # default budget per stream: 3 times what the hardest Takahashi mesh needs (1,299)
+HANG_S = 600.0  # a worker process with no search iteration in this long is reported as hung (an error)
+POLL_S = 0.5  # how often the parent looks at its worker processes while waiting
 
 
 @dataclass(frozen=True)
@@ -108,8 +117,7 @@ def _initial_tree(s: _Setup, rng: np.random.Generator) -> np.ndarray:
 
 class _Stream:
     """One seeded search stream, resumable: search, restarting from a fresh tree after `attempt`
-    iterations without success, until solved or `stop(iterations)` (budget spent, or another stream
-    succeeded in fewer iterations)."""
+    iterations without success, until solved or a given total of iterations."""
 
     def __init__(self, s: _Setup, stream: int, seed: int):
         self.s, self.stream = s, stream
@@ -117,7 +125,12 @@ class _Stream:
         self.attempt = max(600, 2 * s.g.n_faces)
         self.total, self.restarts, self.best, self.search = 0, 0, None, None
 
-    def run(self, stop) -> _Outcome:
+    @property
+    def solved(self) -> bool:
+        return self.search is not None and not self.search.energy
+
+    def advance(self, limit: int) -> bool:
+        """Search until solved or `limit` iterations in all (restarts included); True when solved."""
         s = self.s
         while True:
             if self.search is None:
@@ -125,12 +138,12 @@ class _Stream:
                                             s.params, s.leaves)
             search = self.search
             while search.energy and search.iterations < self.attempt:
-                if stop(self.total):
-                    return self._outcome(False)
+                if self.total >= limit:
+                    return False
                 search.step()
                 self.total += 1
             if not search.energy:
-                return self._outcome(True)
+                return True
             self._keep_best()
             self.search = None
             self.restarts += 1
@@ -139,96 +152,120 @@ class _Stream:
         if self.best is None or self.search.best_key < self.best[0]:
             self.best = (self.search.best_key, self.search.best_state)
 
-    def _outcome(self, solved: bool) -> _Outcome:
-        if solved:
+    def outcome(self) -> _Outcome | None:
+        """Where the stream got to (None if it never started: it was beaten before its first tree)."""
+        if self.search is None and self.best is None:
+            return None
+        if self.solved:
             fold, owner, key = self.search.fold.copy(), self.search.owner.copy(), (0, 0)
         else:
-            self._keep_best()
+            if self.search is not None:
+                self._keep_best()
             key, (fold, owner) = self.best
-        return _Outcome(self.stream, solved, self.total, fold, owner, key, self.restarts)
+        return _Outcome(self.stream, self.solved, self.total, fold, owner, key, self.restarts)
 
 
-def _budget(deadline: float, max_iterations: int | None):
-    def spent(it: int) -> bool:
-        return (max_iterations is not None and it >= max_iterations) or time.monotonic() > deadline
-
-    return spent
-
-
-def _stop_rule(stream: int, solved_at, spent, max_iterations):
-    """Stop when another stream succeeded in fewer iterations (ties: lower stream), or when the budget
-    is spent; the time budget only applies while no stream has succeeded, so that the winner does not
-    depend on how fast the processes ran."""
-    n = len(solved_at)
-
-    def stop(it: int) -> bool:
-        done = [(solved_at[j], j) for j in range(n) if solved_at[j] >= 0]
-        if any(d < (it, stream) for d in done):
-            return True
-        return spent(it) if not done else max_iterations is not None and it >= max_iterations
-
-    return stop
+def _beaten(stream: int, total: int, solved_at) -> bool:
+    """Whether a stream unsolved after `total` iterations can no longer be the result: another stream
+    succeeded in at most `total` iterations (its success would come at `total + 1` or later)."""
+    return any(0 <= solved_at[j] and (solved_at[j], j) < (total + 1, stream) for j in range(len(solved_at)))
 
 
-def _worker(s: _Setup, stream: int, seed: int, deadline: float, max_iterations, solved_at, conn) -> None:
-    """Process entry: run one stream, publish its success, send the outcome (or the error text)."""
+def _run_group(streams: list[_Stream], budget: int, solved_at, progress=None) -> list[_Outcome]:
+    """Step `streams` in turn, one iteration each, until every one is solved (published in `solved_at`),
+    has spent `budget` iterations, or is beaten; `progress[k]` counts stream k's iterations."""
+    active = list(streams)
+    while active:
+        for st in list(active):
+            if _beaten(st.stream, st.total, solved_at):
+                active.remove(st)
+                continue
+            if st.advance(min(st.total + 1, budget)):
+                solved_at[st.stream] = st.total
+                active.remove(st)
+            elif st.total >= budget:
+                active.remove(st)
+            if progress is not None:
+                progress[st.stream] = st.total
+    return [o for o in (st.outcome() for st in streams) if o is not None]
+
+
+def _worker(s: _Setup, mine: list[int], seed: int, budget: int, solved_at, progress, conn) -> None:
+    """Process entry: run a group of streams, send their outcomes (or the error text)."""
     try:
-        outcome = _Stream(s, stream, seed).run(_stop_rule(stream, solved_at, _budget(deadline, max_iterations),
-                                                          max_iterations))
-        if outcome.solved:
-            solved_at[stream] = outcome.iterations
-        conn.send(outcome)
+        conn.send(_run_group([_Stream(s, k, seed) for k in mine], budget, solved_at, progress))
     except Exception as exc:  # reported to the parent, which raises
         conn.send(f"{type(exc).__name__}: {exc}")
     finally:
         conn.close()
 
 
-def _run_streams(s: _Setup, seed: int, workers: int, deadline: float, max_iterations) -> list[_Outcome]:
-    """Stream 0 alone for `SOLO_ITERATIONS` (most meshes end there); then streams 1.. in forked
-    processes while stream 0 continues here."""
-    spent = _budget(deadline, max_iterations)
-    first = _Stream(s, 0, seed)
-    solo = first.run(lambda it: it >= SOLO_ITERATIONS or spent(it))
-    if solo.solved:
-        return [solo]
-    if workers <= 1 or spent(first.total):
-        return [first.run(spent)]
-    ctx = mp.get_context("fork")
-    solved_at = ctx.RawArray("q", [-1] * workers)
-    procs, conns = [], []
-    for k in range(1, workers):
-        parent_end, child_end = ctx.Pipe(duplex=False)
-        p = ctx.Process(target=_worker, args=(s, k, seed, deadline, max_iterations, solved_at, child_end),
-                        daemon=True)
-        p.start()
-        child_end.close()
-        procs.append(p)
-        conns.append(parent_end)
+def _collect(procs: list, conns: list, groups: list[list[int]], progress) -> tuple[list[_Outcome], list[str]]:
+    """Wait for every worker's outcomes; a worker that died, or made no iteration for `HANG_S`, is an error."""
     outcomes, errors = [], []
-    try:
-        mine = first.run(_stop_rule(0, solved_at, spent, max_iterations))
-        if mine.solved:
-            solved_at[0] = mine.iterations
-        outcomes.append(mine)
-    finally:
-        for p, c in zip(procs, conns, strict=True):
-            wait = max(deadline - time.monotonic(), 0.0) + GRACE_S
-            if c.poll(wait if all(v < 0 for v in solved_at) else wait + GRACE_S):
-                msg = c.recv()
-                (errors if isinstance(msg, str) else outcomes).append(msg)
+    for p, c, group in zip(procs, conns, groups, strict=True):
+        seen, since = -1, time.monotonic()
+        while not c.poll(POLL_S):
+            done = sum(progress[k] for k in group)
+            if done != seen:
+                seen, since = done, time.monotonic()
+            if not p.is_alive() and not c.poll(0):
+                errors.append(f"worker for streams {group} exited with code {p.exitcode} without a result")
+                break
+            if time.monotonic() - since > HANG_S:
+                errors.append(f"worker for streams {group} made no search iteration in {HANG_S:.0f} s (hung)")
+                p.terminate()
+                break
+        else:
+            msg = c.recv()
+            if isinstance(msg, str):
+                errors.append(msg)
             else:
+                outcomes += msg
+        p.join(timeout=5.0)
+    return outcomes, errors
+
+
+def _run_streams(s: _Setup, seed: int, streams: int, workers: int, budget: int) -> list[_Outcome]:
+    """Stream 0 alone for `SOLO_ITERATIONS`; then all streams, spread over `workers` processes (stream k in
+    process k mod workers, process 0 being this one). The outcomes are those of a serial run (see the
+    module docstring)."""
+    first = _Stream(s, 0, seed)
+    if first.advance(min(SOLO_ITERATIONS, budget)) or streams == 1:
+        first.advance(budget)
+        return [first.outcome()]
+    workers = max(1, min(workers, streams))
+    groups = [list(range(w, streams, workers)) for w in range(workers)]
+    if workers == 1:
+        return _run_group([first] + [_Stream(s, k, seed) for k in groups[0][1:]], budget, [-1] * streams)
+    ctx = mp.get_context("fork")
+    solved_at = ctx.RawArray("q", [-1] * streams)
+    progress = ctx.RawArray("q", [0] * streams)
+    procs, conns = [], []
+    try:
+        for group in groups[1:]:
+            parent_end, child_end = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_worker, args=(s, group, seed, budget, solved_at, progress, child_end),
+                            daemon=True)
+            p.start()
+            child_end.close()
+            procs.append(p)
+            conns.append(parent_end)
+        outcomes = _run_group([first] + [_Stream(s, k, seed) for k in groups[0][1:]], budget, solved_at)
+        more, errors = _collect(procs, conns, groups[1:], progress)
+    finally:
+        for p in procs:
+            if p.is_alive():
                 p.terminate()
             p.join(timeout=5.0)
     if errors:
         raise UnfoldError(f"search worker failed: {errors[0]}")
-    return outcomes
+    return sorted(outcomes + more, key=lambda o: o.stream)
 
 
-def unfold(vertices: np.ndarray, faces: np.ndarray, name: str = "piece", seed: int = 0,
-           max_seconds: float = 60.0, workers: int = 2, *, max_iterations: int | None = None,
-           allow_open: bool = False, tabs: TabSpec = TabSpec(),
-           params: SearchParams = SearchParams()) -> UnfoldResult:
+def unfold(vertices: np.ndarray, faces: np.ndarray, name: str = "piece", seed: int = 0, workers: int = 2, *,
+           max_iterations: int = MAX_ITERATIONS, streams: int = STREAMS, allow_open: bool = False,
+           tabs: TabSpec = TabSpec(), params: SearchParams = SearchParams()) -> UnfoldResult:
     """Unfold a triangle mesh into one overlap-free patch with one glue tab per cut edge.
 
     Parameters
@@ -237,9 +274,11 @@ def unfold(vertices: np.ndarray, faces: np.ndarray, name: str = "piece", seed: i
     faces : (F, 3) int64, counter-clockwise seen from outside.
     name : piece name (patches of a split are named `name.1`, `name.2`, ...).
     seed : seeds the search streams (stream k uses `[seed, k]`).
-    max_seconds : time budget of the search; afterwards the best tree is split into patches.
-    workers : search streams run in parallel processes (1 = in this process).
-    max_iterations : iteration budget per stream (deterministic alternative to the time budget).
+    workers : processes the streams run in after the solo phase (1 = all in this process); the net
+        does not depend on it.
+    max_iterations : iteration budget per stream; when no stream succeeds within it, the best tree is
+        split into overlap-free patches.
+    streams : seeded search streams (part of what the net depends on, with `seed` and `max_iterations`).
     allow_open : accept meshes with boundary edges.
     tabs : tab sizes (largest first, shrinking to the smallest).
     params : search parameters.
@@ -253,13 +292,19 @@ def unfold(vertices: np.ndarray, faces: np.ndarray, name: str = "piece", seed: i
     ------
     MeshError
         Open (unless `allow_open`), non-manifold, degenerate or inward-oriented meshes.
+    ValueError
+        A negative `max_iterations`, or fewer than one stream or worker.
+    UnfoldError
+        A worker process failed or hung.
     """
+    if int(max_iterations) < 0 or int(streams) < 1 or int(workers) < 1:
+        raise ValueError(f"unfold {name!r}: max_iterations must be >= 0 and streams, workers >= 1 "
+                         f"(got {max_iterations}, {streams}, {workers})")
     t0 = time.monotonic()
     g = mesh_graph(vertices, faces, name, allow_open=allow_open)
     shaper = TabShaper(g, tabs)
     setup = _Setup(g, shaper, LeafCounter(g, leaf_fit(shaper)), touch_depth(as_quads(g.face_local)), params)
-    deadline = t0 + max_seconds
-    outcomes = _run_streams(setup, seed, workers, deadline, max_iterations)
+    outcomes = _run_streams(setup, seed, int(streams), int(workers), int(max_iterations))
     solved = [o for o in outcomes if o.solved]
     if solved:
         best = min(solved, key=lambda o: (o.iterations, o.stream))
