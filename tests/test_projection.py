@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+import subprocess
+from pathlib import Path
+
 import numpy as np
 import pytest
+import shapely
 import trimesh
+import xarray as xr
+import yaml
 from shapely import Point, Polygon
 
-from nestcraft.net import Piece
+from nestcraft.caching import Journal
+from nestcraft.catalog import load_entry
+from nestcraft.errors import CatalogError
+from nestcraft.net import Net, Piece, net_to_dataset
+from nestcraft.store import Store
 from nestcraft.tasks.projection.colour import (
     FILTER_OF_INK,
     INKS,
@@ -22,8 +33,10 @@ from nestcraft.tasks.projection.rays import Caster, cast, cube_rays, cube_sides,
 from nestcraft.tasks.projection.step import (
     Texture,
     colour_piece,
+    colour_textures,
     group_of,
     project_piece,
+    project_textures,
     ramp_ranges,
     similarity,
 )
@@ -256,3 +269,131 @@ def test_similarity_undoes_a_shrink_about_the_centroid():
     s, t = similarity(V, c + 0.8 * (V - c) + [1.0, 0, 0])
     assert s == pytest.approx(0.8) and np.allclose(s * V + t, c + 0.8 * (V - c) + [1.0, 0, 0])
     assert group_of("brain/top.2") == "brain" and group_of("thalamus") == "thalamus"
+
+
+# -- cached tasks ---------------------------------------------------------------------------------------------
+def _surface(V, F) -> xr.Dataset:
+    return xr.Dataset({"vertices": (("vertex", "xyz"), np.asarray(V, float)),
+                       "faces": (("face", "corner"), np.asarray(F, np.int64))})
+
+
+def test_an_ink_re_runs_only_colouring_a_mode_re_runs_the_rays(prefect_harness, tmp_path, cube_piece):
+    store = Store(tmp_path / "store.zarr")
+    net = Net(pages=[(297.0, 420.0)], pieces=[dataclasses.replace(cube_piece, name="box/top")])
+    net_ref, _ = store.put("net", net_to_dataset(net))
+    ball_ref, _ = store.put("surface", _surface(*icosphere(3, 5.0, (0.0, 0.0, float(tmp_path.stat().st_ino % 7)))))
+    journal = Journal(store)
+
+    def build(ink: str, mode: str):
+        tex = {"box": [{"name": "ball", "ref": ball_ref, "mode": mode, "near_mm": None, "far_mm": None}]}
+        raw = journal.run(project_textures, "box", net_ref=net_ref, textures=tex, mm_per_unit=2.0,
+                          store_url=store.url, dpi=60)
+        col = journal.run(colour_textures, "box", projection_refs=raw["refs"], inks={"ball": ink},
+                          store_url=store.url)
+        return raw, col
+
+    raw_c, col_c = build("C", "inflation")
+    raw_m, col_m = build("M", "inflation")
+    assert [r.cached for r in journal.records] == [False, False, True, False]
+    assert raw_c["refs"] == raw_m["refs"] and col_c["refs"] != col_m["refs"]
+    cyan, magenta = (store.get(c["refs"]["box/top"])["rgb"].values for c in (col_c, col_m))
+    assert (cyan[..., 0] < 255).any() and (cyan[..., 1:] == 255).all()  # cyan absorbs red only
+    assert (magenta[..., 1] < 255).any() and (magenta[..., [0, 2]] == 255).all()
+    raw = store.get(raw_c["refs"]["box/top"])
+    assert 0 < raw["hit"].values.sum() < raw["hit"].size  # mm_per_unit 2: a 10 mm ball, seen from the 60 mm cube
+    build("M", "cube")
+    assert [r.cached for r in journal.records[-2:]] == [False, False]
+
+
+# -- catalog --------------------------------------------------------------------------------------------------
+def _entry(tmp_path, textures: list[dict], shell: dict | None = None) -> Path:
+    ball = {"procedural": "ellipsoid", "radii_mm": [30, 30, 30]}
+    small = {"procedural": "ellipsoid", "radii_mm": [5, 5, 5]}
+    doc = {"name": "tex", "title": "t", "provenance": "p", "licence": "CC0", "procedural": True,
+           "structures": [{"name": "skin", "source": ball, **(shell or {})}]
+           + [{"name": f"t{k}", "source": small, "group": "skin", "role": "texture", **t}
+              for k, t in enumerate(textures)]}
+    path = tmp_path / "tex.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize("textures, shell, message", [
+    ([{"ink": "C"}, {"ink": "M"}, {"ink": "Y"}], {"detail": True, "ink": "C"},
+     r"group 'skin' has 4 textures \(skin, t0, t1, t2\); at most 3"),
+    ([{"ink": "C"}, {"ink": "c"}], None, r"structures\[2\]\.ink: C is already the ink of 't0' on group 'skin'"),
+    ([{"ink": "C", "mode": "sideways"}], None, r"structures\[1\]\.mode: Input should be 'inflation', 'clipping'"),
+    ([{"ink": "C", "mode": "clipping", "near_mm": 5, "far_mm": 3}], None,
+     r"structures\[1\]: `near_mm`..`far_mm` is an empty or negative depth range \(5 to 3 mm\)"),
+    ([{"ink": "C", "mode": "clipping", "near_mm": -1, "far_mm": 3}], None,
+     r"structures\[1\]\.near_mm: Input should be greater than or equal to 0"),
+    ([{"ink": "C", "mode": "clipping"}], None, r"structures\[1\]: `far_mm` is required with `mode: clipping`"),
+    ([{"ink": "C", "far_mm": 3}], None, r"structures\[1\]: `far_mm` applies only to `mode: clipping`"),
+    ([{}], None, r"structures\[1\]: `ink` is required on a texture"),
+    ([], {"ink": "C"}, r"structures\[0\]: `ink` applies only to `role: texture` or a shell with `detail: true`"),
+    ([{"ink": "Q"}], None, r"structures\[1\]\.ink: Input should be 'C', 'M' or 'Y'"),
+])
+def test_bad_texture_fields_are_one_line_errors(tmp_path, textures, shell, message):
+    path = _entry(tmp_path, textures, shell)
+    with pytest.raises(CatalogError, match=message) as err:
+        load_entry(path)
+    assert "\n" not in str(err.value) and str(err.value).startswith(str(path))
+
+
+def test_texture_fields_and_defaults(tmp_path):
+    entry = load_entry(_entry(tmp_path, [{"ink": "m"}, {"ink": "Y", "mode": "clipping", "far_mm": 4}],
+                              {"detail": True, "ink": "C", "mode": "cube"}))
+    assert [(s.name, s.ink, s.projection_mode) for s in entry.textures("skin")] == \
+        [("skin", "C", "cube"), ("t0", "M", "inflation"), ("t1", "Y", "clipping")]
+    assert entry.options.dpi == 300 and entry.options.bleed_mm == 1.0
+
+
+def test_catalog_validate_exits_2_on_a_bad_texture(tmp_path):
+    from typer.testing import CliRunner
+
+    from nestcraft.cli import app
+
+    _entry(tmp_path, [{"ink": "C"}, {"ink": "C"}])
+    result = CliRunner().invoke(app, ["catalog", "validate", str(tmp_path)])
+    assert result.exit_code == 2 and "structures[2].ink" in result.output
+
+
+# -- PDF ------------------------------------------------------------------------------------------------------
+def test_front_carries_the_texture_clipped_to_the_patch_under_the_lines(tmp_path, cube_piece):
+    from PIL import Image
+
+    from nestcraft.tasks.print.layout import layout
+    from nestcraft.tasks.print.pdf import write_pdf
+    from nestcraft.tasks.print.textures import image_from_dataset
+
+    scale = 0.75  # the 60 mm cube's net fits A3 up to 53 mm
+    net = layout([dataclasses.replace(cube_piece, name="box")], "A3", size_mm=scale * SIDE, model_extent=SIDE)
+    piece = net.pieces[0]
+    radius = scale * 0.45 * SIDE  # a disc over most of each side, crossed by cut lines
+    pr = project_piece(piece, [Texture("ball", sphere_caster(radius), "cube")], dpi=150, bleed_mm=1.0)
+    rgb = colour_piece(pr.hit, pr.depth, ["M"], [(0.0, 1000.0)])  # a long ramp: discs of nearly full ink
+    image = pr.raster.image(rgb, 255)
+    ds = xr.Dataset({"rgb": (("y", "x", "rgb"), image)},
+                    attrs={"x0": pr.raster.x0, "y0": pr.raster.y0, "px": pr.raster.px, "bleed_mm": 1.0})
+    paths = [tmp_path / f"{k}.pdf" for k in range(2)]
+    for path in paths:
+        write_pdf(net, path, "tex", legend=False, images={"box": image_from_dataset(ds)})
+    assert paths[0].read_bytes() == paths[1].read_bytes()  # same net, same bytes
+    assert paths[0].stat().st_size < 2_000_000
+    subprocess.run(["pdftoppm", "-r", "150", "-f", "1", "-l", "2", "-png", str(paths[0]), str(tmp_path / "p")],
+                   check=True)
+    front, back = (np.asarray(Image.open(f).convert("RGB")).astype(int) for f in sorted(tmp_path.glob("p-*.png")))
+    magenta = (front[..., 1] < 120) & (front[..., 0] > 180) & (front[..., 2] > 180)
+    px_mm = 25.4 / 150
+    assert abs(magenta.sum() * px_mm**2 - 6 * np.pi * radius**2) < 0.1 * 6 * np.pi * radius**2  # six discs
+    outline = shapely.union_all(shapely.polygons(piece.faces_2d)).buffer(1e-6)
+    ys, xs = np.nonzero(magenta)
+    pts = shapely.points((xs + 0.5) * px_mm, (ys + 0.5) * px_mm)
+    assert shapely.contains(outline.buffer(1.0 + 2 * px_mm), pts).all()  # nothing beyond patch and bleed
+    whole = shapely.union_all([outline] + [shapely.Polygon(t.polygon) for t in piece.tabs])
+    line = np.asarray(shapely.get_coordinates(shapely.segmentize(whole.exterior, 0.5)))  # the cut line, sampled
+    ij = np.floor(line / px_mm).astype(int)
+    on_disc = [(i, j) for i, j in ij if magenta[j - 6:j + 7, i - 6:i + 7].any()]
+    dark = [front[j - 1:j + 2, i - 1:i + 2].max(axis=2).min() for i, j in on_disc]
+    assert len(on_disc) > 10 and np.mean(np.array(dark) < 90) > 0.9  # the cut line is drawn over the texture
+    assert not ((back[..., 1] < 120) & (back[..., 0] > 180)).any()  # the back is unchanged: no texture

@@ -38,6 +38,7 @@ from nestcraft.tasks.print.sheet import (
     polylines,
     sheet_plan,
 )
+from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
 
 BOLD_PATH = FONT_PATH.replace("DejaVuSans.ttf", "DejaVuSans-Bold.ttf")
 FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
@@ -62,13 +63,16 @@ class PdfInfo:
 
 
 def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.ndarray] | None = None,
-              legend: bool = True, margin_mm: float | None = None) -> PdfInfo:
+              legend: bool = True, margin_mm: float | None = None,
+              images: Mapping[str, PieceImage] | None = None) -> PdfInfo:
     """Write the duplex PDF of `net` to `path`.
 
     textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
     legend : begin with the instruction sheet (two pages, so fronts stay on odd pages).
     margin_mm : the margin the net was laid out with (default: `net.margin_mm`); the header, footer and
         crosshairs go inside it.
+    images : optional piece name -> projected texture image (tasks/print/textures.py) for the front, clipped
+        to the patch plus its bleed, over the face fills and under the tabs, cut lines and names.
     """
     if not net.pages:
         raise UnfoldError("the net has no pages: lay it out first", source=str(path))
@@ -81,7 +85,7 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
         _legend(pdf, plans)
     for plan in plans:
         frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
-        _page(pdf, plan, frame, title, back=False, colours=colours)
+        _page(pdf, plan, frame, title, back=False, colours=colours, images=images)
         _page(pdf, plan, frame, title, back=True, colours=colours)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     pdf.output(str(path))
@@ -163,7 +167,7 @@ def _mirror_points(points: np.ndarray, width: float, back: bool) -> np.ndarray:
 
 
 def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
-          colours: list[np.ndarray]) -> None:
+          colours: list[np.ndarray], images: Mapping[str, PieceImage] | None = None) -> None:
     pdf.add_page(format=(plan.width, plan.height))
     w = plan.width
 
@@ -179,6 +183,7 @@ def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
                 pdf.set_fill_color(*c)
                 pdf.set_draw_color(*c)  # a hairline of the same colour hides seams between triangles
                 pdf.polygon([tuple(p) for p in tri], style="DF")
+        draw_textures(pdf, plan.piece_names, plan.faces, images)
     pdf.set_fill_color(*_rgb255((grey,) * 3))
     for poly in plan.tabs:
         pdf.polygon([tuple(p) for p in m(poly)], style="F")
@@ -341,10 +346,12 @@ def _legend(pdf: FPDF, plans: list[SheetPlan]) -> None:
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
 @step_task("pdf", version="1")
-def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None) -> dict:
+def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None,
+              texture_refs: dict[str, str] | None = None) -> dict:
     """Write the duplex PDF of a laid-out net and store its bytes (same net, same bytes).
 
     `colours` maps piece names to '#rrggbb' fills of their faces: recolouring re-runs only this step.
+    `texture_refs` maps piece names to projected texture images (`colour_textures` refs) for the fronts.
     """
     logger = get_run_logger()
     store = Store(store_url)
@@ -357,7 +364,7 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
             textures[piece.name] = np.tile(0.55 + 0.45 * rgb, (len(piece.faces_3d), 1))  # light: print-friendly
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "net.pdf"
-        info = write_pdf(net, path, title, textures=textures)
+        info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs))
         data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
     ds = xr.Dataset({"pdf": (("byte",), data)},
                     attrs={"name": title, "net": net_ref, "pages": info.pages, "sheets": info.sheets,

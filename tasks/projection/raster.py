@@ -3,9 +3,9 @@ outline) is one point on that face, given by its barycentric coordinates.
 
 The pixel grid is aligned with the page: pixel (row, col) covers x in [x0 + col * px, x0 + (col + 1) * px),
 y likewise with y down, where `px = 25.4 / dpi` mm and (x0, y0) is a multiple of `px`. A pixel centre on an
-edge shared by two faces goes to the lower face index. Bleed pixels (outside every face but within
-`bleed_mm` of a covered pixel) take the face of the nearest covered pixel, with that face's barycentric
-coordinates extrapolated: the face's plane continues past the cut line, so the texture does too.
+edge shared by two faces goes to the lower face index. Bleed pixels (outside every face but
+within `bleed_mm` of the patch) take the nearest face, with that face's barycentric coordinates
+extrapolated: the face's plane continues past the cut line, so the texture does too.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 MM_PER_INCH = 25.4
 INSIDE_EPS = 1e-9  # barycentric slack of the inside test (pixel centres on an edge count as inside)
@@ -91,31 +90,85 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
     lo = np.floor((tris.reshape(-1, 2).min(axis=0) - pad) / px) * px
     hi = tris.reshape(-1, 2).max(axis=0) + pad
     W, H = (np.ceil((hi - lo) / px)).astype(int)
-    owner = np.full((H, W), -1, np.int32)
     inv, ok = affine_inverse(tris)
-    for f in np.flatnonzero(ok):
-        c0, r0 = np.floor((tris[f].min(axis=0) - lo) / px - 0.5).astype(int)
-        c1, r1 = np.ceil((tris[f].max(axis=0) - lo) / px - 0.5).astype(int)
-        rr, cc = np.mgrid[max(r0, 0):min(r1, H - 1) + 1, max(c0, 0):min(c1, W - 1) + 1]
-        q = np.stack([lo[0] + (cc.ravel() + 0.5) * px, lo[1] + (rr.ravel() + 0.5) * px], axis=1)
-        l12 = (q - tris[f, 0]) @ inv[f].T
-        inside = (l12 >= -INSIDE_EPS).all(axis=1) & (l12.sum(axis=1) <= 1 + INSIDE_EPS)
-        r, c = rr.ravel()[inside], cc.ravel()[inside]
-        free = owner[r, c] < 0
-        owner[r[free], c[free]] = f
-    covered = owner >= 0
-    if bleed_mm > 0 and covered.any():
-        dist, (ir, ic) = ndimage.distance_transform_edt(~covered, return_indices=True)
-        bleed = ~covered & (dist * px <= bleed_mm)
-        face_grid = np.where(bleed, owner[ir, ic], owner)
-    else:
-        face_grid = owner
-    rows, cols = np.nonzero(face_grid >= 0)
-    face = face_grid[rows, cols]
+    good = np.flatnonzero(ok)
+    face, lin = _pixels(tris[good], lo, px, H, W, 0.0)
+    face = good[face]
+    lin, first = np.unique(lin, return_index=True)  # faces come in index order: the lowest face wins an edge
+    face, inside = face[first], np.ones(len(lin), bool)
+    if bleed_mm > 0:  # each free pixel within the bleed of some face takes the nearest face
+        bf, blin = _pixels(tris[good], lo, px, H, W, bleed_mm)
+        free = ~np.isin(blin, lin, assume_unique=False)
+        bf, blin = good[bf[free]], blin[free]
+        rows, cols = np.divmod(blin, W)
+        q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
+        d = _distance_outside(q, tris[bf])
+        order = np.lexsort((d, blin))
+        blin, bf, d = blin[order], bf[order], d[order]
+        blin, first = np.unique(blin, return_index=True)
+        keep = d[first] <= bleed_mm
+        lin = np.concatenate([lin, blin[keep]])
+        face = np.concatenate([face, bf[first][keep]])
+        inside = np.concatenate([inside, np.zeros(int(keep.sum()), bool)])
+        order = np.argsort(lin, kind="stable")
+        lin, face, inside = lin[order], face[order], inside[order]
+    rows, cols = np.divmod(lin, W)
     q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
     bary = barycentric(q, tris[face], inv[face])
     return Raster(float(lo[0]), float(lo[1]), px, (int(H), int(W)), rows.astype(np.int32), cols.astype(np.int32),
-                  face.astype(np.int32), bary, covered[rows, cols])
+                  face.astype(np.int32), bary, inside)
+
+
+def _ranges(start: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For integer ranges [start, stop] (inclusive, possibly empty): (which range, value) of every member."""
+    n = np.maximum(stop - start + 1, 0)
+    which = np.repeat(np.arange(len(n)), n)
+    offsets = np.cumsum(n) - n
+    return which, start[which] + np.arange(int(n.sum())) - offsets[which]
+
+
+def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) triangle index and row-major pixel index of every pixel centre on a triangle (grow = 0) or possibly
+    within `grow` of it (a superset: the triangle's x-span over the rows within `grow`, widened by `grow`),
+    by scanlines, in triangle order."""
+    y = tris[:, :, 1]
+    r0 = np.maximum(np.ceil((y.min(axis=1) - grow - lo[1]) / px - 0.5), 0).astype(np.int64)
+    r1 = np.minimum(np.floor((y.max(axis=1) + grow - lo[1]) / px - 0.5), H - 1).astype(np.int64)
+    f, row = _ranges(r0, r1)
+    yc = lo[1] + (row + 0.5) * px
+    slack = max(grow, INSIDE_EPS * px)
+    ylo, yhi = yc - slack, yc + slack
+    xl, xr = np.full(len(f), np.inf), np.full(len(f), -np.inf)
+    for i in range(3):  # the x-extent of each edge within the band [ylo, yhi]
+        a, b = tris[f, i], tris[f, (i + 1) % 3]
+        dy = b[:, 1] - a[:, 1]
+        flat = np.abs(dy) < 1e-15
+        sdy = np.where(flat, 1.0, dy)
+        ta, tb = (ylo - a[:, 1]) / sdy, (yhi - a[:, 1]) / sdy
+        t0 = np.where(flat, 0.0, np.maximum(np.minimum(ta, tb), 0.0))
+        t1 = np.where(flat, 1.0, np.minimum(np.maximum(ta, tb), 1.0))
+        valid = (t0 <= t1) & (~flat | ((a[:, 1] >= ylo) & (a[:, 1] <= yhi)))
+        x0, x1 = a[:, 0] + t0 * (b[:, 0] - a[:, 0]), a[:, 0] + t1 * (b[:, 0] - a[:, 0])
+        xl = np.where(valid, np.minimum(xl, np.minimum(x0, x1)), xl)
+        xr = np.where(valid, np.maximum(xr, np.maximum(x0, x1)), xr)
+    ok = xl <= xr
+    f, row, xl, xr = f[ok], row[ok], xl[ok] - slack, xr[ok] + slack
+    c0 = np.maximum(np.ceil((xl - lo[0]) / px - 0.5), 0).astype(np.int64)
+    c1 = np.minimum(np.floor((xr - lo[0]) / px - 0.5), W - 1).astype(np.int64)
+    span, col = _ranges(c0, c1)
+    return f[span], row[span] * W + col
+
+
+def _distance_outside(q: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """(N,) distance from points (N, 2) outside triangles (N, 3, 2) to them: the nearest of their three edges."""
+    out = np.full(len(q), np.inf)
+    for i in range(3):
+        a, b = tris[:, i], tris[:, (i + 1) % 3]
+        ab = b - a
+        t = np.clip(((q - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), np.finfo(float).tiny), 0.0, 1.0)
+        out = np.minimum(out, np.linalg.norm(q - (a + t[:, None] * ab), axis=1))
+    return out
 
 
 def points_3d(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -200,9 +200,9 @@ def colour_textures(projection_refs: dict[str, str], inks: dict[str, str], store
         rgb = colour_piece(ds["hit"].values, ds["depth"].values, [inks[n] for n in names], [ranges[n] for n in names])
         out = xr.Dataset({"rgb": (("y", "x", "rgb"), np.moveaxis(_grid(ds, rgb.T, np.uint8(255)), 0, -1)),
                           "covered": ds["covered"]},
-                         attrs={"piece": piece, "page": ds.attrs["page"], "x0": ds.attrs["x0"],
-                                "y0": ds.attrs["y0"], "px": ds.attrs["px"], "inks": {n: inks[n] for n in names},
-                                "ranges_mm": {n: list(ranges[n]) for n in names}, "projection": projection_refs[piece]})
+                         attrs={"piece": piece, "projection": projection_refs[piece],
+                                **{k: ds.attrs[k] for k in ("page", "x0", "y0", "px", "bleed_mm")},
+                                "inks": {n: inks[n] for n in names}, "ranges_mm": {n: list(ranges[n]) for n in names}})
         refs[piece], new = store.put("texture", out)
         created += [refs[piece]] if new else []
     logger.info("coloured %d pieces (%s)", len(refs), ", ".join(f"{n}: {inks[n]}" for n in sorted(specs)))
