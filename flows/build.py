@@ -5,7 +5,9 @@ papermesh, fit inner papermeshes inside their parents, rank the views of each le
 level with children along the best view whose pieces stand (stability test inside the cut step, which
 falls back down the ranking), unfold every piece into one patch with tabs, lay the patches out on pages,
 print the duplex PDF, then export the PDF, SVG sheets, net, meshes and previews. Each step's result is a JSON dict of
-store refs, so Prefect's cache (keyed by content hash) skips whatever did not change.
+store refs, so Prefect's cache (keyed by content hash) skips whatever did not change. The independent items of
+a step (loads, approximations, view rankings, unfolds) run at the same time in `workers` processes
+(`journal.map`); the result is the same as a serial run's, byte for byte.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 from nestcraft.tasks.viewpoint.entropy import rank_level_views
+from nestcraft.workers import step_workers
 
 
 @dataclass
@@ -56,8 +59,15 @@ class BuildResult:
 
 
 @flow(name="build-model", log_prints=False)
-def build_model(entry_path: str, out_dir: str | None = None, store_url: str | None = None) -> BuildResult:
-    """Build one catalog entry: structures -> papermeshes -> nets -> a duplex PDF, SVG sheets and previews."""
+def build_model(entry_path: str, out_dir: str | None = None, store_url: str | None = None,
+                workers: int | None = None) -> BuildResult:
+    """Build one catalog entry: structures -> papermeshes -> nets -> a duplex PDF, SVG sheets and previews
+    (`workers` processes for the steps' numerics, default one per core; 1 runs everything here, serially)."""
+    with step_workers(workers):
+        return _build(entry_path, out_dir, store_url)
+
+
+def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> BuildResult:
     t0 = time.perf_counter()
     logger = get_run_logger()
     entry = load_entry(entry_path)
@@ -67,22 +77,20 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
     paths = resolve_sources(entry, catalog_dir)
     journal = Journal(store)
     try:
-        surfaces = {
-            s.name: journal.run(load_structure, s.name, name=s.name, path=paths[s.name],
-                                source=s.source.model_dump(), store_url=store.url)
+        surfaces = journal.map(load_structure, {
+            s.name: dict(name=s.name, path=paths[s.name], source=s.source.model_dump(), store_url=store.url)
             for s in entry.structures
-        }
+        })
         groups = entry.group_names()
         shells = {g: [surfaces[s.name]["ref"] for s in entry.structures
                       if s.role == "shell" and s.group_name == g] for g in groups}
         tree = journal.run(detect_hierarchy, "all groups", group_refs=shells, store_url=store.url)
         mm_per_unit = entry.options.size_mm / tree["extent"]
-        papermeshes = {
-            g: journal.run(approximate_group, g, name=g, surface_refs=shells[g], face_budget=entry.face_budget(g),
-                           mm_per_unit=mm_per_unit, seed=entry.options.seed, store_url=store.url,
-                           min_edge_mm=entry.min_edge_mm(g))
+        papermeshes = journal.map(approximate_group, {
+            g: dict(name=g, surface_refs=shells[g], face_budget=entry.face_budget(g), mm_per_unit=mm_per_unit,
+                    seed=entry.options.seed, store_url=store.url, min_edge_mm=entry.min_edge_mm(g))
             for g in groups
-        }
+        })
         fitted = journal.run(fit_nesting, "all groups",
                              papermesh_refs={g: papermeshes[g]["ref"] for g in groups},
                              parents=tree["parents"], order=tree["order"],
@@ -90,8 +98,11 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
                              min_edge_mm={g: entry.min_edge_mm(g) for g in groups})
         children = {g: [c for c in tree["order"] if tree["parents"][c] == g] for g in groups}
         levels = [g for g in tree["order"] if children[g]]
-        views = {g: journal.run(rank_level_views, g, name=g, child_refs=[fitted["refs"][c] for c in children[g]],
-                                n_views=entry.options.views, store_url=store.url) for g in levels}
+        views = journal.map(rank_level_views, {
+            g: dict(name=g, child_refs=[fitted["refs"][c] for c in children[g]], n_views=entry.options.views,
+                    store_url=store.url)
+            for g in levels
+        })
         cuts: dict[str, dict] = {}
         for g in levels:  # parents first: an inner level is tested standing in its opened parent
             parent = tree["parents"][g]
@@ -110,11 +121,10 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
                 piece_refs.update({f"{g}/{p}": ref for p, ref in cuts[g]["refs"].items()})
             else:
                 piece_refs[g] = fitted["refs"][g]
-        unfolds = {
-            p: journal.run(unfold_papermesh, p, name=p, mesh_ref=ref, mm_per_unit=mm_per_unit,
-                           seed=entry.options.seed, store_url=store.url)
+        unfolds = journal.map(unfold_papermesh, {
+            p: dict(name=p, mesh_ref=ref, mm_per_unit=mm_per_unit, seed=entry.options.seed, store_url=store.url)
             for p, ref in piece_refs.items()
-        }
+        })
         net = journal.run(layout_pieces, entry.name, unfold_refs=[u["ref"] for u in unfolds.values()],
                           paper=entry.options.paper, size_mm=entry.options.size_mm,
                           model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url)

@@ -28,6 +28,7 @@ from prefect import task
 from nestcraft.hashing import canonical_json, file_digest
 from nestcraft.progress import report
 from nestcraft.settings import results_dir
+from nestcraft.workers import parallel, pop_seconds, run_step
 
 if TYPE_CHECKING:
     from nestcraft.store import Store
@@ -105,20 +106,31 @@ def step_task(step: str, version: str, file_params: Iterable[str] = (), **task_o
     """Decorate a step function as a Prefect task cached by content hash with JSON-persisted results.
 
     The function must return a JSON-able dict; by convention refs to store artifacts sit under keys ending
-    in `ref` / `refs`, and `created` lists the refs this call wrote (used for rollback and summaries).
+    in `ref` / `refs`, and `created` lists the refs this call wrote (used for rollback and summaries). The
+    task's body runs the function in a worker process when the build has several (`nestcraft.workers`),
+    else in the calling thread; `task.fn(...)` runs it here.
     """
     file_params = tuple(file_params)
 
     def decorate(fn: Callable) -> Callable:
         code: list[str] = []  # computed at the first call, when every module it imports is loaded
+        signature = inspect.signature(fn)
 
         def key_fn(context, parameters: dict) -> str:
             if not code:
                 code.append(code_version(fn, version))
             return step_key(step, code[0], parameters, file_params)
 
+        @functools.wraps(fn)
+        def body(*args, **kwargs):
+            from prefect.context import TaskRunContext
+
+            context = TaskRunContext.get()
+            run_id = str(context.task_run.id) if context else None
+            return run_step(fn, dict(signature.bind(*args, **kwargs).arguments), run_id)
+
         return task(
-            fn,
+            body,
             name=step,
             cache_key_fn=key_fn,
             persist_result=True,
@@ -166,16 +178,47 @@ class Journal:
         artifacts are gone from the store (Prefect cannot know that the store was cleaned)."""
         report("start", step_fn.name, label)
         t0 = time.perf_counter()
-        state = step_fn(**kwargs, return_state=True)
+        state = _named(step_fn, label)(**kwargs, return_state=True)
+        return self._finish(step_fn, label, kwargs, state, t0)
+
+    def map(self, step_fn, calls: dict[str, dict]) -> dict[str, dict]:
+        """Call a step task for each `label: kwargs` of independent items; returns `label: result`.
+
+        With several workers the calls are submitted together (Prefect's thread runner; each body runs in
+        a worker process), else one after the other. Records keep the order of `calls` either way; the
+        first failure is raised once every call has ended (so what the others wrote can be rolled back).
+        """
+        if not parallel() or len(calls) < 2:
+            return {label: self.run(step_fn, label, **kwargs) for label, kwargs in calls.items()}
+        t0 = time.perf_counter()
+        futures = {}
+        for label, kwargs in calls.items():
+            report("start", step_fn.name, label)
+            futures[label] = _named(step_fn, label).submit(**kwargs)
+        for future in futures.values():
+            future.wait()
+        out, error = {}, None
+        for label, future in futures.items():
+            try:
+                out[label] = self._finish(step_fn, label, calls[label], future.state, t0)
+            except BaseException as exc:  # noqa: PERF203 - every call's refs are kept before raising
+                error = error or exc
+        if error is not None:
+            raise error
+        return out
+
+    def _finish(self, step_fn, label: str, kwargs: dict, state, t0: float) -> dict:
         result = state.result()
         cached = state.name == "Cached"
         if cached and not all(self.store.exists(r) for r in result_refs(result)):
-            state = step_fn.with_options(refresh_cache=True)(**kwargs, return_state=True)
+            state = _named(step_fn, label).with_options(refresh_cache=True)(**kwargs, return_state=True)
             result = state.result()
             cached = False
         if not cached:  # a cached result's "created" lists what an earlier run wrote: not ours to roll back
             self.created.extend(result.get("created", []))
-        self.records.append(StepRecord(step_fn.name, label, cached, time.perf_counter() - t0, result))
+        ran = pop_seconds(str(state.state_details.task_run_id)) if state.state_details else None
+        seconds = ran if ran is not None else time.perf_counter() - t0
+        self.records.append(StepRecord(step_fn.name, label, cached, seconds, result))
         report("done:" + ("cached" if cached else "ran"), step_fn.name, label)
         return result
 
@@ -183,3 +226,9 @@ class Journal:
         for ref in self.created:
             self.store.delete(ref)
         self.created.clear()
+
+
+def _named(step_fn, label: str):
+    """The task with its run named after the item, e.g. `approximate[brain]`, `unfold[head/top]`."""
+    item = label.replace("{", "{{").replace("}", "}}")
+    return step_fn.with_options(task_run_name=f"{step_fn.name}[{item}]")

@@ -1,0 +1,184 @@
+"""Worker processes for the numerics of step calls: independent items of a step run at the same time.
+
+The flow's orchestration stays in the main process, on Prefect's thread runner: several step calls are
+submitted at once (`Journal.map`), Prefect checks each one's cache in its thread, and a call that must run
+sends its plain function (`module:name` plus keyword arguments) to this build's pool of worker processes and
+waits. Native libraries (pybullet, pymeshlab, manifold3d, EGL) so never run in two threads of one process.
+
+Worker processes know nothing of Prefect's run: they start no Prefect server and call the undecorated step
+function. A step's `get_run_logger()` there is a plain logger whose lines go back to the parent, which
+logs them on the task run. The pool starts at its first call (a fully cached build starts none), or early
+through `StepPool.warm` (the CLI does so while Prefect's server starts). With one worker, every call runs
+in-process, serially.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import logging
+import multiprocessing as mp
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
+from contextvars import ContextVar
+
+# Imported once by the fork server, so each worker starts with them loaded (no GL, no Prefect run state).
+PRELOAD = ["numpy", "scipy.spatial", "trimesh", "xarray", "zarr", "prefect"]
+
+_POOL: ContextVar[StepPool | None] = ContextVar("nestcraft_step_pool", default=None)
+_SECONDS: dict[str, float] = {}  # task run id -> seconds its body took (for the build summary)
+
+
+def default_workers() -> int:
+    """One worker per core."""
+    return os.cpu_count() or 1
+
+
+class StepPool:
+    """The worker processes of one build (`forkserver` context: workers fork from a clean server process,
+    never from the multi-threaded main process)."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = max(1, int(workers or default_workers()))
+        self._executor: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def parallel(self) -> bool:
+        return self.workers > 1
+
+    def _pool(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._executor is None:
+                ctx = mp.get_context("forkserver")
+                ctx.set_forkserver_preload(PRELOAD)
+                self._executor = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_boot)
+            return self._executor
+
+    def warm(self) -> list[Future]:
+        """Start the workers now, in the background (the futures give each worker's pid once it is up)."""
+        if not self.parallel:
+            return []
+        return [self._pool().submit(os.getpid) for _ in range(self.workers)]
+
+    def call(self, fn: Callable, kwargs: dict) -> tuple[object, float]:
+        """Run `fn(**kwargs)` in a worker; returns (result, seconds in the worker). Log lines are re-emitted
+        on the current Prefect run logger (or the stdlib logger outside a run)."""
+        target = f"{fn.__module__}:{fn.__name__}"
+        result, lines, seconds = self._pool().submit(_run, target, kwargs).result()
+        if lines:
+            logger = _run_logger()
+            for level, message in lines:
+                logger.log(level, "%s", message)
+        return result, seconds
+
+    def close(self) -> None:
+        with self._lock:
+            if self._executor is not None:
+                self._executor.shutdown(wait=True, cancel_futures=True)
+                self._executor = None
+
+
+@contextmanager
+def step_workers(workers: int | None = None) -> Iterator[StepPool]:
+    """The pool for the step calls made inside the block: an open one (e.g. opened by the CLI to start its
+    workers during Prefect's start-up) is reused, else one of `workers` processes is opened and closed."""
+    current = _POOL.get()
+    if current is not None and (workers is None or workers == current.workers):
+        yield current
+        return
+    pool = StepPool(workers)
+    token = _POOL.set(pool)
+    try:
+        yield pool
+    finally:
+        _POOL.reset(token)
+        pool.close()
+
+
+def parallel() -> bool:
+    """Whether step calls made now go to worker processes (several at once)."""
+    pool = _POOL.get()
+    return pool is not None and pool.parallel
+
+
+def run_step(fn: Callable, kwargs: dict, run_id: str | None = None):
+    """A step task's body: `fn(**kwargs)` in a worker when a parallel pool is open, else here."""
+    pool = _POOL.get()
+    t0 = time.perf_counter()
+    if pool is not None and pool.parallel:
+        result, seconds = pool.call(fn, kwargs)
+    else:
+        result, seconds = fn(**kwargs), None
+    if run_id is not None:
+        _SECONDS[run_id] = time.perf_counter() - t0 if seconds is None else seconds
+    return result
+
+
+def pop_seconds(run_id: str) -> float | None:
+    """Seconds the body of task run `run_id` took (None if it did not run: cached)."""
+    return _SECONDS.pop(run_id, None)
+
+
+def _run_logger() -> logging.Logger | logging.LoggerAdapter:
+    from prefect.exceptions import MissingContextError
+    from prefect.logging import get_run_logger
+
+    try:
+        return get_run_logger()
+    except MissingContextError:
+        return logging.getLogger("nestcraft")
+
+
+# -- inside a worker process --------------------------------------------------------------------------------
+
+_LINES: list[tuple[int, str]] = []
+
+
+class _Collect(logging.Handler):
+    def emit(self, record: logging.LogRecord) -> None:
+        _LINES.append((record.levelno, record.getMessage()))
+
+
+def _worker_logger(*args, **kwargs) -> logging.Logger:
+    """What `get_run_logger()` gives a step body in a worker: a logger whose lines go back to the parent."""
+    return logging.getLogger("nestcraft.worker")
+
+
+def _boot() -> None:
+    """Runs first in every worker: step code's `get_run_logger()` gives `_worker_logger` (no Prefect run
+    context exists here, nor should a server start). Modules imported later bind it through `prefect`;
+    `_run` rebinds those imported earlier (e.g. by the parent's main module)."""
+    import prefect
+    import prefect.logging
+    import prefect.logging.loggers
+
+    _PREFECT_LOGGER.append(prefect.logging.loggers.get_run_logger)
+    for module in (prefect, prefect.logging, prefect.logging.loggers):
+        module.get_run_logger = _worker_logger
+    logger = logging.getLogger("nestcraft.worker")
+    logger.setLevel(logging.DEBUG)
+    logger.propagate = False
+    logger.addHandler(_Collect())
+
+
+_PREFECT_LOGGER: list[Callable] = []  # Prefect's own get_run_logger, once `_boot` replaced it
+
+
+def _run(target: str, kwargs: dict) -> tuple[object, list[tuple[int, str]], float]:
+    module, _, name = target.partition(":")
+    step = getattr(importlib.import_module(module), name)
+    for loaded in list(sys.modules.values()):  # modules that bound Prefect's get_run_logger before `_boot`
+        if (_PREFECT_LOGGER and not getattr(loaded, "__name__", "prefect").startswith("prefect")
+                and getattr(loaded, "get_run_logger", None) is _PREFECT_LOGGER[0]):
+            loaded.get_run_logger = _worker_logger
+    fn = inspect.unwrap(getattr(step, "fn", step))
+    _LINES.clear()
+    t0 = time.perf_counter()
+    result = fn(**kwargs)
+    return result, list(_LINES), time.perf_counter() - t0

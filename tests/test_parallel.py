@@ -1,0 +1,84 @@
+"""Parallel steps: a build with worker processes gives the same files as a serial one, byte for byte."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+from nestcraft import workers
+from nestcraft.caching import _named
+from nestcraft.errors import BudgetError
+from nestcraft.flows.build import build_model
+from nestcraft.tasks.unfold.unfolder import unfold_papermesh
+
+from .test_build_flow import write_model
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory, prefect_harness):
+    root = tmp_path_factory.mktemp("parallel")
+    entry = write_model(root / "catalog")
+    calls: list[str] = []
+    real_call = workers.StepPool.call
+
+    def counted(self, fn, kwargs):
+        calls.append(fn.__name__)
+        return real_call(self, fn, kwargs)
+
+    workers.StepPool.call = counted
+    try:
+        serial = build_model(str(entry), str(root / "serial"), str(root / "serial.zarr"), workers=1)
+        serial_calls = list(calls)
+        parallel = build_model(str(entry), str(root / "parallel"), str(root / "parallel.zarr"), workers=2)
+    finally:
+        workers.StepPool.call = real_call
+    return root, serial, parallel, serial_calls, calls[len(serial_calls):]
+
+
+def test_parallel_and_serial_builds_give_byte_identical_files(builds):
+    root, serial, parallel, _, _ = builds
+    assert not any(r.cached for r in serial.records) and not any(r.cached for r in parallel.records)
+    for name in ("nested.pdf", "nested.net.json", "pieces/skin-top.ply", "pieces/skin-bottom.ply",
+                 "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply"):
+        assert (root / "serial" / name).read_bytes() == (root / "parallel" / name).read_bytes(), name
+    assert [(r.step, r.label) for r in serial.records] == [(r.step, r.label) for r in parallel.records]
+    assert [r.result.get("ref") for r in serial.records] == [r.result.get("ref") for r in parallel.records]
+
+
+def test_one_worker_runs_in_process_and_two_run_every_step_in_workers(builds):
+    root, serial, parallel, serial_calls, parallel_calls = builds
+    assert serial_calls == []
+    assert sorted(parallel_calls) == sorted(_fn_name(r.step) for r in parallel.records)
+
+
+def _fn_name(step: str) -> str:
+    return {"load": "load_structure", "hierarchy": "detect_hierarchy", "approximate": "approximate_group",
+            "fit": "fit_nesting", "viewpoint": "rank_level_views", "cut": "cut_level_step",
+            "unfold": "unfold_papermesh", "layout": "layout_pieces", "pdf": "print_pdf"}[step]
+
+
+def test_task_runs_are_named_after_their_item():
+    assert _named(unfold_papermesh, "head/top").task_run_name == "unfold[head/top]"
+
+
+def _fails(problem: str) -> dict:
+    raise BudgetError(problem, "group 'brain'", outer_cut=True)
+
+
+def _logs(name: str) -> dict:
+    from prefect import get_run_logger
+
+    get_run_logger().warning("%s: %d faces", name, 12)
+    return {"name": name}
+
+
+def test_workers_send_back_log_lines_and_domain_errors(caplog):
+    with workers.step_workers(2) as pool:
+        with caplog.at_level(logging.WARNING, logger="nestcraft"):
+            result, seconds = pool.call(_logs, {"name": "lens"})
+        assert result == {"name": "lens"} and seconds >= 0
+        assert "lens: 12 faces" in caplog.text
+        with pytest.raises(BudgetError) as err:
+            pool.call(_fails, {"problem": "no cut"})
+    assert err.value.problem == "no cut" and err.value.source == "group 'brain'" and err.value.outer_cut
