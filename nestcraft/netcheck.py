@@ -467,11 +467,55 @@ def _check_overlaps(net: Net, tol: Tolerances) -> list[str]:
         keep = qi < ti
         a, b = idx[qi[keep]], idx[ti[keep]]
         area = shapely.area(shapely.intersection(shapes[a], shapes[b]))
+        for k in np.flatnonzero(area > tol.overlap_area_mm2):  # second opinion on convex pairs (GEOS slip)
+            pa, pb = (np.asarray(items[i][2], float) for i in (a[k], b[k]))
+            if _convex(pa) and _convex(pb):
+                area[k] = convex_overlap_area(pa, pb)
         bad = [f"{_who(items[i])} and {_who(items[j])} by {ar:.4g} mm^2"
                for i, j, ar in zip(a, b, area, strict=True) if ar > tol.overlap_area_mm2]
         where = f"page {key[1]}" if key[0] == "page" else f"piece {key[1]!r}"
         out += _listed(f"{where}: overlapping polygons", bad)
     return out
+
+
+def _convex(poly: np.ndarray) -> bool:
+    """Whether `poly : (P, 2)` is convex (turns all one way; repeated points allowed)."""
+    d = np.roll(poly, -1, axis=0) - poly
+    turn = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
+    return bool((turn >= 0).all() or (turn <= 0).all())
+
+
+def _shoelace(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def convex_overlap_area(p: np.ndarray, q: np.ndarray) -> float:
+    """Area of the intersection of two convex polygons `(P, 2)`, `(Q, 2)` (q clipped by each side of p).
+
+    Used to confirm the overlaps GEOS reports: two faces that meet along a fold, their shared corners
+    a rounding apart, once came back from `shapely.intersection` as overlapping by a whole face.
+    """
+    if _shoelace(p) < 0:
+        p = p[::-1]
+    out = [np.asarray(x, float) for x in q]
+    for a, b in zip(p, np.roll(p, -1, axis=0), strict=True):
+        if len(out) < 3:
+            return 0.0
+        n = b - a
+        if not n.any():
+            continue
+        side = [float(n[0] * (x[1] - a[1]) - n[1] * (x[0] - a[0])) for x in out]  # > 0: inside (left)
+        clipped = []
+        for i, x in enumerate(out):
+            j = (i + 1) % len(out)
+            if side[i] >= 0:
+                clipped.append(x)
+            if (side[i] >= 0) != (side[j] >= 0):
+                t = side[i] / (side[i] - side[j])
+                clipped.append(x + t * (out[j] - x))
+        out = clipped
+    return abs(_shoelace(np.array(out))) if len(out) >= 3 else 0.0
 
 
 def _who(item) -> str:

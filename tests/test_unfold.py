@@ -19,7 +19,7 @@ import shapely
 
 from nestcraft.errors import MeshError
 from nestcraft.net import Net
-from nestcraft.netcheck import check_net
+from nestcraft.netcheck import check_net, convex_overlap_area
 from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.unfold.cuttree import kruskal, tree_order
 from nestcraft.tasks.unfold.folds import fold_angles
@@ -187,7 +187,11 @@ def verify_net(pieces, v3, f3, closed: bool = True) -> Net:
     return net
 
 
-@pytest.mark.parametrize("name", TAKAHASHI + list(SOLIDS))
+SLOW = {"cat-702", "fish-950", "mannequin-1376", "seagull-462", "snail-574"}  # 178 to 1,299 iterations
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n
+                                  for n in TAKAHASHI + list(SOLIDS)])
 def test_unfolds_into_one_patch(name):
     v, f = mesh(name)
     result = unfold(v, f, name, seed=0, workers=2)  # the default iteration budget
@@ -205,6 +209,7 @@ def canonical(result) -> str:
     return json.dumps([Net([], result.pieces).to_json(), labels])
 
 
+@pytest.mark.slow  # three unfolds of a 216-face mesh, one with both cores busy: 30-60 s
 def test_same_net_under_load_and_with_one_worker():
     """The net does not depend on the machine's load nor on the number of worker processes."""
     v, f = mesh("star-9split")  # needs more than SOLO_ITERATIONS, so the second stream runs
@@ -328,6 +333,21 @@ def test_overlap_test_is_exact_against_shapely():
     for other, expect in ((below, False), (corner, False), (over, True)):
         pa, pb = as_quads(base[None]), as_quads(other[None])
         assert bool(depths(pa, frames(pa), pb, frames(pb))[0] > eps) is expect
+
+
+def test_net_check_overlap_area_of_convex_pairs():
+    """The check's second opinion on GEOS: two faces of a fallback patch of mannequin-1376 that meet along a
+    fold, their shared corner a rounding apart (GEOS 3.14 said they overlap by 53.9 mm^2), touch only."""
+    a = np.array([[33.97317469456061, 11.693353868234738], [47.02745084662138, 13.144387535648121],
+                  [40.66467721071058, 0.5825170626226139]])
+    b = np.array([[40.66467721071058, 0.582517062622621], [47.02745084662138, 13.144387535648121],
+                  [48.945728040005406, 0.0]])
+    assert convex_overlap_area(a, b) <= TOL.overlap_area_mm2
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p, q = rng.random((3, 2)) * 10, rng.random((4, 2)) * 10
+        q = np.array(shapely.convex_hull(shapely.MultiPoint(q)).exterior.coords)[:-1]
+        assert abs(convex_overlap_area(p, q) - shapely.Polygon(p).intersection(shapely.Polygon(q)).area) < 1e-9
 
 
 def test_fold_kinds_of_a_cube_are_mountains():
