@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nestcraft.tasks.projection.rays import per_face
+
 MM_PER_INCH = 25.4
 INSIDE_EPS = 1e-9  # barycentric slack of the inside test (pixel centres on an edge count as inside)
 
@@ -96,9 +98,11 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
     face = good[face]
     lin, first = np.unique(lin, return_index=True)  # faces come in index order: the lowest face wins an edge
     face, inside = face[first], np.ones(len(lin), bool)
+    grid = np.full(H * W, -1, np.int32)
+    grid[lin] = face
     if bleed_mm > 0:  # each free pixel within the bleed of some face takes the nearest face
         bf, blin = _pixels(tris[good], lo, px, H, W, bleed_mm)
-        free = ~np.isin(blin, lin, assume_unique=False)
+        free = grid[blin] < 0
         bf, blin = good[bf[free]], blin[free]
         rows, cols = np.divmod(blin, W)
         q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
@@ -107,14 +111,19 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
         blin, bf, d = blin[order], bf[order], d[order]
         blin, first = np.unique(blin, return_index=True)
         keep = d[first] <= bleed_mm
-        lin = np.concatenate([lin, blin[keep]])
-        face = np.concatenate([face, bf[first][keep]])
-        inside = np.concatenate([inside, np.zeros(int(keep.sum()), bool)])
-        order = np.argsort(lin, kind="stable")
-        lin, face, inside = lin[order], face[order], inside[order]
+        inside = np.zeros(H * W, bool)
+        inside[lin] = True
+        grid[blin[keep]] = bf[first][keep]
+        lin = np.flatnonzero(grid >= 0)
+        face, inside = grid[lin], inside[lin]
     rows, cols = np.divmod(lin, W)
     q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
-    bary = barycentric(q, tris[face], inv[face])
+    corners = np.zeros((len(tris), 3, 3))  # per face: (x, y, 1) -> barycentric coordinates
+    corners[:, :2, 1:] = np.transpose(inv, (0, 2, 1))
+    corners[:, 2, 1:] = -np.einsum("fij,fj->fi", inv, tris[:, 0])
+    corners[:, :, 0] = -corners[:, :, 1:].sum(axis=2)
+    corners[:, 2, 0] += 1.0
+    bary = per_face(face, np.column_stack([q, np.ones(len(q))]), corners)
     return Raster(float(lo[0]), float(lo[1]), px, (int(H), int(W)), rows.astype(np.int32), cols.astype(np.int32),
                   face.astype(np.int32), bary, inside)
 

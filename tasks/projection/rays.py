@@ -46,14 +46,25 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), np.finfo(float).tiny)
 
 
+def per_face(face: np.ndarray, bary: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(P, m) sum_k bary[p, k] * corners[face[p], k]: streamed per output column from the small (F, k, m) table,
+    with no (P, k, m) gather."""
+    out = np.zeros((len(face), corners.shape[2]))
+    for k in range(corners.shape[1]):
+        b = bary[:, k]
+        for j in range(corners.shape[2]):
+            out[:, j] += b * corners[:, k, j][face]
+    return out
+
+
 def inflation_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Origins (P, 3) on the faces and inward directions (P, 3) from interpolated vertex normals."""
     V, F = np.asarray(vertices, float), np.asarray(faces)
-    corners = F[face]
-    origins = np.einsum("pi,pij->pj", bary, V[corners])
-    n = np.einsum("pi,pij->pj", bary, vertex_normals(V, F)[corners])
-    return origins, -n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.finfo(float).tiny)
+    origins = per_face(face, bary, V[F])
+    n = per_face(face, bary, vertex_normals(V, F)[F])
+    n /= -np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.finfo(float).tiny)
+    return origins, n
 
 
 def cube_sides(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -66,12 +77,11 @@ def cube_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: n
               ) -> tuple[np.ndarray, np.ndarray]:
     """Origins (P, 3) on the bounding-box side of each point's face and directions (P, 3) into the box."""
     V, F = np.asarray(vertices, float), np.asarray(faces)
-    side = cube_sides(V, F)[face]
-    origins = np.einsum("pi,pij->pj", bary, V[F[face]])
-    axis, positive = side // 2, side % 2 == 0
-    bound = np.where(positive, V.max(axis=0)[axis], V.min(axis=0)[axis])
-    origins[np.arange(len(origins)), axis] = bound
-    return origins, -AXES[side]
+    side = cube_sides(V, F)
+    bound = np.where(side % 2 == 0, V.max(axis=0)[side // 2], V.min(axis=0)[side // 2])  # (F,) the side's plane
+    corners = V[F].copy()
+    corners[np.arange(len(F)), :, side // 2] = bound[:, None]  # the face flattened onto its side
+    return per_face(face, bary, corners), -AXES[side[face]]
 
 
 def mode_rays(mode: str, vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray

@@ -80,9 +80,12 @@ def project_piece(piece: Piece, textures: Sequence[Texture], dpi: float = DEFAUL
                   bleed_mm: float = BLEED_MM) -> Projection:
     """Rasterise one piece at `dpi` (with bleed) and cast each texture's rays from its pixels."""
     raster = rasterize(piece.faces_2d, dpi, bleed_mm)
-    hits, depths = [], []
+    hits, depths, fields = [], [], {}
     for tex in textures:
-        origins, dirs = mode_rays(tex.mode, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary)
+        kind = "cube" if tex.mode == "cube" else "inflation"  # clipping casts the inflation rays
+        if kind not in fields:
+            fields[kind] = mode_rays(kind, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary)
+        origins, dirs = fields[kind]
         start, stop = depth_window(tex.mode, tex.near_mm, tex.far_mm)
         hit, depth = cast(tex.caster, origins, dirs, start, stop)
         hits.append(hit)
