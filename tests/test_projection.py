@@ -19,6 +19,7 @@ from nestcraft.catalog import load_entry
 from nestcraft.errors import CatalogError
 from nestcraft.net import Net, Piece, net_to_dataset
 from nestcraft.store import Store
+from nestcraft.tasks.print.pdf import print_pdf
 from nestcraft.tasks.projection.colour import (
     FILTER_OF_INK,
     INKS,
@@ -303,6 +304,17 @@ def test_an_ink_re_runs_only_colouring_a_mode_re_runs_the_rays(prefect_harness, 
     assert 0 < raw["hit"].values.sum() < raw["hit"].size  # mm_per_unit 2: a 10 mm ball, seen from the 60 mm cube
     build("M", "cube")
     assert [r.cached for r in journal.records[-2:]] == [False, False]
+    pdf = journal.run(print_pdf, "box", net_ref=net_ref, title="box", store_url=store.url,
+                      texture_refs=col_m["refs"])
+    data = store.get(pdf["ref"])["pdf"].values.tobytes()
+    assert pdf["pages"] == 4 and data.count(b"/DCTDecode") == 1  # one image, on the front
+    a_ref, _ = store.put("surface", _surface(*grid_cube(3, SIDE)))  # the fit shrank this group to half size
+    b_ref, _ = store.put("surface", _surface(grid_cube(3, SIDE)[0] * 0.5, grid_cube(3, SIDE)[1]))
+    tex = {"box": [{"name": "ball", "ref": ball_ref, "mode": "inflation", "near_mm": None, "far_mm": None}]}
+    shrunk = journal.run(project_textures, "box", net_ref=net_ref, textures=tex, mm_per_unit=2.0,
+                         store_url=store.url, dpi=60, frames={"box": [a_ref, b_ref]})
+    hits = [store.get(r["refs"]["box/top"])["hit"].values.sum() for r in (raw_m, shrunk)]
+    assert 0 < hits[1] < hits[0] / 2  # the ball shrank with its group: a quarter of the area, less the rim
 
 
 # -- catalog --------------------------------------------------------------------------------------------------
