@@ -3,6 +3,10 @@
 load -> (approximate, when a face budget is given) -> unfold -> layout -> pdf -> export. The mesh is unfolded
 at a reference print size (`--size-mm`, else 200 mm for its largest dimension); the layout then scales the
 patch to the asked size, or to the largest size at which it fits one page.
+
+`unfold_mesh` is the Prefect flow (a run in the dashboard, on the ephemeral server unless one is configured);
+`unfold_direct` calls the same cached step tasks through Prefect's result store without a flow run, so a
+small mesh is unfolded in seconds instead of waiting for a server to start. Both share one cache.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from prefect import flow, get_run_logger
+from prefect import flow
 
 from nestcraft.caching import Journal, StepRecord
 from nestcraft.settings import default_store
@@ -22,6 +26,7 @@ from nestcraft.tasks.print.export import export_print
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
+from nestcraft.workers import run_logger
 
 REFERENCE_SIZE_MM = 200.0
 
@@ -44,10 +49,23 @@ def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: s
                 size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
                 net_path: str | None = None, allow_open: bool = False, store_url: str | None = None) -> UnfoldRun:
     """Unfold a mesh file into a duplex PDF (plus SVG sheets and the net export)."""
+    return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url)
+
+
+def unfold_direct(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
+                  size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
+                  net_path: str | None = None, allow_open: bool = False, store_url: str | None = None) -> UnfoldRun:
+    """`unfold_mesh` without a flow run: the same cached steps, no Prefect server."""
+    return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url,
+                   direct=True)
+
+
+def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm: float | None, seed: int,
+            svg_dir: str | None, net_path: str | None, allow_open: bool, store_url: str | None,
+            direct: bool = False) -> UnfoldRun:
     t0 = time.perf_counter()
-    logger = get_run_logger()
     store = Store(store_url or default_store())
-    journal = Journal(store)
+    journal = Journal(store, direct=direct)
     name = Path(mesh_path).stem
     try:
         surface = journal.run(load_structure, name, name=name, path=str(Path(mesh_path).resolve()), source={},
@@ -71,6 +89,6 @@ def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: s
     out = Path(out_pdf)
     files = export_print(store, net["ref"], pdf["ref"], out.parent, out.stem,
                          Path(svg_dir) if svg_dir else None, Path(net_path) if net_path else None)
-    logger.info("%s: %d pages at %.1f mm", out, pdf["pages"], net["size_mm"])
+    run_logger().info("%s: %d pages at %.1f mm", out, pdf["pages"], net["size_mm"])
     return UnfoldRun(files[0], files, journal.records, pdf["pages"], net["size_mm"], piece["stats"],
                      time.perf_counter() - t0)

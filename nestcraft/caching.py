@@ -142,6 +142,29 @@ def step_task(step: str, version: str, file_params: Iterable[str] = (), **task_o
     return decorate
 
 
+def call_cached(step_fn, kwargs: dict, refresh: bool = False) -> tuple[dict, bool]:
+    """Call a step task's function through Prefect's result store alone: the key the task run would
+    compute, the record it would read or write (so task runs and direct calls share one cache), but no
+    task run, hence no API and no server. Returns (result, cached). The step's run logger is silent."""
+    from prefect.filesystems import LocalFileSystem
+    from prefect.logging import disable_run_logger
+    from prefect.results import ResultStore, resolve_serializer
+
+    params = inspect.signature(step_fn.fn).bind(**kwargs)
+    params.apply_defaults()
+    inputs = dict(params.arguments)
+    key = step_fn.cache_policy.compute_key(task_ctx=None, inputs=inputs, flow_parameters={})
+    # As `ResultStore.update_for_task` builds it, minus the API client it opens to resolve storage blocks.
+    records = ResultStore(result_storage=LocalFileSystem(basepath=str(step_fn.result_storage)),
+                          serializer=resolve_serializer(step_fn.result_serializer))
+    if not refresh and records.exists(key):
+        return records.read(key).result, True
+    with disable_run_logger():
+        result = step_fn.fn(**inputs)
+    records.write(obj=result, key=key)
+    return result, False
+
+
 def result_refs(result: dict) -> list[str]:
     """All artifact refs named in a step result."""
     out: list[str] = []
@@ -172,14 +195,28 @@ class Journal:
     store: Store
     records: list[StepRecord] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
+    direct: bool = False  # steps through `call_cached` (no Prefect run, no server), one after the other
 
     def run(self, step_fn, label: str, **kwargs) -> dict:
         """Call a step task, note whether Prefect served it from cache, and re-run it if its cached
         artifacts are gone from the store (Prefect cannot know that the store was cleaned)."""
         report("start", step_fn.name, label)
         t0 = time.perf_counter()
+        if self.direct:
+            return self._direct(step_fn, label, kwargs, t0)
         state = _named(step_fn, label)(**kwargs, return_state=True)
         return self._finish(step_fn, label, kwargs, state, t0)
+
+    def _direct(self, step_fn, label: str, kwargs: dict, t0: float) -> dict:
+        """The step through Prefect's result store only: same key, same record, no task run."""
+        result, cached = call_cached(step_fn, kwargs)
+        if cached and not all(self.store.exists(r) for r in result_refs(result)):
+            result, cached = call_cached(step_fn, kwargs, refresh=True)
+        if not cached:
+            self.created.extend(result.get("created", []))
+        self.records.append(StepRecord(step_fn.name, label, cached, time.perf_counter() - t0, result))
+        report("done:" + ("cached" if cached else "ran"), step_fn.name, label)
+        return result
 
     def map(self, step_fn, calls: dict[str, dict]) -> dict[str, dict]:
         """Call a step task for each `label: kwargs` of independent items; returns `label: result`.
@@ -188,7 +225,7 @@ class Journal:
         a worker process), else one after the other. Records keep the order of `calls` either way; the
         first failure is raised once every call has ended (so what the others wrote can be rolled back).
         """
-        if not parallel() or len(calls) < 2:
+        if self.direct or not parallel() or len(calls) < 2:
             return {label: self.run(step_fn, label, **kwargs) for label, kwargs in calls.items()}
         t0 = time.perf_counter()
         futures = {}

@@ -34,6 +34,8 @@ app.add_typer(bench_app, name="bench")
 console = Console(width=None if sys.stdout.isatty() else 130)  # pipes and CI logs get full tables
 err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 200)
 
+WORKERS_HELP = ("Worker processes for the independent items of a step (default: one per core); "
+                "1 runs every step in this process, one after the other. The outputs are the same either way.")
 STORE_HELP = "Artifact store: a folder or any fsspec URL (default: $NESTCRAFT_STORE or .nestcraft/store.zarr)."
 
 
@@ -57,15 +59,15 @@ def _quiet_prefect(verbose: bool) -> None:
                     handler.setLevel(logging.CRITICAL)
 
 
-def _run_flow(flow_fn, *args):
+def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", **kwargs):
     """Run a flow with a live status line naming the running step; input errors exit 2 with one line."""
     from nestcraft.progress import set_reporter
 
-    with console.status("starting Prefect ...") as status:
+    with console.status(starting) as status:
         set_reporter(lambda event, step, label: status.update(f"{step}: {label} ...")
                      if event == "start" else None)
         try:
-            return flow_fn(*args)
+            return flow_fn(*args, **kwargs)
         except NestcraftError as exc:
             status.stop()
             _fail(exc)
@@ -83,6 +85,7 @@ def build(
     entry: Path = typer.Argument(..., help="Catalog entry, e.g. catalog/colin27.yaml."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Output folder (default: build/<entry>/)."),
     store: str | None = typer.Option(None, "--store", help=STORE_HELP),
+    workers: int | None = typer.Option(None, "--workers", "-j", min=1, help=WORKERS_HELP),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show Prefect's run logs on the console."),
 ) -> None:
     """Run the whole pipeline for one catalog entry and write its outputs; prints a summary table.
@@ -98,10 +101,13 @@ def build(
     except NestcraftError as exc:
         _fail(exc)
     from nestcraft.flows.build import build_model
+    from nestcraft.workers import step_workers
 
     _quiet_prefect(verbose)
     t0 = time.perf_counter()
-    result = _run_flow(build_model, str(entry), str(out) if out else None, store)
+    with step_workers(workers) as pool:
+        pool.warm()  # the workers start while Prefect's server does
+        result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers)
     _print_build(result, time.perf_counter() - t0)
 
 
@@ -164,6 +170,10 @@ def unfold(
     net: Path | None = typer.Option(None, "--net", help="Also write the net as nestcraft-net/1 JSON."),
     allow_open: bool = typer.Option(False, "--allow-open", help="Unfold a mesh with holes instead of refusing."),
     store: str | None = typer.Option(None, "--store", help=STORE_HELP),
+    as_flow: bool | None = typer.Option(None, "--flow/--no-flow", help="Run as a Prefect flow (a run in the "
+                                        "dashboard; starts Prefect's temporary server unless PREFECT_API_URL names "
+                                        "a running one). Default: a flow when PREFECT_API_URL is set or with "
+                                        "--verbose, else the same cached steps without a flow run."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show Prefect's run logs on the console."),
 ) -> None:
     """Unfold a mesh into one connected, overlap-free patch with glue tabs, laid out on A4/A3 pages.
@@ -178,12 +188,15 @@ def unfold(
     if not mesh.exists():
         _fail(NestcraftError("file not found", str(mesh)))
     _quiet_prefect(verbose)
-    from nestcraft.flows.unfold import unfold_mesh
+    from nestcraft.flows.unfold import unfold_direct, unfold_mesh
 
     _quiet_prefect(verbose)
+    if as_flow is None:
+        as_flow = verbose or bool(os.environ.get("PREFECT_API_URL"))
     t0 = time.perf_counter()
-    run = _run_flow(unfold_mesh, str(mesh), str(out), faces, paper, size_mm, seed, str(svg) if svg else None,
-                    str(net) if net else None, allow_open, store)
+    run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
+                    str(svg) if svg else None, str(net) if net else None, allow_open, store,
+                    starting="starting Prefect ..." if as_flow else "unfolding ...")
     table = Table(title=f"{mesh.name} -> {out}", title_justify="left")
     for col in ("faces", "cut edges", "patches", "pages", "size", "unfold s", "total s", "steps cached"):
         table.add_column(col, justify="right")
@@ -290,6 +303,7 @@ def catalog_build(
     force: bool = typer.Option(False, "--force", help="Build every entry, even those up to date."),
     dask: bool = typer.Option(False, "--dask", help="Spread models over a Dask cluster "
                               "($NESTCRAFT_DASK_ADDRESS, else a local one)."),
+    workers: int | None = typer.Option(None, "--workers", "-j", min=1, help=WORKERS_HELP),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show Prefect's run logs on the console."),
 ) -> None:
     """Rebuild the entries of a catalog folder whose inputs changed (YAML, source files, code version)."""
@@ -301,9 +315,11 @@ def catalog_build(
         from nestcraft.flows.deploy import catalog_on_dask
 
         flow_fn = catalog_on_dask()
+    from nestcraft.workers import step_workers
+
     try:
-        with console.status("building catalog ..."):
-            rows = flow_fn(str(folder), str(out), store, list(only) or None, force)
+        with console.status("building catalog ..."), step_workers(workers) as pool:
+            rows = flow_fn(str(folder), str(out), store, list(only) or None, force, pool.workers)
     except NestcraftError as exc:
         _fail(exc)
     table = Table(title=f"catalog {folder}", title_justify="left")

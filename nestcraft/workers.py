@@ -72,7 +72,7 @@ class StepPool:
         target = f"{fn.__module__}:{fn.__name__}"
         result, lines, seconds = self._pool().submit(_run, target, kwargs).result()
         if lines:
-            logger = _run_logger()
+            logger = run_logger()
             for level, message in lines:
                 logger.log(level, "%s", message)
         return result, seconds
@@ -125,7 +125,8 @@ def pop_seconds(run_id: str) -> float | None:
     return _SECONDS.pop(run_id, None)
 
 
-def _run_logger() -> logging.Logger | logging.LoggerAdapter:
+def run_logger() -> logging.Logger | logging.LoggerAdapter:
+    """Prefect's run logger inside a flow or task run, else the stdlib `nestcraft` logger."""
     from prefect.exceptions import MissingContextError
     from prefect.logging import get_run_logger
 

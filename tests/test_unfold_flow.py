@@ -56,6 +56,28 @@ def test_rerun_is_cached_and_pdf_is_byte_identical(unfolded, tmp_path):
     assert (tmp_path / "b.pdf").read_bytes() == (root / "bunny.pdf").read_bytes()
 
 
+def test_without_a_server_the_steps_run_directly_and_share_the_flows_cache(unfolded, tmp_path, monkeypatch):
+    """No PREFECT_API_URL: `nestcraft unfold` calls the cached steps without a flow run (no API client, so no
+    temporary server); `--flow` then finds every step in the same cache, and the PDF is the same."""
+    import prefect.client.orchestration
+    import prefect.context
+
+    def no_api(*args, **kwargs):
+        raise AssertionError("a Prefect API client was opened")
+
+    args = ["unfold", str(BUNNY), "-o", str(tmp_path / "direct.pdf"), "--store", str(tmp_path / "s.zarr")]
+    with monkeypatch.context() as m:
+        m.delenv("PREFECT_API_URL", raising=False)
+        m.setattr(prefect.client.orchestration, "get_client", no_api)
+        m.setattr(prefect.context, "get_client", no_api)
+        direct = _cli(args)
+    assert direct.exit_code == 0 and "0/4" in direct.output, direct.output
+    as_flow = _cli(args[:3] + [str(tmp_path / "flow.pdf")] + args[4:] + ["--flow"])
+    assert as_flow.exit_code == 0 and "4/4" in as_flow.output, as_flow.output
+    assert (tmp_path / "direct.pdf").read_bytes() == (tmp_path / "flow.pdf").read_bytes()
+    assert (tmp_path / "direct.pdf").read_bytes() == (unfolded[0] / "bunny.pdf").read_bytes()
+
+
 def test_faces_option_approximates_first(unfolded, tmp_path):
     root = unfolded[0]
     v, f = icosphere(5, 50.0)
