@@ -34,7 +34,8 @@ app.add_typer(bench_app, name="bench")
 console = Console(width=None if sys.stdout.isatty() else 130)  # pipes and CI logs get full tables
 err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 200)
 
-WORKERS_HELP = ("Worker processes for the independent items of a step (default: one per core); "
+WORKERS_HELP = ("Worker processes for the independent items of a step (default: $NESTCRAFT_WORKERS, else one per "
+                "core); "
                 "1 runs every step in this process, one after the other. The outputs are the same either way.")
 STORE_HELP = "Artifact store: a folder or any fsspec URL (default: $NESTCRAFT_STORE or .nestcraft/store.zarr)."
 

@@ -8,12 +8,14 @@ waits. Native libraries (pybullet, pymeshlab, manifold3d, EGL) so never run in t
 Worker processes know nothing of Prefect's run: they start no Prefect server and call the undecorated step
 function. A step's `get_run_logger()` there is a plain logger whose lines go back to the parent, which
 logs them on the task run. The pool starts at its first call (a fully cached build starts none), or early
-through `StepPool.warm` (the CLI does so while Prefect's server starts). With one worker, every call runs
-in-process, serially.
+through `StepPool.warm` (the CLI does so while Prefect's server starts), and serves every later build of the
+process. The fork server imports the step modules once; each worker forks from it ready to work. With one
+worker, every call runs in-process, serially.
 """
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import inspect
 import logging
@@ -27,16 +29,16 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from contextvars import ContextVar
 
-# Imported once by the fork server, so each worker starts with them loaded (no GL, no Prefect run state).
-PRELOAD = ["numpy", "scipy.spatial", "trimesh", "xarray", "zarr", "prefect"]
+# Imported once by the fork server, so each worker starts with them loaded (no GL context, no Prefect run).
+PRELOAD = ["numpy", "trimesh", "xarray", "zarr", "prefect", "nestcraft.flows.build"]
 
 _POOL: ContextVar[StepPool | None] = ContextVar("nestcraft_step_pool", default=None)
 _SECONDS: dict[str, float] = {}  # task run id -> seconds its body took (for the build summary)
 
 
 def default_workers() -> int:
-    """One worker per core."""
-    return os.cpu_count() or 1
+    """`$NESTCRAFT_WORKERS`, else one worker per core."""
+    return max(1, int(os.environ.get("NESTCRAFT_WORKERS") or os.cpu_count() or 1))
 
 
 class StepPool:
@@ -92,12 +94,31 @@ def step_workers(workers: int | None = None) -> Iterator[StepPool]:
     if current is not None and (workers is None or workers == current.workers):
         yield current
         return
-    pool = StepPool(workers)
-    token = _POOL.set(pool)
+    token = _POOL.set(shared_pool(workers))
     try:
-        yield pool
+        yield _POOL.get()
     finally:
         _POOL.reset(token)
+
+
+_SHARED: dict[int, StepPool] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_pool(workers: int | None = None) -> StepPool:
+    """The process's pool of `workers` processes (default one per core), started once and kept until exit:
+    later builds (a catalog, a test session) pay no start-up."""
+    n = max(1, int(workers or default_workers()))
+    with _SHARED_LOCK:
+        if n not in _SHARED:
+            if not _SHARED:
+                atexit.register(_close_shared)
+            _SHARED[n] = StepPool(n)
+        return _SHARED[n]
+
+
+def _close_shared() -> None:
+    for pool in _SHARED.values():
         pool.close()
 
 
