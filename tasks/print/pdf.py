@@ -6,12 +6,16 @@ long-edge duplex printing (x' = width - x) with the folds coded as seen from the
 tabs and the numbers. On the back, i.e. the inside of the model, a fold that is a mountain from the
 outside is a valley. Registration crosshairs sit at mirror-symmetric positions so both sides line up
 when the sheet is held to the light. Same net, same bytes: fixed creation date, producer and file id.
+
+With projected textures the legend page also lists the inks: per texture structure its ink (a swatch of
+the ramp, nearest = strongest), the group it is printed on and the filter that reveals it (red shows cyan,
+green magenta, blue yellow), and the instructions say how to look through the filters.
 """
 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -39,6 +43,7 @@ from nestcraft.tasks.print.sheet import (
     sheet_plan,
 )
 from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
+from nestcraft.tasks.projection.colour import FILTER_OF_INK, INKS, MAX_INK
 
 BOLD_PATH = FONT_PATH.replace("DejaVuSans.ttf", "DejaVuSans-Bold.ttf")
 FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
@@ -50,6 +55,7 @@ OUTLINE_BACK = dict(width=0.12, color=(0.6, 0.6, 0.6), dash=None)
 VALLEY = dict(width=0.25, color=(0.05, 0.25, 0.75), dash=(2.0, 1.2))
 MOUNTAIN = dict(width=0.25, color=(0.75, 0.1, 0.1), dash=(2.4, 0.8, 0.3, 0.8))
 FLAT = dict(width=0.1, color=(0.8, 0.8, 0.8), dash=None)
+INK_NAMES = {"C": "cyan", "M": "magenta", "Y": "yellow"}
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,8 @@ class PdfInfo:
 
 def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.ndarray] | None = None,
               legend: bool = True, margin_mm: float | None = None,
-              images: Mapping[str, PieceImage] | None = None) -> PdfInfo:
+              images: Mapping[str, PieceImage] | None = None,
+              ink_legend: Mapping[str, Sequence[Sequence[str]]] | None = None) -> PdfInfo:
     """Write the duplex PDF of `net` to `path`.
 
     textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
@@ -73,16 +80,19 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
         crosshairs go inside it.
     images : optional piece name -> projected texture image (tasks/print/textures.py) for the front, clipped
         to the patch plus its bleed, over the face fills and under the tabs, cut lines and names.
+    ink_legend : optional group -> [(texture structure, ink "C" | "M" | "Y")]: the legend page lists each
+        structure with its ink swatch, group and revealing filter (with `legend` only).
     """
     if not net.pages:
         raise UnfoldError("the net has no pages: lay it out first", source=str(path))
     margin_mm = net.margin_mm if margin_mm is None else margin_mm
     colours = _face_colours(net, textures or {})
+    inks = _ink_rows(ink_legend)
     plans = [sheet_plan(net, k) for k in range(len(net.pages))]
     pdf = _document(title)
     if legend:
-        _instructions(pdf, net, plans, title)
-        _legend(pdf, plans)
+        _instructions(pdf, net, plans, title, filters=bool(inks))
+        _legend(pdf, plans, inks)
     for plan in plans:
         frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
         _page(pdf, plan, frame, title, back=False, colours=colours, images=images)
@@ -93,6 +103,18 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
         tuple(map(float, pg)) for pg in net.pages for _ in range(2)]
     return PdfInfo(pages=pdf.pages_count, page_sizes=tuple(sizes), sheets=len(plans),
                    instruction_pages=2 if legend else 0)
+
+
+def _ink_rows(ink_legend: Mapping[str, Sequence[Sequence[str]]] | None) -> list[tuple[str, str, str]]:
+    """(structure, group, ink) rows of the ink legend, in the given order; validates the inks."""
+    rows = []
+    for group, items in (ink_legend or {}).items():
+        for item in items:
+            if len(item) != 2 or str(item[1]).upper() not in INKS:
+                raise InputError(f"ink_legend[{group!r}]: expected (structure, ink) with ink one of "
+                                 f"{', '.join(INKS)}, got {tuple(item)!r}", source="write_pdf ink_legend")
+            rows.append((str(item[0]), str(group), str(item[1]).upper()))
+    return rows
 
 
 def _face_colours(net: Net, textures: Mapping[str, np.ndarray]) -> list[np.ndarray]:
@@ -242,7 +264,7 @@ def _clip(pdf: FPDF, text: str, width: float) -> str:
     return text + "…"
 
 
-def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str) -> None:
+def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str, filters: bool = False) -> None:
     w, h = net.pages[0]
     pdf.add_page(format=(w, h))
     extent = net.size_mm or max(float(np.ptp(np.asarray(p.vertices_3d, float), axis=0).max()) for p in net.pieces)
@@ -276,6 +298,14 @@ def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str) -> No
             "build the innermost ones first.",
         ]),
     ]
+    if filters:
+        sections.append(("Seeing inside: coloured filters", [
+            "The coloured textures on the outside are the structures inside, printed in cyan, magenta and "
+            "yellow; the nearer a structure lies beneath the paper, the stronger its ink.",
+            "Look at a sheet or the built model through a red, green or blue filter (coloured film, "
+            "3D glasses): the red filter shows only the cyan structure, the green one the magenta, the "
+            "blue one the yellow. The legend on the next page says which structure has which ink.",
+        ]))
     for head, items in sections:
         pdf.ln(4)
         pdf.set_x(20)
@@ -292,7 +322,35 @@ def _paper_name(w: float, h: float) -> str:
     return next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), f"{w:g} x {h:g} mm")
 
 
-def _legend(pdf: FPDF, plans: list[SheetPlan]) -> None:
+def _ink_legend(pdf: FPDF, rows: list[tuple[str, str, str]], y: float, room: float) -> float:
+    """The ink table from `y` (mm) within `room` mm of height: swatch, ink, structure, group, filter.
+    Returns the y below it."""
+    pdf.set_font("DejaVu", style="B", size=13)
+    pdf.text(20, y, "Coloured filters")
+    y += 7.0
+    step = max(3.5, min(6.5, (room - 12.0) / max(len(rows) + 1, 1)))
+    size = min(10.0, 1.6 * step)
+    cols = (25.0, 47.0, 72.0, 122.0, 160.0)
+    pdf.set_font("DejaVu", style="B", size=size)
+    for x, head in zip(cols[1:], ("ink", "structure", "printed on", "seen through"), strict=True):
+        pdf.text(x, y, head)
+    y += step
+    pdf.set_font("DejaVu", size=size)
+    for structure, group, ink in rows:
+        for i in range(6):  # the ramp: full ink (nearest) to paper (farthest)
+            strength = MAX_INK * (1.0 - i / 6.0)
+            rgb = 1.0 - strength * (1.0 - np.asarray(INKS[ink]))
+            pdf.set_fill_color(*_rgb255(rgb))
+            pdf.rect(cols[0] + 3.0 * i, y - 0.8 * step + 0.5, 3.0, 0.8 * step - 0.5, style="F")
+        pdf.text(cols[1], y - 0.5, INK_NAMES[ink])
+        pdf.text(cols[2], y - 0.5, _clip(pdf, structure, cols[3] - cols[2] - 2))
+        pdf.text(cols[3], y - 0.5, _clip(pdf, group, cols[4] - cols[3] - 2))
+        pdf.text(cols[4], y - 0.5, f"{FILTER_OF_INK[ink]} filter")
+        y += step
+    return y + 2.0
+
+
+def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] | None = None) -> None:
     w, h = plans[0].width, plans[0].height
     pdf.add_page(format=(w, h))
     pdf.set_xy(20, 22)
@@ -328,6 +386,9 @@ def _legend(pdf: FPDF, plans: list[SheetPlan]) -> None:
     pdf.line(45.0, y - MARK_ARM_MM, 45.0, y + MARK_ARM_MM)
     pdf.text(72, y + 1.3, "crosshair: front and back coincide when held to the light")
     y += 16.0
+    if inks:
+        y = _ink_legend(pdf, inks, y, h - 30 - y - 12.0 - 5.0 * len(plans))
+        y += 6.0
     pdf.set_font("DejaVu", style="B", size=13)
     pdf.text(20, y, "Sheets")
     pdf.set_font("DejaVu", size=9)
@@ -347,11 +408,14 @@ def _legend(pdf: FPDF, plans: list[SheetPlan]) -> None:
 # -- Prefect task ---------------------------------------------------------------------------------------------
 @step_task("pdf", version="1")
 def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None,
-              texture_refs: dict[str, str] | None = None) -> dict:
+              texture_refs: dict[str, str] | None = None,
+              ink_legend: dict[str, list[tuple[str, str]]] | None = None) -> dict:
     """Write the duplex PDF of a laid-out net and store its bytes (same net, same bytes).
 
     `colours` maps piece names to '#rrggbb' fills of their faces: recolouring re-runs only this step.
     `texture_refs` maps piece names to projected texture images (`colour_textures` refs) for the fronts.
+    `ink_legend` maps groups to their [(texture structure, ink)] for the legend page's filter table (only
+    with `texture_refs`).
     """
     logger = get_run_logger()
     store = Store(store_url)
@@ -364,7 +428,8 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
             textures[piece.name] = np.tile(0.55 + 0.45 * rgb, (len(piece.faces_3d), 1))  # light: print-friendly
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "net.pdf"
-        info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs))
+        info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs),
+                         ink_legend=ink_legend if texture_refs else None)
         data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
     ds = xr.Dataset({"pdf": (("byte",), data)},
                     attrs={"name": title, "net": net_ref, "pages": info.pages, "sheets": info.sheets,

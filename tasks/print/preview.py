@@ -28,6 +28,7 @@ class PreviewMesh:
     colour: tuple[float, float, float]
     alpha: float = 1.0
     open_shell: bool = False  # drawn from both sides (a cut-away surface shows its inside)
+    face_colours: np.ndarray | None = None  # (F, 3) uint8 RGB per face, multiplied by `colour`
 
 
 def hex_rgb(colour: str) -> tuple[float, float, float]:
@@ -61,14 +62,15 @@ def cutaway(meshes: list[PreviewMesh], azimuth_deg: float = 50.0) -> list[Previe
     for m in meshes:
         if m.open_shell:
             keep = (m.vertices[m.faces].mean(axis=1) - centre) @ normal < 0
-            m = PreviewMesh(m.vertices, m.faces[keep], m.colour, m.alpha, True)
+            fc = None if m.face_colours is None else m.face_colours[keep]
+            m = PreviewMesh(m.vertices, m.faces[keep], m.colour, m.alpha, True, fc)
         out.append(m)
     return out
 
 
 def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimuth_deg: float = 50.0,
            elevation_deg: float = 15.0, fill: float = 1.25) -> np.ndarray:
-    """(H, W, 3) uint8 image of the meshes, flat-shaded, opaque ones first.
+    """(H, W, 3) uint8 image of the meshes, flat-shaded, opaque ones first; per-face colours when given.
 
     Default view: front-right and a little above, for RAS (x right, y anterior, z up) anatomy. `fill`: how
     much the bounding sphere's diameter exceeds the view height (> 1 crops its empty corners).
@@ -85,7 +87,17 @@ def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimut
         material = pyrender.MetallicRoughnessMaterial(
             baseColorFactor=[*m.colour, m.alpha], metallicFactor=0.0, roughnessFactor=0.8,
             alphaMode="BLEND" if m.alpha < 1 else "OPAQUE", doubleSided=m.alpha < 1 or m.open_shell)
-        scene.add(pyrender.Mesh.from_trimesh(tm, material=material, smooth=False))
+        if m.face_colours is None:
+            scene.add(pyrender.Mesh.from_trimesh(tm, material=material, smooth=False))
+            continue
+        # per-face colours (times the base colour): from_trimesh drops them when given a material
+        rgb = np.asarray(m.face_colours, np.float32).reshape(len(m.faces), 3) / 255.0
+        primitive = pyrender.Primitive(
+            positions=np.asarray(m.vertices, np.float32)[np.asarray(m.faces)].reshape(-1, 3),
+            normals=np.repeat(np.asarray(tm.face_normals, np.float32), 3, axis=0),
+            color_0=np.repeat(np.column_stack([rgb, np.ones(len(rgb), np.float32)]), 3, axis=0),
+            material=material, mode=pyrender.constants.GLTF.TRIANGLES)
+        scene.add(pyrender.Mesh([primitive]))
     yfov = np.radians(35.0)
     pose = camera_pose(centre, radius / np.sin(yfov / 2) / fill, azimuth_deg, elevation_deg)
     scene.add(pyrender.PerspectiveCamera(yfov=yfov, aspectRatio=size[0] / size[1]), pose=pose)

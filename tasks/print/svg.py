@@ -4,10 +4,17 @@ Layers: `cut` (outline, solid), `mountain` and `valley` (as seen from the front,
 plotters score the printed side), `flat` (folds under TOL.flat_fold_deg, usually left out), `labels`
 (edge and tab numbers, piece names) and `marks` (registration crosshairs). Coordinates are written with
 fixed precision, so the same net gives the same text.
+
+With projected texture images (tasks/print/textures.py) a page also gets a `textures` layer under all the
+others (an Inkscape layer: `inkscape:groupmode="layer"`): one `<image>` per textured piece, its pixels as
+base64 PNG at their page position, clipped to the patch outline grown by the bleed (even-odd `clipPath`,
+the PDF's clip). Without images the document is exactly the untextured one.
 """
 
 from __future__ import annotations
 
+import base64
+from collections.abc import Mapping
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
@@ -16,7 +23,11 @@ import numpy as np
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.tasks.print.layout import MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
-from nestcraft.tasks.print.sheet import CAP_EM, PT_MM, Label, polylines, sheet_plan
+from nestcraft.tasks.print.sheet import CAP_EM, PT_MM, Label, SheetPlan, polylines, sheet_plan
+from nestcraft.tasks.print.textures import PieceImage, clip_rings, png_bytes
+
+INKSCAPE_NS = "http://www.inkscape.org/namespaces/inkscape"
+XLINK_NS = "http://www.w3.org/1999/xlink"
 
 LAYER_STYLE = {
     "cut": 'stroke="#000000" stroke-width="0.25"',
@@ -47,20 +58,50 @@ def _text(label: Label) -> str:
             f"{escape(label.text)}</text>")
 
 
-def sheet_svg(net: Net, page: int, margin_mm: float | None = None) -> str:
-    """The SVG document of layout page `page` (front frame, not mirrored)."""
+def _textures_layer(plan: SheetPlan, images: Mapping[str, PieceImage]) -> list[str]:
+    """`<defs>` with one clip path per textured piece on the page and the `textures` layer of their images."""
+    clips, pictures = [], []
+    for name, (k, tris) in zip(plan.piece_names, plan.faces, strict=True):
+        image = images.get(name)
+        if image is None:
+            continue
+        rings = " ".join("M" + "L".join(f"{_f(x)} {_f(y)}" for x, y in ring) + "Z"
+                         for ring in clip_rings(tris, image.bleed_mm))
+        clip_id = f"texture-clip-{k}"
+        clips.append(f'<clipPath id="{clip_id}" clipPathUnits="userSpaceOnUse">'
+                     f'<path d="{rings}" clip-rule="evenodd"/></clipPath>')
+        H, W = image.rgb.shape[:2]
+        data = base64.b64encode(png_bytes(image.rgb)).decode("ascii")
+        pictures.append(f'<image id="texture-{k}" x="{_f(image.x0)}" y="{_f(image.y0)}" width="{_f(W * image.px)}" '
+                        f'height="{_f(H * image.px)}" preserveAspectRatio="none" clip-path="url(#{clip_id})" '
+                        f'inkscape:label={quoteattr(name)} xlink:href="data:image/png;base64,{data}"/>')
+    if not pictures:
+        return []
+    return (["<defs>" + "".join(clips) + "</defs>",
+             '<g id="textures" inkscape:groupmode="layer" inkscape:label="textures">']
+            + pictures + ["</g>"])
+
+
+def sheet_svg(net: Net, page: int, margin_mm: float | None = None,
+              images: Mapping[str, PieceImage] | None = None) -> str:
+    """The SVG document of layout page `page` (front frame, not mirrored).
+
+    images : optional piece name -> projected texture image: a `textures` layer under the line layers.
+    """
     if not 0 <= page < len(net.pages):
         raise UnfoldError(f"page {page} does not exist ({len(net.pages)} pages)", source="sheet_svg")
     plan = sheet_plan(net, page)
     w, h = plan.width, plan.height
     paper = next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), "custom")
     marks = PageFrame(paper, w, h, float(net.margin_mm if margin_mm is None else margin_mm)).registration_marks()
+    textures = _textures_layer(plan, images or {})
+    ns = f' xmlns:inkscape="{INKSCAPE_NS}" xmlns:xlink="{XLINK_NS}"' if textures else ""
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{_f(w)}mm" height="{_f(h)}mm" '
+        f'<svg xmlns="http://www.w3.org/2000/svg"{ns} width="{_f(w)}mm" height="{_f(h)}mm" '
         f'viewBox="0 0 {_f(w)} {_f(h)}">',
         f"<title>{escape(f'sheet {page + 1}: ' + ', '.join(plan.piece_names))}</title>",
-    ]
+    ] + textures
     for layer in ("cut", "mountain", "valley", "flat"):
         lines.append(f'<g id="{layer}" fill="none" stroke-linecap="round" {LAYER_STYLE[layer]}>'
                      f"{_path(getattr(plan, layer))}</g>")
@@ -76,13 +117,17 @@ def sheet_svg(net: Net, page: int, margin_mm: float | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_svgs(net: Net, directory: str | Path, stem: str = "sheet", margin_mm: float | None = None) -> list[Path]:
-    """Write `<stem>-<n>.svg` (n from 1) per layout page into `directory`; returns the paths."""
+def write_svgs(net: Net, directory: str | Path, stem: str = "sheet", margin_mm: float | None = None,
+               images: Mapping[str, PieceImage] | None = None) -> list[Path]:
+    """Write `<stem>-<n>.svg` (n from 1) per layout page into `directory`; returns the paths.
+
+    images : optional piece name -> projected texture image (`textures.load_images(store, texture_refs)`).
+    """
     out_dir = Path(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for page in range(len(net.pages)):
         path = out_dir / f"{stem}-{page + 1}.svg"
-        path.write_text(sheet_svg(net, page, margin_mm), encoding="utf-8")
+        path.write_text(sheet_svg(net, page, margin_mm, images), encoding="utf-8")
         paths.append(path)
     return paths

@@ -31,12 +31,16 @@ class PieceImage:
     y0: float
     px: float
     bleed_mm: float = 1.0
+    covered: np.ndarray | None = None  # (H, W) bool, the pixels of the patch and its bleed (None: all)
+    inks: Mapping[str, str] | None = None  # texture name -> ink ("C", "M", "Y") printed on this piece
 
 
 def image_from_dataset(ds) -> PieceImage:
     """A `texture` artifact (see tasks/projection/step.py, colour_textures) as a PieceImage."""
+    covered = ds["covered"].values.astype(bool) if "covered" in ds else None
+    inks = dict(ds.attrs["inks"]) if "inks" in ds.attrs else None
     return PieceImage(np.asarray(ds["rgb"].values, np.uint8), float(ds.attrs["x0"]), float(ds.attrs["y0"]),
-                      float(ds.attrs["px"]), float(ds.attrs.get("bleed_mm", 1.0)))
+                      float(ds.attrs["px"]), float(ds.attrs.get("bleed_mm", 1.0)), covered, inks)
 
 
 def load_images(store, refs: Mapping[str, str] | None) -> dict[str, PieceImage]:
@@ -51,6 +55,27 @@ def clip_rings(faces_2d: np.ndarray, bleed_mm: float) -> list[np.ndarray]:
     polys = getattr(area, "geoms", [area])
     return [np.asarray(r.coords)[:-1] for p in polys if not p.is_empty
             for r in (p.exterior, *p.interiors)]
+
+
+def sample(image: PieceImage, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The image at page points (P, 2) mm, nearest pixel: (P, 3) uint8 RGB and (P,) bool, on a covered pixel."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    H, W = image.rgb.shape[:2]
+    col = np.floor((pts[:, 0] - image.x0) / image.px).astype(np.int64)
+    row = np.floor((pts[:, 1] - image.y0) / image.px).astype(np.int64)
+    ok = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    col, row = np.where(ok, col, 0), np.where(ok, row, 0)
+    if image.covered is not None:
+        ok &= image.covered[row, col]
+    return image.rgb[row, col], ok
+
+
+def png_bytes(rgb: np.ndarray) -> bytes:
+    """PNG of an (H, W, 3) or (H, W) uint8 image, no metadata (same pixels, same bytes)."""
+    a = np.ascontiguousarray(rgb, np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(a, "RGB" if a.ndim == 3 else "L").save(buf, "PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
 
 
 def jpeg_bytes(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
