@@ -209,3 +209,39 @@ def test_svg_layers(net, tmp_path):
         assert len(_svg_segments(layers["mountain"].find("s:path", ns).get("d"))) == len(plan.mountain)
         assert layers["valley"].find("s:path", ns) is None  # convex pieces: no valleys seen from outside
         assert len(layers["labels"].findall("s:text", ns)) == len(plan.numbers) + len(plan.names)
+
+
+def test_ink_legend_rows_and_bad_inks(net, tmp_path):
+    legend = {"head": [("skin detail", "C")], "brain": [["thalamus", "m"], ("hippocampus", "Y")]}  # JSON: lists
+    write_pdf(net, tmp_path / "inks.pdf", "inks", ink_legend=legend)
+    text = subprocess.run(["pdftotext", "-layout", str(tmp_path / "inks.pdf"), "-"], check=True,
+                          capture_output=True, text=True).stdout.split("\f")
+    rows = [re.split(r"\s{2,}", line.strip()) for line in text[1].splitlines()
+            if line.strip().startswith(("cyan", "magenta", "yellow"))]
+    assert rows == [["cyan", "skin detail", "head", "red filter"], ["magenta", "thalamus", "brain", "green filter"],
+                    ["yellow", "hippocampus", "brain", "blue filter"]]
+    assert "Seeing inside" in text[0] and "Sheets" in text[1]
+    with pytest.raises(InputError, match=r"ink_legend\['head'\]"):
+        write_pdf(net, tmp_path / "bad.pdf", "bad", ink_legend={"head": [("skin", "K")]})
+
+
+def test_svg_textures_layer_from_an_image(net):
+    from nestcraft.tasks.print.textures import PieceImage
+
+    piece = next(p for p in net.pieces if p.name == "head/top")
+    lo = piece.faces_2d.reshape(-1, 2).min(axis=0) - 2.0
+    rgb = np.full((40, 60, 3), 255, np.uint8)
+    rgb[:, :30] = (0, 255, 255)
+    image = PieceImage(rgb, float(lo[0]), float(lo[1]), 1.0)
+    plain = sheet_svg(net, piece.page)
+    other = sheet_svg(net, 1 - piece.page, images={"head/top": image})
+    assert other == sheet_svg(net, 1 - piece.page)  # no textured piece on that page: unchanged
+    text = sheet_svg(net, piece.page, images={"head/top": image})
+    assert text.replace(text[text.index("<defs>"):text.index('<g id="cut"')], "").replace(
+        ' xmlns:inkscape="http://www.inkscape.org/namespaces/inkscape" xmlns:xlink="http://www.w3.org/1999/xlink"',
+        "") == plain  # the layer added, nothing else changed
+    root = ET.fromstring(text)
+    ns = {"s": "http://www.w3.org/2000/svg"}
+    img = root.find("s:g[@id='textures']/s:image", ns)
+    assert (float(img.get("width")), float(img.get("height"))) == (60.0, 40.0)
+    assert float(img.get("x")) == pytest.approx(lo[0], abs=1e-3)
