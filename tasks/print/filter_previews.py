@@ -27,7 +27,7 @@ from nestcraft.tasks.projection.colour import FILTER_OF_INK, FILTERS, filter_vie
 PREVIEW_DPI = 100  # sheets: about 830 x 1170 px on A4
 SUBDIVISION_PER_EXTENT = 250  # model: sub-triangle side about 1/250 of the model's largest dimension
 MAX_SUBDIVISION = 48  # at most 48 x 48 sub-triangles per face
-MAX_TRIANGLES = 2_000_000  # the target side grows until the whole model stays under this
+MAX_TRIANGLES = 800_000  # the target side grows until the whole model stays under this (llvmpipe memory)
 FOLDER = "filters"
 
 

@@ -4,7 +4,8 @@ The image (from `colour_textures`, page frame, `px` mm pixels) is embedded as a 
 quality, so the same image gives the same bytes) inside a clipping path: the union of the patch's faces
 grown by the bleed. It is drawn over the face fills and under the tabs, the vector cut lines and the
 names, which stay sharp. fpdf2 has no polygon clip, so the path is written with the content-stream
-operators `rect_clip` uses (`q ... W* n`, image, `Q`).
+operators `rect_clip` uses (`q ... W* n`, image, `Q`). The SVG sheets embed the same images as PNG under the
+same clip (tasks/print/svg.py); the filter previews sample them (`sample`, tasks/print/filter_previews.py).
 """
 
 from __future__ import annotations
