@@ -1,6 +1,7 @@
 """Where a catalog's source files come from: the catalog folder, or an installed offline data package.
 
-Relative paths are resolved inside the catalog folder and may not escape it. Data that ships in a package
+Relative paths are resolved inside the catalog folder and may not escape it (nor may a URI's path escape its
+package's folder, by `..` or by a symlink). Data that ships in a package
 registry is named by URI instead of by an absolute path, so entries stay portable:
 - `deb:<package>/<path>`: a Debian data package (e.g. `deb:mricron-data/templates/ch2.nii.gz`);
 - `pypi:<distribution>/<path>`: a file inside an installed Python distribution.
@@ -27,9 +28,16 @@ DEBIAN_ROOTS: dict[str, tuple[str, ...]] = {
 
 
 def resolve_source(spec: str, catalog_dir: Path, entry: str) -> Path:
-    """Turn a catalog path or data URI into an existing file path; errors name the entry and the problem."""
+    """Turn a catalog path or data URI into a file path inside its package's or the catalog's own folder.
+
+    Errors name the entry (and field) and the URI. Whatever the scheme, a path with a `..`, `.` or empty
+    segment, an absolute path, a backslash, a NUL or a percent escape (nothing is URL-decoded) is refused, and
+    so is a file that resolves, through symlinks, outside its folder.
+    """
+    if "\x00" in spec:
+        raise CatalogError(f"source {spec!r} contains a NUL character", entry)
     if spec.startswith("deb:"):
-        package, _, rel = spec[4:].partition("/")
+        package, rel = _split_uri(spec, "deb:", entry)
         roots = DEBIAN_ROOTS.get(package)
         if roots is None:
             raise CatalogError(f"unknown Debian data package {package!r} in {spec!r} "
@@ -37,27 +45,54 @@ def resolve_source(spec: str, catalog_dir: Path, entry: str) -> Path:
         for root in roots:
             path = Path(root) / rel
             if path.exists():
-                return path
+                return _inside(path, Path(root), spec, f"the Debian package folder {root}", entry)
         raise InputError(f"{spec}: file not found; is the Debian package installed? (apt-get install {package})",
                          entry)
     if spec.startswith("pypi:"):
-        dist, _, rel = spec[5:].partition("/")
+        dist, rel = _split_uri(spec, "pypi:", entry)
         try:
-            files = importlib.metadata.distribution(dist).files or []
-        except importlib.metadata.PackageNotFoundError:
+            distribution = importlib.metadata.distribution(dist)
+        except (importlib.metadata.PackageNotFoundError, ValueError):
             raise InputError(f"{spec}: Python distribution {dist!r} is not installed (pip install {dist})",
                              entry) from None
-        for f in files:
+        for f in distribution.files or []:
             if str(f) == rel:
-                return Path(f.locate())
+                site = Path(distribution.locate_file(""))
+                top = site / rel.split("/", 1)[0] if "/" in rel else site  # the package's own folder
+                return _inside(Path(f.locate()), top, spec, f"the folder {top} of {dist}", entry)
         raise InputError(f"{spec}: no file {rel!r} in the installed {dist}", entry)
     return resolve_relative(spec, catalog_dir, entry)
 
 
+def _split_uri(spec: str, scheme: str, entry: str) -> tuple[str, str]:
+    """(package, path inside it) of a `deb:`/`pypi:` URI whose path is plain: relative, no `.`/`..`/empty
+    segments, no backslash, no percent escape."""
+    package, _, rel = spec[len(scheme):].partition("/")
+    what = f"{scheme[:-1]} URI {spec!r}"
+    if not package or not rel:
+        raise CatalogError(f"{what} must be {scheme}<package>/<path inside the package>", entry)
+    if "%" in spec:
+        raise CatalogError(f"{what} has a percent escape; nothing is URL-decoded, write the path as it is", entry)
+    if "\\" in rel or rel.startswith("/") or Path(rel).is_absolute():
+        raise CatalogError(f"{what} has an absolute path; the path must be relative to the package", entry)
+    if any(part in ("", ".", "..") for part in rel.split("/")):
+        raise CatalogError(f"{what} has an empty, '.' or '..' segment; the path must stay inside the package",
+                           entry)
+    return package, rel
+
+
+def _inside(path: Path, root: Path, spec: str, where: str, entry: str) -> Path:
+    """`path` if it resolves (symlinks followed) inside `root`, else a CatalogError naming the URI."""
+    real = path.resolve()
+    if not real.is_relative_to(root.resolve()):
+        raise CatalogError(f"source {spec!r} resolves to {real}, outside {where}", entry)
+    return path
+
+
 def resolve_relative(spec: str, catalog_dir: Path, entry: str) -> Path:
-    """A path relative to the catalog folder that must stay inside it."""
+    """A path relative to the catalog folder that must stay inside it (symlinks followed)."""
     raw = Path(spec)
-    if raw.is_absolute() or "://" in spec:
+    if raw.is_absolute() or "://" in spec or spec.startswith("file:") or "\\" in spec:
         raise CatalogError(f"source path {spec!r} must be relative to the catalog folder "
                            "(or a deb:/pypi: data URI)", entry)
     base = catalog_dir.resolve()
@@ -75,8 +110,9 @@ def resolve_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
         if getattr(s.source, "procedural", None):  # generated at build time from its parameters
             out[s.name] = None
             continue
-        spec = getattr(s.source, "mesh", None) or s.source.volume
-        path = resolve_source(spec, catalog_dir, f"{entry.name}: structures.{s.name}")
+        field = "mesh" if getattr(s.source, "mesh", None) else "volume"
+        spec = getattr(s.source, field)
+        path = resolve_source(spec, catalog_dir, f"{entry.name}: structures.{s.name}.source.{field}")
         if not path.exists():
             raise InputError("file not found", str(path))
         out[s.name] = str(path)
