@@ -52,7 +52,8 @@ class StepPool:
 
     @property
     def parallel(self) -> bool:
-        return self.workers > 1
+        """Several workers, and a process allowed children (a Dask worker is daemonic: it runs in-process)."""
+        return self.workers > 1 and not mp.current_process().daemon
 
     def _pool(self) -> ProcessPoolExecutor:
         with self._lock:
