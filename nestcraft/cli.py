@@ -370,6 +370,22 @@ def store_gc(
     console.print(f"{len(doomed)} artifacts {'to remove' if dry_run else 'removed'}; {len(s.refs())} kept")
 
 
+@store_app.command("verify")
+def store_verify(store: str | None = typer.Option(None, "--store", help=STORE_HELP)) -> None:
+    """Check that every artifact is readable and matches its content hash; exit 2 listing those that do not."""
+    from nestcraft.settings import default_store
+    from nestcraft.store import Store
+
+    s = Store(store or default_store())
+    problems = s.verify()
+    for ref, problem in problems:
+        err_console.print(f"[bold red]bad:[/] {ref}: {problem}", highlight=False, soft_wrap=True)
+    console.print(f"{len(s.refs())} artifacts, {len(problems)} bad; {len(s.temporaries())} temporary groups "
+                  "(ignored; gc removes those of ended writers)")
+    if problems:
+        raise typer.Exit(code=2)
+
+
 @bench_app.command("approximate")
 def bench_approximate(
     entry: Path = typer.Argument(Path("catalog/colin27.yaml"), help="Catalog entry whose structures to use."),
