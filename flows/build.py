@@ -4,22 +4,27 @@ Reads like the paper's Figure 2: load structures, detect the hierarchy, approxim
 papermesh, fit inner papermeshes inside their parents, rank the views of each level's children, cut each
 level with children along the best view whose pieces stand (stability test inside the cut step, which
 falls back down the ranking), unfold every piece into one patch with tabs, lay the patches out on pages,
-print the duplex PDF, then export the PDF, SVG sheets, net, meshes and previews. Each step's result is a JSON dict of
-store refs, so Prefect's cache (keyed by content hash) skips whatever did not change. The independent items of
-a step (loads, approximations, view rankings, unfolds) run at the same time in `workers` processes
-(`journal.map`); the result is the same as a serial run's, byte for byte.
+project each textured group's structures onto the printed pixels of its pieces and colour them in their
+inks (step g), print the duplex PDF, then export the PDF, SVG sheets, net, meshes and previews. Each step's
+result is a JSON dict of store refs, so Prefect's cache (keyed by content hash) skips whatever did not
+change. The independent items of a step (loads, approximations, view rankings, unfolds, the textured groups'
+projections and colourings) run at the same time in `workers` processes (`journal.map`); the result is the
+same as a serial run's, byte for byte.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from prefect import flow, get_run_logger
 
 from nestcraft.caching import Journal, StepRecord, result_refs
-from nestcraft.catalog import load_entry
+from nestcraft.catalog import Entry, load_entry
+from nestcraft.errors import NestingError
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint, resolve_sources
 from nestcraft.store import Store
@@ -27,10 +32,14 @@ from nestcraft.tasks.cut.level_cut import cut_level_step
 from nestcraft.tasks.input.load import load_structure
 from nestcraft.tasks.nesting.fit import fit_nesting
 from nestcraft.tasks.nesting.hierarchy import depths, detect_hierarchy
+from nestcraft.tasks.nesting.proximity import point_mesh_distance, winding_number
 from nestcraft.tasks.papermesh.approximate import approximate_group
 from nestcraft.tasks.print.export import export_papermeshes, export_previews, export_print
+from nestcraft.tasks.print.filter_previews import export_filter_previews
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
+from nestcraft.tasks.projection.rays import BACK_MM, Caster, cast
+from nestcraft.tasks.projection.step import colour_textures, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 from nestcraft.tasks.viewpoint.entropy import rank_level_views
 from nestcraft.workers import step_workers
@@ -52,6 +61,7 @@ class BuildResult:
     size_mm: float = 0.0
     pieces: dict[str, dict] = field(default_factory=dict)  # per unfolded piece: faces, cut edges, patches
     levels: dict[str, dict] = field(default_factory=dict)  # per cut level: view, attempts, stability, timings
+    textures: dict[str, dict] = field(default_factory=dict)  # per textured group: textures, inks, pixels, timings
 
     @property
     def executed(self) -> list[StepRecord]:
@@ -91,6 +101,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
                     seed=entry.options.seed, store_url=store.url, min_edge_mm=entry.min_edge_mm(g))
             for g in groups
         })
+        textured = {g: entry.textures(g) for g in groups if entry.textures(g)}
+        check_textures_inside(entry, entry_path, store, textured, surfaces, papermeshes, mm_per_unit)
         fitted = journal.run(fit_nesting, "all groups",
                              papermesh_refs={g: papermeshes[g]["ref"] for g in groups},
                              parents=tree["parents"], order=tree["order"],
@@ -130,8 +142,23 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
                           model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url)
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
+        # Step g, per textured group: rays from every printed pixel of its pieces (hit, depth), then inks.
+        raw = journal.map(project_textures, {
+            g: dict(net_ref=net["ref"], mm_per_unit=mm_per_unit, store_url=store.url, dpi=entry.options.dpi,
+                    bleed_mm=entry.options.bleed_mm, frames={g: [papermeshes[g]["ref"], fitted["refs"][g]]},
+                    textures={g: [{"name": s.name, "ref": surfaces[s.name]["ref"], "mode": s.projection_mode,
+                                   "near_mm": s.near_mm, "far_mm": s.far_mm} for s in ss]})
+            for g, ss in textured.items()
+        })
+        tex = journal.map(colour_textures, {
+            g: dict(projection_refs=raw[g]["refs"], inks={s.name: s.ink for s in ss}, store_url=store.url)
+            for g, ss in textured.items()
+        })
+        tex_refs = {p: r for g in textured for p, r in tex[g]["refs"].items()} or None
+        piece_colours = {p: colours[p.split("/")[0]] for p in piece_refs}
         pdf = journal.run(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
-                          colours={p: colours[p.split("/")[0]] for p in piece_refs})
+                          colours=piece_colours, texture_refs=tex_refs,
+                          ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None)
     except BaseException:
         journal.rollback()
         raise
@@ -141,6 +168,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
     files += export_papermeshes(store, fitted["refs"], mm_per_unit, out)
     files += export_previews(store, fitted["refs"], {g: cuts[g]["refs"] for g in levels}, children, colours,
                              depths(tree["parents"]), mm_per_unit, out)
+    files += export_filter_previews(store, net["ref"], tex_refs, out, colours=piece_colours,
+                                    inks={s.name: s.ink for ss in textured.values() for s in ss})
     store.write_manifest(entry.name, [r for rec in journal.records for r in result_refs(rec.result)],
                          {"out_dir": str(out), "files": [str(f) for f in files],
                           "fingerprint": entry_fingerprint(Path(entry_path))})
@@ -152,10 +181,15 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
     levels_info = {g: {"view_rank": cuts[g]["plane"]["view_rank"], "normal": cuts[g]["plane"]["normal"],
                        "attempts": cuts[g]["attempts"], "stability": cuts[g]["stability"], **cuts[g]["stats"],
                        "viewpoint_s": views[g]["seconds"], "entropy": views[g]["entropy"]} for g in levels}
+    textures_info = {g: {"textures": {s.name: {"ink": s.ink, "mode": s.projection_mode} for s in ss},
+                         "pieces": len(raw[g]["refs"]), "pixels": raw[g]["stats"]["rays"] // len(ss),
+                         "rays": raw[g]["stats"]["rays"], "dpi": raw[g]["stats"]["dpi"],
+                         "project_s": raw[g]["stats"]["seconds"], "ranges_mm": tex[g]["ranges_mm"]}
+                     for g, ss in textured.items()}
     logger.info("built %s: %d papermeshes in %s", entry.name, len(groups), out)
     return BuildResult(entry.name, out, store.url, journal.records, files, groups_info, tree["parents"],
                        time.perf_counter() - t0, pages=pdf["pages"], size_mm=net["size_mm"], pieces=pieces_info,
-                       levels=levels_info)
+                       levels=levels_info, textures=textures_info)
 
 
 def _subtree(level: str, children: dict[str, list[str]]) -> list[str]:
@@ -167,3 +201,45 @@ def _subtree(level: str, children: dict[str, list[str]]) -> list[str]:
         stack += children[g]
     return out
 
+
+
+def check_textures_inside(entry: Entry, entry_path: str, store: Store, textured: Mapping[str, list],
+                          surfaces: Mapping[str, dict], papermeshes: Mapping[str, dict], mm_per_unit: float) -> None:
+    """Every `role: texture` structure lies inside its group's papermesh, or pokes out of it by less than the
+    inflation rays' start (`BACK_MM` at print scale; what lies farther out is never printed), but for at most
+    `OUTSIDE_SHARE` of its vertices. Checked before the fit, on up to `CHECK_POINTS` vertices (a fixed stride);
+    raises NestingError naming the entry and the structure."""
+    for g, specs in textured.items():
+        pm = store.get(papermeshes[g]["ref"])
+        V, F = pm["vertices"].values.astype(float), pm["faces"].values.astype(np.int64)
+        caster = Caster(V, F)
+        for s in specs:
+            if s.role != "texture":  # a detail shell is the surface its papermesh approximates
+                continue
+            points = store.get(surfaces[s.name]["ref"])["vertices"].values.astype(float)
+            points = points[::max(1, len(points) // CHECK_POINTS)]
+            outside = _outside_mm(caster, V, F, points) * mm_per_unit
+            share = float(np.mean(outside > BACK_MM))
+            if share > OUTSIDE_SHARE:
+                raise NestingError(
+                    f"texture {s.name!r} lies outside the papermesh of its group {g!r}: {100 * share:.0f} % of "
+                    f"its surface more than {BACK_MM:g} mm (print scale; up to {outside.max():.1f} mm), where "
+                    "nothing is printed; give it the group whose papermesh holds it",
+                    f"{entry_path} ({entry.name}, structure {s.name})")
+
+
+CHECK_POINTS = 20_000
+OUTSIDE_SHARE = 0.01  # a texture may poke past its papermesh's cut corners by more than BACK_MM here and there
+
+
+def _outside_mm(caster: Caster, V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(P,) how far (model mm) each point lies outside the closed papermesh (V, F); 0 inside."""
+    dirs = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    hit, depth = cast(caster, points, dirs, 0.0, np.inf)
+    maybe = ~(hit & (depth == 0.0))  # a ray whose first hit leaves the solid started inside it
+    out = np.zeros(len(points))
+    if maybe.any():
+        out[maybe] = point_mesh_distance(points[maybe], V, F)[0]
+        inner = winding_number(points[maybe], V, F) > 0.5  # grazing rays: the winding number decides
+        out[np.flatnonzero(maybe)[inner]] = 0.0
+    return out
