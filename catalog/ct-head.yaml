@@ -49,6 +49,27 @@ structures:
       inside_margin_mm: 4
       grow_mm: -3
     colour: "#efe6cf"
+  # Printed onto the skin (step g): the bone itself, closed only as far as genus 0 needs (14 mm, where the skull
+  # level takes 18 mm and moves it 3 mm inward), cyan where it lies closest under the skin (forehead, cheekbones,
+  # jaw, the back of the head) and fading to white where the soft tissue is 6 mm thick at print scale (14 mm of
+  # the head). Clipping, not inflation: inflation's ramp runs to the farthest hit (50 mm, through the face), which
+  # left every pixel within 3 mm of the bone nearly full cyan. The lining of the skull's cavity lies inside the
+  # bone and shows it at full ink.
+  - name: bone
+    source:
+      volume: "deb:invesalius-examples/Cranium.inv3"
+      above: 250
+      fill: slices
+      closing_mm: 14
+      max_closing_mm: 20
+      inside: {above: -300, opening_mm: 2, fill: slices, closing_mm: 8}
+      inside_margin_mm: 4
+    group: skin
+    role: texture
+    ink: C
+    mode: clipping
+    near_mm: 0
+    far_mm: 6
   # Brain and CSF (-20..90 HU) 12 mm inside the skull envelope closed by 14 mm (which lies inside the 18 mm
   # one; with the 18 mm envelope, soft tissue of the orbits and temporal fossae joins in and leaves handles),
   # so it is 1.2 L where the whole intracranial space is about 1.4 L: the margin leaves room for the cut's cap.

@@ -38,6 +38,18 @@ structures:
   - name: cortex-right
     source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_right.gii.gz", closing_mm: 6, grow_mm: -5}
     colour: "#ff00ff"
+  # Printed onto each hemisphere (step g): its own pial surface as shipped (not closed, not eroded), so the gyri
+  # show in cyan (a crown just under the paper is darkest) and the sulci fade to white where they run deep.
+  - name: pial-left
+    source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz"}
+    group: cortex-left
+    role: texture
+    ink: C
+  - name: pial-right
+    source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_right.gii.gz"}
+    group: cortex-right
+    role: texture
+    ink: C
 groups:
   cortex-left: {faces: 80}
   cortex-right: {faces: 80}

@@ -29,6 +29,8 @@ structures:
       fill: 3d
       flat_base_mm: 20
     colour: "#d9a0a0"
+    detail: true  # its own folded surface printed on its papermesh (step g): gyri in cyan, sulci fading
+    ink: C
   # The seeds are voxels of each ventricle's body: dark voxels at least 6 mm inside the brain, the component
   # at the seed, closed by 3 mm (2 mm leaves a handle).
   - name: ventricle-left

@@ -58,6 +58,27 @@ structures:
     source: {procedural: lens, radii_mm: [0.0035, 0.0035, 0.0011], centre_mm: [0.0225, 0.0, 0.0],
              rotate_deg: [0, 90, 0]}
     colour: "#2e8b3a"
+  # Printed onto the cytoplasm (step g), not folded: three small organelles near the plasma membrane, one
+  # texture each (at most three inks per papermesh), procedural like the rest: a mitochondrion (a bent
+  # 5 x 2 um bean, cyan), a Golgi stack (a 5 um disc, 1.2 um thick, magenta) and a peroxisome (a 1.6 um ball,
+  # yellow), above the vacuole and beside the nucleus.
+  - name: mitochondrion
+    source: {procedural: bean, radii_mm: [0.0025, 0.001, 0.001], centre_mm: [0.002, 0.005, 0.0135],
+             bend_deg: 60}
+    group: cytoplasm
+    role: texture
+    ink: C
+  - name: golgi
+    source: {procedural: lens, radii_mm: [0.0025, 0.0025, 0.0006], centre_mm: [-0.012, -0.004, 0.012],
+             rotate_deg: [20, 0, 0]}
+    group: cytoplasm
+    role: texture
+    ink: M
+  - name: peroxisome
+    source: {procedural: ellipsoid, radii_mm: [0.0008, 0.0008, 0.0008], centre_mm: [-0.005, 0.011, 0.011]}
+    group: cytoplasm
+    role: texture
+    ink: Y
 groups:
   vacuole: {faces: 100}
   nucleus: {faces: 60}

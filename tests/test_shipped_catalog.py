@@ -1,8 +1,10 @@
 """Every shipped catalog entry builds end to end from its offline sources, and every piece of every level
-passes the unfolding checks (one patch, no overlaps, a tab on every cut edge, congruent faces)."""
+passes the unfolding checks (one patch, no overlaps, a tab on every cut edge, congruent faces); every textured
+group's pieces get a texture, printed on the PDF's fronts only."""
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -14,6 +16,7 @@ from nestcraft.meshcheck import mesh_report
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net
 from nestcraft.tasks.nesting.fit import inside, min_distance
+from nestcraft.tasks.projection.step import group_of
 
 CATALOG = Path(__file__).resolve().parents[1] / "catalog"
 ENTRIES = sorted(CATALOG.glob("*.yaml"))
@@ -56,3 +59,19 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
     assert (out / f"{entry.name}.pdf").read_bytes().startswith(b"%PDF")
     for name in ["preview.png", "preview-cutaway.png"] + [f"open-{g}.png" for g in levels]:
         assert (out / name).stat().st_size > 5_000, name
+    textured = {g for g in result.groups if entry.textures(g)}
+    assert set(result.textures) == textured
+    if entry.name not in ("synthetic-wide", "synthetic-deep"):
+        assert textured, "every shipped real model prints at least one textured level"
+    colour_refs = {p: ref for r in result.records if r.step == "colour" for p, ref in r.result["refs"].items()}
+    assert set(colour_refs) == {p.name for p in net.pieces if group_of(p.name) in textured}
+    for g in textured:
+        info = result.textures[g]
+        assert set(info["textures"]) == {s.name for s in entry.textures(g)}
+        assert info["pixels"] > 0 and info["dpi"] == entry.options.dpi >= 300
+    pdf = out / f"{entry.name}.pdf"
+    listing = subprocess.run(["pdfimages", "-list", str(pdf)], capture_output=True, text=True, check=True).stdout
+    pages = [int(row.split()[0]) for row in listing.splitlines()[2:] if row.strip()]
+    assert len(pages) == len(colour_refs)  # one image per textured piece
+    assert all(p % 2 == 1 and p > 2 for p in pages)  # on fronts (odd pages after the two-page legend) only
+    assert pdf.stat().st_size < 25_000_000
