@@ -250,6 +250,7 @@ def test_fallback_skips_bad_and_duplicate_planes(outer, two_children):
     check_cut(result, outer, two_children)
 
 
+@pytest.mark.slow
 def test_outer_that_misses_the_limits_is_not_retried_with_convex_cavities(outer, one_child):
     """Edges of 40 mm are out of reach for the outer's repair: its BudgetError says so (`outer_cut`), and the
     fallback passes on to the next plane without the convex-cavity retry, which cannot change the outer."""

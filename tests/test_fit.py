@@ -115,6 +115,7 @@ def test_siblings_apart_and_heavily_overlapping():
         separate(V2, F2, V2 + [0.5, 0, 0], F2, 0.1)
 
 
+@pytest.mark.slow
 def test_fit_papermeshes_from_approximate():
     from nestcraft.tasks.papermesh.approximate import approximate
 

@@ -79,6 +79,7 @@ def test_cranium_affine_is_ras_with_the_grid_centre_at_the_origin(cranium):
     assert np.allclose(step[:, 2], (-0.9570312, 0, 0))
 
 
+@pytest.mark.slow
 def test_cranium_orientation_vertex_on_top_face_in_front(cranium):
     data = cranium.data
     tissue = (data > -300).sum(axis=(1, 2))

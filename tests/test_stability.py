@@ -239,6 +239,7 @@ def test_a_head_on_a_round_neck_topples_and_stands_once_cut_flat():
     assert cut.failed == () and cut.max_move_mm < 0.5 and cut.max_turn_deg < 0.5
 
 
+@pytest.mark.slow
 def test_inner_level_that_rolls_on_the_table_stands_in_its_opened_parent():
     """A hollow egg leaning 15° (an inner level, cut at mid-height, a core in its cavity) rolls over on the
     table; held by a fixed cup, as in the bottom piece of its opened parent, both poses stand still."""
