@@ -165,6 +165,11 @@ class Store:
             return True
         try:
             os.utime(meta)
+        except FileNotFoundError:
+            return False
+        except OSError:  # a read-only store: usable, its uses are just not recorded
+            return os.path.exists(meta)
+        try:
             mtime = os.stat(meta).st_mtime_ns
         except OSError:
             return False
