@@ -195,3 +195,16 @@ def test_pdf_legend_names_each_structure_and_its_filter(textured, tmp_path):
                                              texture_refs=refs, ink_legend=LEGEND)
     (tmp_path / "task.pdf").write_bytes(store.get(result["ref"])["pdf"].values.tobytes())
     assert "red filter" in _pdf_text(tmp_path / "task.pdf")[1]
+
+
+def test_a_users_own_png_in_the_filters_folder_is_kept(textured, tmp_path):
+    """Re-exporting removes only previews nestcraft wrote there, never a user's file of the same pattern."""
+    store, net, net_ref, refs, root = textured
+    folder = tmp_path / "filters"
+    folder.mkdir()
+    (folder / "my-notes.png").write_bytes(b"not a preview")
+    written = export_filter_previews(store, net_ref, refs, tmp_path)
+    assert written and all(f.exists() for f in written)
+    export_filter_previews(store, net_ref, {}, tmp_path)  # no textures now: the old previews go
+    assert not any(f.exists() for f in written)
+    assert (folder / "my-notes.png").read_bytes() == b"not a preview"

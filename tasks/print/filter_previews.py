@@ -19,6 +19,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from nestcraft.net import Net, Piece, net_from_dataset
+from nestcraft.tasks.print.export import replace_outputs
 from nestcraft.tasks.print.pdf import CUT, PALETTE, TAB_FRONT
 from nestcraft.tasks.print.sheet import sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, load_images, png_bytes, sample
@@ -206,7 +207,7 @@ def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Pa
 def export_filter_previews(store, net_ref: str, texture_refs: Mapping[str, str] | None, out_dir: Path, *,
                            inks: Mapping[str, str] | None = None, colours: Mapping[str, str] | None = None,
                            dpi: float = PREVIEW_DPI) -> list[Path]:
-    """The filter previews of a build in `out_dir/filters/` (stale ones from earlier builds go).
+    """The filter previews of a build in `out_dir/filters/` (stale ones that an earlier export wrote go).
 
     texture_refs : piece name -> `texture` artifact ref, i.e. `colour_textures(...)["refs"]`; none: no
         previews (and an old `filters/` folder is emptied).
@@ -220,8 +221,6 @@ def export_filter_previews(store, net_ref: str, texture_refs: Mapping[str, str] 
         net = net_from_dataset(store.get(net_ref))
         files = write_filter_previews(net, load_images(store, texture_refs), folder, filters_for(inks), colours,
                                       dpi)
-    if folder.is_dir():
-        for old in folder.glob("*.png"):
-            if old not in files:
-                old.unlink()
+    if folder.is_dir():  # only previews an earlier export wrote (and nobody edited) go; a user's own PNG stays
+        replace_outputs(folder, "*.png", files)
     return files
