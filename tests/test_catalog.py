@@ -22,7 +22,7 @@ options: {faces: 120, size_mm: 150}
 structures:
   - {name: outer, source: {mesh: outer.stl}, colour: "#aabbcc"}
   - {name: inner, source: {volume: labels.nii.gz, labels: [3]}, group: core}
-  - {name: vessel, source: {mesh: v.stl}, group: core, role: texture}
+  - {name: vessel, source: {mesh: v.stl}, group: core, role: texture, ink: C}
 groups:
   core: {faces: 60}
 """
