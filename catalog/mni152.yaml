@@ -29,8 +29,14 @@ structures:
       fill: 3d
       flat_base_mm: 20
     colour: "#d9a0a0"
-    detail: true  # its own folded surface printed on its papermesh (step g): gyri in cyan, sulci fading
+    # Its own folded surface printed on its papermesh (step g), clipped 0-4 mm below the paper: gyral crowns
+    # (cut open at the paper) full cyan, sulci fading with depth. Inflation's ramp ran from -3 to 25 mm, which
+    # left the whole surface (within 2 mm of the paper) nearly full cyan.
+    detail: true
     ink: C
+    mode: clipping
+    near_mm: 0
+    far_mm: 4
   # The seeds are voxels of each ventricle's body: dark voxels at least 6 mm inside the brain, the component
   # at the seed, closed by 3 mm (2 mm leaves a handle).
   - name: ventricle-left
