@@ -1,11 +1,12 @@
 """The catalog flow: rebuild every entry of a catalog folder whose inputs changed since its last build.
 
 An entry's fingerprint is the hash of its YAML, the bytes of every source file it names and the nestcraft
-version; an entry whose fingerprint matches its latest build manifest (and whose outputs still exist) is
-skipped without touching Prefect's cache at all. Changed entries are built as tasks, so a Dask task runner
-spreads whole models over the workers of a cluster (see infra/README.md). On the default thread runner the
-entries share one pool of `workers` processes for their steps' numerics; with one worker they are built one
-after the other (native libraries never run in two threads of one process).
+version; an entry whose fingerprint matches its latest build manifest (and whose outputs still exist in the
+asked output folder) is skipped without touching Prefect's cache at all. Changed entries are built as tasks,
+so a Dask task runner spreads whole models over the worker processes of a cluster (see infra/README.md). On
+the default thread runner the entries are built one after the other, sharing one pool of `workers` processes
+for their steps' numerics: a build also runs native code in its own thread (the texture check's ray casts, the
+EGL previews), and native libraries never run in two threads of one process.
 """
 
 from __future__ import annotations
@@ -18,10 +19,11 @@ from prefect.context import FlowRunContext
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from nestcraft.catalog import load_entry
+from nestcraft.errors import NestcraftError
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint
 from nestcraft.store import Store
-from nestcraft.workers import parallel, step_workers
+from nestcraft.workers import step_workers
 
 
 @task(name="build-entry", cache_policy=None)
@@ -35,17 +37,39 @@ def build_entry(entry_path: str, out_root: str, store_url: str, workers: int | N
             "out_dir": str(result.out_dir)}
 
 
-def stale_entries(catalog_dir: Path, store: Store, names: list[str] | None = None) -> tuple[list[Path], list[str]]:
-    """Entries to rebuild (changed or never built) and the names of those that are up to date."""
+def catalog_entries(catalog_dir: str | Path, names: list[str] | None = None) -> list[Path]:
+    """The entry files of a catalog folder (only those named `names`, if given), sorted.
+
+    Raises NestcraftError (exit 2) for a missing folder, a folder without entries or an unknown name."""
+    folder = Path(catalog_dir)
+    if not folder.is_dir():
+        raise NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder))
+    paths = sorted(folder.glob("*.yaml"))
+    if not paths:
+        raise NestcraftError("no catalog entries (*.yaml) in this folder", str(folder))
+    if not names:
+        return paths
+    by_name = {load_entry(p).name: p for p in paths}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise NestcraftError(f"no entry named {', '.join(map(repr, unknown))} (entries: {', '.join(sorted(by_name))})",
+                             str(folder))
+    return [p for n, p in sorted(by_name.items(), key=lambda kv: kv[1]) if n in names]
+
+
+def stale_entries(catalog_dir: Path, store: Store, names: list[str] | None = None,
+                  out_root: str | Path | None = None) -> tuple[list[Path], list[str]]:
+    """Entries to rebuild (changed, never built, outputs gone, or last built into another folder than
+    `<out_root>/<entry>`) and the names of those that are up to date."""
     manifests = store.manifests()
     todo, fresh = [], []
-    for path in sorted(Path(catalog_dir).glob("*.yaml")):
+    for path in catalog_entries(catalog_dir, names):
         entry = load_entry(path)
-        if names and entry.name not in names:
-            continue
         doc = manifests.get(entry.name, {})
         outputs_ok = all(Path(f).exists() for f in doc.get("files", [])) and doc.get("files")
-        if doc.get("fingerprint") == entry_fingerprint(path) and outputs_ok:
+        same_out = out_root is None or (doc.get("out_dir") is not None
+                                        and Path(doc["out_dir"]).resolve() == (Path(out_root) / entry.name).resolve())
+        if doc.get("fingerprint") == entry_fingerprint(path) and outputs_ok and same_out:
             fresh.append(entry.name)
         else:
             todo.append(path)
@@ -59,15 +83,14 @@ def build_catalog(catalog_dir: str = "catalog", out_root: str = "build", store_u
     logger = get_run_logger()
     store = Store(store_url or default_store())
     if force:
-        todo = [p for p in sorted(Path(catalog_dir).glob("*.yaml")) if not names or load_entry(p).name in names]
-        fresh: list[str] = []
+        todo, fresh = catalog_entries(catalog_dir, names), []
     else:
-        todo, fresh = stale_entries(Path(catalog_dir), store, names)
+        todo, fresh = stale_entries(Path(catalog_dir), store, names, out_root)
     for name in fresh:
         logger.info("%s is up to date; skipped", name)
     with step_workers(workers):
         context = FlowRunContext.get()
-        if parallel() or not isinstance(context.task_runner if context else None, ThreadPoolTaskRunner):
+        if not isinstance(context.task_runner if context else None, ThreadPoolTaskRunner):  # processes
             rows = [f.result() for f in build_entry.map([str(p) for p in todo], out_root, store.url, workers)]
         else:
             rows = [build_entry(str(p), out_root, store.url, workers) for p in todo]

@@ -81,6 +81,34 @@ def _fail(exc: NestcraftError) -> None:
     raise typer.Exit(code=2)
 
 
+def _version(value: bool) -> None:
+    if value:
+        from nestcraft import __version__
+
+        console.print(f"nestcraft {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """nestcraft: turn anatomical 3D models into nested papercrafts (cut, fold, glue; C/M/Y layers)."""
+
+
+def _open_store(store: str | None):
+    """The existing store for a read command (ls, gc, verify); a missing one exits 2 and is not created."""
+    import fsspec
+
+    from nestcraft.settings import default_store
+    from nestcraft.store import Store
+
+    url = store or default_store()
+    fs, root = fsspec.core.url_to_fs(url)
+    if not fs.isdir(root):
+        _fail(NestcraftError("store not found (a build creates it; --store or $NESTCRAFT_STORE names it)", url))
+    return Store(url)
+
+
 @app.command()
 def build(
     entry: Path = typer.Argument(..., help="Catalog entry, e.g. catalog/colin27.yaml."),
@@ -281,8 +309,13 @@ def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalo
     from nestcraft.catalog import load_entry
     from nestcraft.sources import resolve_sources
 
+    if not folder.is_dir():  # as flows/catalog.py:catalog_entries, without importing Prefect
+        _fail(NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder)))
+    paths = sorted(folder.glob("*.yaml"))
+    if not paths:
+        _fail(NestcraftError("no catalog entries (*.yaml) in this folder", str(folder)))
     bad = 0
-    for path in sorted(folder.glob("*.yaml")):
+    for path in paths:
         try:
             entry = load_entry(path)
             resolve_sources(entry, path.resolve().parent)
@@ -309,7 +342,12 @@ def catalog_build(
 ) -> None:
     """Rebuild the entries of a catalog folder whose inputs changed (YAML, source files, code version)."""
     _quiet_prefect(verbose)
-    from nestcraft.flows.catalog import build_catalog
+    from nestcraft.flows.catalog import build_catalog, catalog_entries
+
+    try:
+        catalog_entries(folder, list(only) or None)  # before Prefect starts: a bad folder or name fails fast
+    except NestcraftError as exc:
+        _fail(exc)
 
     flow_fn = build_catalog
     if dask:
@@ -334,10 +372,7 @@ def catalog_build(
 @store_app.command("ls")
 def store_ls(store: str | None = typer.Option(None, "--store", help=STORE_HELP)) -> None:
     """List the artifacts in the store, and which catalog entries' latest builds use them."""
-    from nestcraft.settings import default_store
-    from nestcraft.store import Store
-
-    s = Store(store or default_store())
+    s = _open_store(store)
     users: dict[str, list[str]] = {}
     for entry, doc in s.manifests().items():
         for ref in doc.get("refs", []):
@@ -360,10 +395,7 @@ def store_gc(
     dry_run: bool = typer.Option(False, "--dry-run", help="List what would be removed, remove nothing."),
 ) -> None:
     """Remove artifacts that no catalog entry's latest build references (and crash leftovers)."""
-    from nestcraft.settings import default_store
-    from nestcraft.store import Store
-
-    s = Store(store or default_store())
+    s = _open_store(store)
     doomed = s.gc(dry_run=dry_run)
     for ref in doomed:
         console.print(("would remove " if dry_run else "removed ") + ref)
@@ -373,10 +405,7 @@ def store_gc(
 @store_app.command("verify")
 def store_verify(store: str | None = typer.Option(None, "--store", help=STORE_HELP)) -> None:
     """Check that every artifact is readable and matches its content hash; exit 2 listing those that do not."""
-    from nestcraft.settings import default_store
-    from nestcraft.store import Store
-
-    s = Store(store or default_store())
+    s = _open_store(store)
     problems = s.verify()
     for ref, problem in problems:
         err_console.print(f"[bold red]bad:[/] {ref}: {problem}", highlight=False, soft_wrap=True)
