@@ -25,6 +25,7 @@ from prefect import flow, get_run_logger
 from nestcraft.caching import Journal, StepRecord, result_refs
 from nestcraft.catalog import Entry, load_entry
 from nestcraft.errors import NestingError
+from nestcraft.reports import publish_build, publish_failure, run_name
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint, resolve_sources
 from nestcraft.store import Store
@@ -68,13 +69,15 @@ class BuildResult:
         return [r for r in self.records if not r.cached]
 
 
-@flow(name="build-model", log_prints=False)
+@flow(name="build-model", log_prints=False, flow_run_name=run_name, on_failure=[publish_failure])
 def build_model(entry_path: str, out_dir: str | None = None, store_url: str | None = None,
                 workers: int | None = None) -> BuildResult:
     """Build one catalog entry: structures -> papermeshes -> nets -> a duplex PDF, SVG sheets and previews
     (`workers` processes for the steps' numerics, default one per core; 1 runs everything here, serially)."""
     with step_workers(workers):
-        return _build(entry_path, out_dir, store_url)
+        result = _build(entry_path, out_dir, store_url)
+    publish_build(result)  # build.log and the dashboard's artifacts (nestcraft/reports.py)
+    return result
 
 
 def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> BuildResult:
