@@ -63,7 +63,7 @@ def run_name() -> str:
 # -- warnings of a flow run -------------------------------------------------------------------------------------
 
 class _WarningLog(logging.Handler):
-    """WARNING and above of every Prefect run logger, by flow run id (task runs carry their flow run's id)."""
+    """The warnings of every Prefect run logger, by flow run id (task runs carry their flow run's id)."""
 
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
@@ -72,7 +72,7 @@ class _WarningLog(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         run = getattr(record, "flow_run_id", None)
-        if not run:
+        if not run or record.levelno >= logging.ERROR:  # errors: the failure's one-line reason says it
             return
         where = getattr(record, "task_run_name", None) or getattr(record, "flow_run_name", "")
         with self._guard:
