@@ -16,8 +16,14 @@ import trimesh
 from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.shapes import bean, bumpy_sphere
-from nestcraft.tasks.papermesh.approximate import approximate, surface_distance
-from nestcraft.tasks.papermesh.shrinkwrap import icosphere
+from nestcraft.tasks.papermesh.approximate import (
+    ATTRACT_EVERY,
+    DENSE_SAMPLES,
+    _candidate,
+    approximate,
+    surface_distance,
+)
+from nestcraft.tasks.papermesh.shrinkwrap import icosphere, sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
 
 BRAIN = Path("/usr/share/mricron/templates/ch2bet.nii.gz")
@@ -136,6 +142,25 @@ def test_shorter_minimum_edge_keeps_a_thin_structure_finer():
         assert r.min_edge >= edge
     assert len(fine.faces) > len(coarse.faces)
     assert fine.stats.mean_error < coarse.stats.mean_error  # closer to the structure
+
+
+@pytest.mark.parametrize("source", ["shrink-wrap", "direct"])
+def test_both_candidates_honour_the_groups_own_minimum_edge_at_print_scale(source):
+    """Each decimation source (the wrap, the structure itself) gets the group's limit in model units: a
+    spindle of 24 x 6 x 5 mm at 0.5 mm/unit, capped below its budget by 5 mm edges, gets more faces under its
+    own 3 mm and keeps every edge >= 3 mm at print scale (a lower limit allows shorter edges, demands none)."""
+    V, F = icosphere(4)
+    V, mpu = V * [24.0, 6.0, 5.0], 0.5
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    sample = sample_surface(V, F, DENSE_SAMPLES, 0)
+    S, SF = shrink_wrap(sample, sample.points[::ATTRACT_EVERY]) if source == "shrink-wrap" else (V, F)
+    faces = []
+    for edge in (TOL.min_edge_mm, 3.0):
+        tol = dataclasses.replace(TOL, min_edge_mm=edge)
+        _, PF, report, problems, _, target = _candidate(S, SF, sample, 60, edge / mpu, diag, tol, 0, mpu)
+        assert problems == () and report.min_edge * mpu >= edge and len(PF) <= target
+        faces.append(len(PF))
+    assert faces[0] < faces[1]
 
 
 def test_budget_errors():

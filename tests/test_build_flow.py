@@ -194,8 +194,10 @@ def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(
     assert {step for step, _ in ran} <= {"approximate", "fit", "viewpoint", "cut", "unfold", "layout", "pdf"}
     stats = next(r.result["stats"] for r in result.records if r.step == "approximate" and r.label == "core")
     before = next(r.result["stats"] for r in first.records if r.step == "approximate" and r.label == "core")
-    assert 2.5 <= stats["min_edge_mm"] < TOL.min_edge_mm <= before["min_edge_mm"]  # the option reached it
-    assert stats["faces"] >= before["faces"]
+    # the option reached it: 5 mm edges cap the core below its 60-face budget, its own 2.5 mm lift the cap (a
+    # lower limit allows shorter edges but demands none: the 60-face papermesh may keep every edge over 5 mm)
+    assert 2.5 <= stats["min_edge_mm"] and TOL.min_edge_mm <= before["min_edge_mm"]
+    assert before["faces"] < stats["faces"] and not any("edges under" in n for n in stats["notes"])
     assert {("fit", "all groups"), ("cut", "skin"), ("unfold", "core"), ("pdf", "nested")} <= set(ran)
 
 
