@@ -60,17 +60,42 @@ def _quiet_prefect(verbose: bool) -> None:
                     handler.setLevel(logging.CRITICAL)
 
 
-def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", **kwargs):
-    """Run a flow with a live status line naming the running step; input errors exit 2 with one line."""
-    from nestcraft.progress import set_reporter
+def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None, **kwargs):
+    """Run a flow showing which step of how many runs: a progress bar with counts on a terminal, else one
+    line per step (items, ran, cached, seconds); input errors exit 2 with one line."""
+    from nestcraft.progress import BUILD_STEPS, StepCounter, set_reporter
 
-    with console.status(starting) as status:
-        set_reporter(lambda event, step, label: status.update(f"{step}: {label} ...")
-                     if event == "start" else None)
+    steps = steps or BUILD_STEPS
+    if console.is_terminal:
+        from rich.markup import escape
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        display = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                           console=console, transient=True)
+        bar = display.add_task(starting, total=len(steps))
+
+        def update(st) -> None:  # the bar: steps done of the pipeline's; the text: this step's items
+            display.update(bar, completed=st.index - 1, total=st.total,
+                           description=escape(f"step {st.index}/{st.total} {st.name} [{st.label}]: "
+                                              f"{st.done}/{st.started} items"))
+
+        counter = StepCounter(steps, on_update=update)
+    else:
+        from contextlib import nullcontext
+
+        display = nullcontext()
+        counter = StepCounter(steps, on_step_done=lambda st: console.print(st.line(), highlight=False, markup=False))
+    with display:
+        set_reporter(counter)
         try:
-            return flow_fn(*args, **kwargs)
+            result = flow_fn(*args, **kwargs)
+            counter.close()
+            return result
         except NestcraftError as exc:
-            status.stop()
+            counter.current = None  # the failed step's line would only repeat the error
+            display_stop = getattr(display, "stop", None)
+            if display_stop is not None:
+                display_stop()
             _fail(exc)
         finally:
             set_reporter(None)
@@ -218,6 +243,7 @@ def unfold(
         _fail(NestcraftError("file not found", str(mesh)))
     _quiet_prefect(verbose)
     from nestcraft.flows.unfold import unfold_direct, unfold_mesh
+    from nestcraft.progress import UNFOLD_STEPS
 
     _quiet_prefect(verbose)
     if as_flow is None:
@@ -225,7 +251,7 @@ def unfold(
     t0 = time.perf_counter()
     run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
-                    starting="starting Prefect ..." if as_flow else "unfolding ...")
+                    starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS)
     table = Table(title=f"{mesh.name} -> {out}", title_justify="left")
     for col in ("faces", "cut edges", "patches", "pages", "size", "unfold s", "total s", "steps cached"):
         table.add_column(col, justify="right")
@@ -356,11 +382,9 @@ def catalog_build(
         flow_fn = catalog_on_dask()
     from nestcraft.workers import step_workers
 
-    try:
-        with console.status("building catalog ..."), step_workers(workers) as pool:
-            rows = flow_fn(str(folder), str(out), store, list(only) or None, force, pool.workers)
-    except NestcraftError as exc:
-        _fail(exc)
+    with step_workers(workers) as pool:
+        rows = _run_flow(flow_fn, str(folder), str(out), store, list(only) or None, force, pool.workers,
+                         starting="building catalog ...")
     table = Table(title=f"catalog {folder}", title_justify="left")
     for col in ("entry", "steps", "ran", "output"):
         table.add_column(col)

@@ -1,10 +1,22 @@
-"""A process-wide progress hook: the CLI shows a live line per step; library code only calls `report`."""
+"""A process-wide progress hook: the CLI shows which step of how many runs; library code only calls `report`.
+
+`StepCounter` turns the hook's events into "step i of n": the pipeline's steps in the order of the paper's
+Figure 2 (`BUILD_STEPS`; a step a build does not need, e.g. the projection of an entry without textures, is
+passed over), how many of the step's items started and ended, how many came from the cache, and its seconds.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 _reporter: Callable[[str, str, str], None] | None = None
+
+BUILD_STEPS = ("load", "hierarchy", "approximate", "fit", "viewpoint", "cut", "unfold", "layout", "project",
+               "colour", "pdf")
+UNFOLD_STEPS = ("load", "approximate", "unfold", "layout", "pdf")
 
 
 def set_reporter(fn: Callable[[str, str, str], None] | None) -> None:
@@ -16,3 +28,67 @@ def set_reporter(fn: Callable[[str, str, str], None] | None) -> None:
 def report(event: str, step: str, label: str) -> None:
     if _reporter is not None:
         _reporter(event, step, label)
+
+
+@dataclass
+class StepState:
+    """One pipeline step as far as the events told: its place, items started and ended, seconds so far."""
+
+    name: str
+    index: int  # 1-based place in the pipeline
+    total: int  # steps in the pipeline
+    started: int = 0
+    done: int = 0
+    cached: int = 0
+    label: str = ""  # the item that started last
+    t0: float = 0.0
+    seconds: float = 0.0
+
+    def line(self) -> str:
+        """e.g. `[3/11] approximate: 2 items, 1 ran, 1 cached, 4.2 s`"""
+        items = f"{self.done} item{'s' if self.done != 1 else ''}"
+        return (f"[{self.index}/{self.total}] {self.name}: {items}, {self.done - self.cached} ran, "
+                f"{self.cached} cached, {self.seconds:.1f} s")
+
+
+class StepCounter:
+    """The reporter that counts steps: `on_update(state)` after each event, `on_step_done(state)` once per step
+    (when the next step starts, or at `close`)."""
+
+    def __init__(self, steps: Sequence[str] = BUILD_STEPS, on_update: Callable[[StepState], None] | None = None,
+                 on_step_done: Callable[[StepState], None] | None = None):
+        self.steps = list(steps)
+        self.on_update, self.on_step_done = on_update, on_step_done
+        self.current: StepState | None = None
+        self.finished: list[StepState] = []
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, step: str, label: str) -> None:
+        with self._lock:
+            if self.current is None or self.current.name != step:
+                self._end()
+                if step not in self.steps:
+                    self.steps.append(step)
+                self.current = StepState(step, self.steps.index(step) + 1, len(self.steps), t0=time.perf_counter())
+            st = self.current
+            if event == "start":
+                st.started += 1
+                st.label = label
+            else:
+                st.done += 1
+                st.cached += event == "done:cached"
+            st.seconds = time.perf_counter() - st.t0
+            if self.on_update is not None:
+                self.on_update(st)
+
+    def _end(self) -> None:
+        if self.current is not None:
+            self.finished.append(self.current)
+            if self.on_step_done is not None:
+                self.on_step_done(self.current)
+            self.current = None
+
+    def close(self) -> None:
+        """End the running step (its line is due)."""
+        with self._lock:
+            self._end()

@@ -88,3 +88,38 @@ def test_an_up_to_date_entry_built_into_a_new_out_gets_its_files(tmp_path, prefe
         assert (tmp_path / "b" / "nested" / name).read_bytes() == (tmp_path / "a" / "nested" / name).read_bytes()
     assert (tmp_path / "b" / "nested" / "preview.png").stat().st_size > 10_000
     assert build_catalog(str(folder), str(tmp_path / "b"), store, workers=1)[0]["out_dir"] == "(up to date)"
+
+
+def test_step_counter_says_which_step_of_how_many():
+    from nestcraft.progress import BUILD_STEPS, StepCounter
+
+    lines: list[str] = []
+    seen: list[tuple[int, int, int]] = []
+    counter = StepCounter(BUILD_STEPS, on_update=lambda st: seen.append((st.index, st.started, st.done)),
+                          on_step_done=lambda st: lines.append(st.line()))
+    for label in ("skin", "core"):  # a mapped step: both start, then both end
+        counter("start", "load", label)
+    counter("done:ran", "load", "skin")
+    counter("done:cached", "load", "core")
+    counter("start", "pdf", "nested")  # steps a build does not need are passed over
+    counter("done:ran", "pdf", "nested")
+    assert lines[0].startswith("[1/11] load: 2 items, 1 ran, 1 cached, ") and len(lines) == 1
+    counter.close()
+    assert lines[1].startswith("[11/11] pdf: 1 item, 1 ran, 0 cached, ")
+    assert seen[:4] == [(1, 1, 0), (1, 2, 0), (1, 2, 1), (1, 2, 2)]
+
+
+@pytest.mark.slow
+def test_cli_build_prints_one_line_per_step_and_writes_build_log(tmp_path, prefect_harness):
+    entry = write_model(tmp_path / "catalog")
+    out = tmp_path / "out"
+    res = _cli(["build", str(entry), "--out", str(out), "--store", str(tmp_path / "store.zarr"), "-j", "1"])
+    assert res.exit_code == 0, res.output
+    steps = [ln for ln in res.output.splitlines() if ln.startswith("[")]
+    assert [ln.split(":")[0] for ln in steps] == ["[1/11] load", "[2/11] hierarchy", "[3/11] approximate",
+                                                  "[4/11] fit", "[5/11] viewpoint", "[6/11] cut", "[7/11] unfold",
+                                                  "[8/11] layout", "[11/11] pdf"]
+    assert steps[6].startswith("[7/11] unfold: 3 items, 3 ran, 0 cached, ")
+    log = (out / "build.log").read_text().splitlines()
+    assert log[0].startswith("nestcraft ") and "nested @ " in log[0]
+    assert sum(" ran " in ln for ln in log[1:-1]) == 13 and log[-1].startswith("13 steps, 13 ran, 0 cached")
