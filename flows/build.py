@@ -74,8 +74,9 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
                 workers: int | None = None) -> BuildResult:
     """Build one catalog entry: structures -> papermeshes -> nets -> a duplex PDF, SVG sheets and previews
     (`workers` processes for the steps' numerics, default one per core; 1 runs everything here, serially)."""
-    with step_workers(workers):
-        result = _build(entry_path, out_dir, store_url)
+    store = Store(store_url or default_store())
+    with step_workers(workers), store.lease(Path(entry_path).stem):  # gc elsewhere removes nothing meanwhile
+        result = _build(entry_path, out_dir, store.url)
     publish_build(result)  # build.log and the dashboard's artifacts (nestcraft/reports.py)
     return result
 
@@ -165,7 +166,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
     except BaseException:
         journal.rollback()
         raise
-    files = export_print(store, net["ref"], pdf["ref"], out, entry.name, out / "svg", out / f"{entry.name}.net.json")
+    files = export_print(store, net["ref"], pdf["ref"], out, entry.name, out / "svg", out / f"{entry.name}.net.json",
+                         texture_refs=tex_refs)
     files += export_papermeshes(store, {p.replace("/", "-"): r for p, r in piece_refs.items()}, mm_per_unit,
                                 out, folder="pieces")
     files += export_papermeshes(store, fitted["refs"], mm_per_unit, out)

@@ -87,6 +87,10 @@ def test_first_build_projects_and_colours_each_textured_group(model):
     pdf = root / "out" / "textured.pdf"
     pages = image_pages(pdf)
     assert len(pages) == 3 and all(p % 2 == 1 for p in pages) and min(pages) > 2  # fronts only, after the legend
+    svgs = sorted((root / "out" / "svg").glob("sheet-*.svg"))
+    layers = [svg.read_text().count('inkscape:label="textures"') for svg in svgs]
+    images = sum(svg.read_text().count("<image") for svg in svgs)
+    assert svgs and all(n <= 1 for n in layers) and sum(layers) >= 1 and images == 3  # an image per textured piece
 
 
 def test_an_ink_re_runs_only_the_colouring_and_the_pdf(model, tmp_path):

@@ -5,7 +5,9 @@ and the direct one (decimate the structure itself). The wrap starts on the conve
 shapes far from it (a vessel arching back beside a heart chamber stays bridged: 12 % Hausdorff where the
 direct one has 2.5 %); the direct one keeps the input's topology and is skipped for groups of several
 structures, handles or holes. Both go through the same fit and quality fix-up, and the one with the lower
-measured symmetric error (mean and Hausdorff, each relative to its tolerance) is kept.
+measured symmetric error (mean and Hausdorff, each relative to its tolerance) is kept; the shrink-wrap's (the
+paper's method) stays unless the direct one is better by more than `DIRECT_MARGIN`, so the papermesh is never
+more than 10 % worse than plain QEM plus the same fix-up, and a small gain never reshapes a model's nesting.
 
 A structure, or a group of structures (several closed meshes concatenated), becomes one closed genus-0
 papermesh with at most `face_budget` faces, every angle >= TOL.min_angle_deg and every edge
@@ -40,8 +42,10 @@ ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
 STATS_SAMPLES = 30_000  # per surface, for the reported mean and Hausdorff distances
 REFINE_ITERATIONS = 12  # least-squares fitting rounds of the decimated mesh against the structure
 REFINE_DAMPING = 0.3
-POLISH_ITERATIONS = 12  # fitting rounds after the quality fix-up, guarded by the papermesh limits (4 left the
-# chamber's direct candidate at 2.6 % Hausdorff, 12 reach 1.9 %)
+POLISH_ITERATIONS = {"shrink-wrap": 4, "direct": 12}  # fitting rounds after the quality fix-up, guarded by
+# the papermesh limits: 4 for the wrap, as the shipped models' cuts were validated on; the direct candidate
+# starts far from its optimum where the structure is thin (4 left the chamber at 2.6 % Hausdorff, 12 at 1.9 %)
+DIRECT_MARGIN = 0.10  # the direct candidate replaces the wrap's only when its score is lower by more than this
 
 
 @dataclass(frozen=True)
@@ -140,7 +144,8 @@ def approximate(
     best = None
     target = face_budget - face_budget % 2
     for label, S, SF in sources:
-        P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit)
+        P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit,
+                                                       POLISH_ITERATIONS[label])
         notes.extend(f"{label}: {line}" for line in log)
         first = first or (report, problems)
         if problems:
@@ -148,7 +153,7 @@ def approximate(
         mean, haus = _fidelity(P, PF, sample, V, F, seed)
         score = _score(mean, haus, diag, tol)
         notes.append(f"{label}: mean {mean / diag:.3%}, Hausdorff {haus / diag:.3%} of the diagonal")
-        if best is None or score < best[0]:
+        if best is None or score < best[0] * (1.0 - DIRECT_MARGIN if best[1] == "shrink-wrap" else 1.0):
             best = (score, label, P, PF, report, mean, haus, tgt)
     if best is None:
         report, problems = first
@@ -159,7 +164,7 @@ def approximate(
         )
     _, label, P, PF, report, mean, haus, tgt = best
     if len(sources) > 1:
-        notes.append(f"kept the {label} candidate (lower measured error)")
+        notes.append(f"kept the {label} candidate (the direct one must be {DIRECT_MARGIN:.0%} better)")
     if report.n_faces < tgt:
         notes.append(f"{report.n_faces} faces: fewer than the budget to keep edges >= {tol.min_edge_mm} mm")
     if mean > tol.mean_error_frac * diag:
@@ -182,7 +187,7 @@ def approximate(
     return Approximation(P, PF, stats)
 
 
-def _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit):
+def _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit, polish=POLISH_ITERATIONS["direct"]):
     """Papermesh from one decimation source (the wrap or the structure): up to three QEM settings.
 
     Returns vertices, faces, report and problems of the best attempt (no problems: valid), its notes and
@@ -196,7 +201,7 @@ def _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit):
     attempts = ((0.5, target), (1.0, target), (0.3, max(4, target - 2)))  # (QEM qualitythr, faces)
     best = None
     for attempt, (quality_thr, tgt) in enumerate(attempts):
-        P, PF, log = _papermesh(S, SF, sample, tgt, quality_thr, min_edge, diag, tol, seed)
+        P, PF, log = _papermesh(S, SF, sample, tgt, quality_thr, min_edge, diag, tol, seed, polish)
         report = mesh_report(P, PF)
         problems = papermesh_problems(report, mm_per_unit, tol)
         if report.n_faces > target:
@@ -235,7 +240,7 @@ def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
     return face_components(F, n_vertices)[0] == 1 and len(used) - len(edges) + len(F) == 2
 
 
-def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed):
+def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, polish):
     """Decimate the wrap, fit it to the structure, enforce the papermesh limits, polish the fit.
 
     Returns vertices, faces and notes on what was done.
@@ -253,7 +258,7 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed):
         notes.append("untangled self-intersections")
     # polish: a last fit that may not break any limit (angles, edges, no new self-intersection)
     P = refine_fit(
-        P, PF, sample, iterations=POLISH_ITERATIONS, damping=REFINE_DAMPING, seed=seed,
+        P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed,
         min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001,
     )
     return P, PF, notes
@@ -360,7 +365,7 @@ def _vertex_faces(F, vertices, max_valence=12):
 
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
-@step_task("approximate", version="2")
+@step_task("approximate", version="3")
 def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_per_unit: float, seed: int,
                       store_url: str, min_edge_mm: float = TOL.min_edge_mm) -> dict:
     """Approximate one group (its shell structures together) by a papermesh and store it (edges of at least

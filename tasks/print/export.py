@@ -16,7 +16,7 @@ import hashlib
 import json
 import os
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -172,11 +172,14 @@ def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[s
 
 
 def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: str,
-                 svg_dir: Path | None = None, net_path: Path | None = None) -> list[Path]:
+                 svg_dir: Path | None = None, net_path: Path | None = None,
+                 texture_refs: Mapping[str, str] | None = None) -> list[Path]:
     """The print outputs: `<stem>.pdf`, and when asked the `nestcraft-net/1` export and one SVG per sheet
-    (stale sheets that an earlier export wrote in `svg_dir` go; other files there stay)."""
+    (stale sheets that an earlier export wrote in `svg_dir` go; other files there stay). `texture_refs`
+    (piece name -> `colour_textures` image ref) adds the SVG sheets' textures layer."""
     from nestcraft.net import net_from_dataset
     from nestcraft.tasks.print.svg import write_svgs
+    from nestcraft.tasks.print.textures import load_images
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -195,7 +198,8 @@ def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: 
         files.append(net_path)
     record_outputs(files)
     if svg_dir is not None:
-        svgs = write_svgs(net, Path(svg_dir), stem="sheet")
+        svgs = write_svgs(net, Path(svg_dir), stem="sheet",
+                          images=load_images(store, texture_refs) if texture_refs else None)
         replace_outputs(Path(svg_dir), "sheet-*.svg", svgs)
         files += svgs
     return files
