@@ -38,16 +38,13 @@ structures:
   - name: cortex-right
     source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_right.gii.gz", closing_mm: 6, grow_mm: -5}
     colour: "#ff00ff"
-  # Printed onto each hemisphere (step g): its own pial surface as shipped (not closed, not eroded), so the gyri
-  # show in cyan (a crown just under the paper is darkest) and the sulci fade to white where they run deep.
-  - name: pial-left
-    source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz"}
-    group: cortex-left
-    role: texture
-    ink: C
-  - name: pial-right
-    source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_right.gii.gz"}
-    group: cortex-right
+  # Printed onto the head (step g): the inner skull under the scalp, in cyan, darkest where the scalp is thinnest
+  # (the vertex), fading to white over the face and the neck. The hemispheres' own pial surfaces cannot be
+  # printed on their papermeshes: those are eroded by 5 mm (above), so the pial lies up to 6 mm outside them
+  # at print size, beyond the reach of the rays, and the build refuses such a texture.
+  - name: inner-skull-under-scalp
+    source: {mesh: "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif"}
+    group: head
     role: texture
     ink: C
 groups:

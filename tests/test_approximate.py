@@ -110,6 +110,7 @@ def test_two_spheres_are_wrapped_as_one_surface_with_a_neck():
     assert len(gap) and np.linalg.norm(gap[:, 1:], axis=1).max() < 12
 
 
+@pytest.mark.slow
 def test_odd_and_small_budgets():
     V, F = bumpy_sphere(4)
     mpu = 200.0 / np.ptp(V, axis=0).max()

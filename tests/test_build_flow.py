@@ -141,6 +141,7 @@ def test_forcing_the_second_view_reruns_only_the_cut_and_what_follows(model, tmp
     # attempts list every distinct plane up to the chosen one: start just after it
     chosen = next(k for k, a in enumerate(first.levels["skin"]["attempts"]) if a["reason"] == "ok")
     changed = write_model(tmp_path / "catalog", view=chosen + 1, data_from=entry.parent)
+    build_model(str(entry), str(tmp_path / "first"), store_url)  # the first build's artifacts are all in the store
     result = build_model(str(changed), str(tmp_path / "out"), store_url)
     ran = _ran(result)
     assert ("cut", "skin") in ran and {step for step, _ in ran} <= {"cut", "unfold", "layout", "pdf"}
@@ -176,6 +177,7 @@ def test_changing_a_colour_reruns_only_the_pdf(model, tmp_path):
     assert (tmp_path / "out" / "nested.pdf").read_bytes() != (root / "out" / "nested.pdf").read_bytes()
 
 
+@pytest.mark.slow
 def test_changing_one_budget_reruns_that_group_and_fit(model, tmp_path):
     root, entry, store_url, first = model
     changed = write_model(tmp_path / "catalog", core_faces=40, data_from=entry.parent)
@@ -185,6 +187,7 @@ def test_changing_one_budget_reruns_that_group_and_fit(model, tmp_path):
                                    ("unfold", "core"), ("layout", "nested"), ("pdf", "nested")])
 
 
+@pytest.mark.slow
 def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(model, tmp_path):
     root, entry, store_url, first = model
     changed = write_model(tmp_path / "catalog", core_extra=", min_edge_mm: 2.5", data_from=entry.parent)
@@ -304,6 +307,7 @@ def test_cli_approximate_prints_fidelity(tmp_path):
     assert bad.exit_code == 2 and "face budget 3" in bad.output
 
 
+@pytest.mark.slow
 def test_catalog_flow_rebuilds_only_what_changed(model, tmp_path):
     from nestcraft.flows.catalog import build_catalog
 
@@ -322,6 +326,7 @@ def test_catalog_flow_rebuilds_only_what_changed(model, tmp_path):
     assert changed[0]["out_dir"] != "(up to date)" and changed[0]["ran"] > 0
 
 
+@pytest.mark.slow
 def test_a_fresh_store_gives_the_same_pdf_net_and_pieces(model, tmp_path):
     """Same inputs and seed, same print: a cold build in a new store repeats every byte of the first."""
     root, entry, store_url, first = model

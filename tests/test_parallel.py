@@ -14,6 +14,8 @@ from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 
 from .test_build_flow import write_model
 
+pytestmark = pytest.mark.slow  # catalog builds: minutes each (infra/test.sh --fast skips them)
+
 
 @pytest.fixture(scope="module")
 def builds(tmp_path_factory, prefect_harness):

@@ -18,6 +18,8 @@ from nestcraft.netcheck import check_net
 from nestcraft.tasks.nesting.fit import inside, min_distance
 from nestcraft.tasks.projection.step import group_of
 
+pytestmark = pytest.mark.slow  # catalog builds: minutes each (infra/test.sh --fast skips them)
+
 CATALOG = Path(__file__).resolve().parents[1] / "catalog"
 ENTRIES = sorted(CATALOG.glob("*.yaml"))
 
