@@ -38,8 +38,10 @@ def run(repo: Path, args: list[str], home: Path) -> tuple[float, str]:
     proc = subprocess.run([str(repo / ".venv/bin/nestcraft"), *args], cwd=repo, env=env, capture_output=True,
                           text=True, check=False)
     seconds = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+    if proc.returncode != 0:  # a failure is a result too (e.g. a net that fails its checks under load)
+        last = (proc.stdout + proc.stderr).strip().splitlines()[-1:] or [""]
+        say(f"<!-- {' '.join(args)} failed ({proc.returncode}): {last[0][:300]} -->")
+        return seconds, f"FAILED exit {proc.returncode}"
     return seconds, proc.stdout + proc.stderr
 
 
