@@ -46,8 +46,8 @@ def run(repo: Path, args: list[str], home: Path) -> tuple[float, str]:
 
 
 def pipeline_seconds(output: str) -> str:
-    """The pipeline seconds a build's summary reports (first 'NN.N s' after 'pipeline'), if any."""
-    m = re.search(r"pipeline[^0-9]*([0-9]+(?:\.[0-9]+)?)\s*s", output)
+    """The pipeline seconds a build's summary reports ('NN.N s pipeline'), if any."""
+    m = re.search(r"([0-9]+(?:\.[0-9]+)?)\s*s pipeline", output)
     return m.group(1) if m else "-"
 
 
