@@ -20,7 +20,7 @@ from PIL import Image
 from nestcraft.caching import Journal
 from nestcraft.net import net_to_dataset
 from nestcraft.store import Store
-from nestcraft.tasks.print.filter_previews import export_filter_previews, filters_for, subdivision
+from nestcraft.tasks.print.filter_previews import export_filter_previews, filters_for, model_image, subdivision
 from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.print.pdf import print_pdf, write_pdf
 from nestcraft.tasks.print.svg import sheet_svg, write_svgs
@@ -208,3 +208,15 @@ def test_a_users_own_png_in_the_filters_folder_is_kept(textured, tmp_path):
     export_filter_previews(store, net_ref, {}, tmp_path)  # no textures now: the old previews go
     assert not any(f.exists() for f in written)
     assert (folder / "my-notes.png").read_bytes() == b"not a preview"
+
+
+def test_model_preview_shows_the_textured_levels_not_an_untextured_shell_around_them(textured):
+    """An untextured outer piece enclosing the textured ball is left out of the model preview (it would hide
+    the textures); the render is that of the textured ball alone."""
+    store, net, net_ref, refs, root = textured
+    images = load_images(store, refs)
+    shell = dataclasses.replace(net.pieces[0], name="shell", vertices_3d=net.pieces[0].vertices_3d * 1.5)
+    wrapped = dataclasses.replace(net, pieces=[*net.pieces, shell])
+    alone = model_image(net, images)
+    assert np.array_equal(model_image(wrapped, images), alone)
+    assert not np.array_equal(model_image(wrapped, {}), model_image(net, {}))  # untextured: every piece shows

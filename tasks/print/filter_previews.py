@@ -154,14 +154,18 @@ def textured_faces(piece: Piece, image: PieceImage | None, n_per_face: np.ndarra
 
 def model_image(net: Net, images: Mapping[str, PieceImage] | None = None,
                 colours: Mapping[str, str] | None = None, size: tuple[int, int] = (800, 600)) -> np.ndarray:
-    """(H, W, 3) uint8 render of the assembled model, every face coloured from its piece's texture image
-    (untextured pieces in their tint)."""
+    """(H, W, 3) uint8 render of the assembled textured levels, every face coloured from its piece's texture
+    image. Only the textured pieces are shown when there are any: an untextured outer level (Colin27's head)
+    would hide the textured brain inside it; without textures every piece shows, in its tint."""
     from nestcraft.tasks.print.preview import PreviewMesh, render
 
     pts = np.concatenate([np.asarray(p.vertices_3d, float) for p in net.pieces])
     extent = float(np.ptp(pts, axis=0).max())
+    shown = {p.name for p in net.pieces if p.name in (images or {})} or {p.name for p in net.pieces}
     meshes = []
     for k, (piece, n) in enumerate(zip(net.pieces, face_subdivisions(net.pieces, extent), strict=True)):
+        if piece.name not in shown:
+            continue
         image = (images or {}).get(piece.name)
         if image is None:
             n = np.ones_like(n)
