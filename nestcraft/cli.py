@@ -312,7 +312,8 @@ def approximate(
 @app.command()
 def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> None:
     """Check a mesh file: components, holes, non-manifold edges, genus, volume, self-intersections."""
-    from nestcraft.meshcheck import mesh_report, weld
+    from nestcraft.geometry.topology import weld
+    from nestcraft.meshcheck import mesh_report
     from nestcraft.tasks.input.load import read_mesh
 
     try:

@@ -29,12 +29,13 @@ from scipy.spatial import cKDTree
 
 from nestcraft.caching import step_task
 from nestcraft.errors import BudgetError, MeshError, NestcraftError
-from nestcraft.geometry.topology import face_components, unique_edges
-from nestcraft.meshcheck import join_meshes, mesh_report, papermesh_problems, self_intersecting_faces
+from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.topology import face_components, join_meshes, unique_edges
+from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import refine_fit, untangle
-from nestcraft.tasks.papermesh.shrinkwrap import closest_on_triangles, sample_surface, shrink_wrap
+from nestcraft.tasks.papermesh.shrinkwrap import sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
 
 DENSE_SAMPLES = 100_000  # closest-point sample of the structure

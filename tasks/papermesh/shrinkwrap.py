@@ -18,7 +18,6 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from nestcraft.errors import MeshError
 from nestcraft.geometry.creation import icosphere
-from nestcraft.geometry.distance import closest_on_triangles as closest_on_triangles  # for approximate.py
 from nestcraft.geometry.measure import face_cross, face_normals
 from nestcraft.geometry.topology import vertex_adjacency
 from nestcraft.tolerances import TOL
