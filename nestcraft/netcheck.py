@@ -10,10 +10,15 @@ Conventions checked (one word per concept, as in the README glossary):
   its signed area in the page frame (origin top-left, y down) is negative. An unfolder's local frame may
   be mathematical (y up, counter-clockwise = positive area): check it with `y_down=False`.
 - Mountain and valley are as seen from the front (the outside): a convex edge is a mountain fold.
-- A piece the unfolder had to split is given as its patches, pieces named `<name>.1` .. `<name>.<n>`
-  (n >= 2) with the same `vertices_3d`. Each patch is checked as a piece except that it may be open:
-  an edge it shares with another patch must be one of its cuts. Together the patches must form the
-  closed papermesh, and every cut edge has exactly one tab among them, with labels unique among them.
+- A split piece is given as its patches, pieces named `<name>.1` .. `<name>.<n>` (n >= 2) with the same
+  `vertices_3d` (and, in `nestcraft-net/2`, the same `base` and a `split` reason). Each patch is checked as a
+  piece except that it may be open: an edge it shares with another patch must be one of its cuts. Together
+  the patches must form the closed papermesh, and every cut edge has exactly one tab among them, with
+  labels unique among them and equal to the edge's label on every patch that has the edge.
+- Several patches are accepted only where needed: a split by the unfolder ("unfold", or a `/1` name
+  convention) is taken as given; a split to fit the page ("page") must not be re-joinable into one
+  overlap-free patch that fits the printable area (nestcraft.rejoin).
+- Every face and tab lies inside its page's printable area when the net records it, else inside the page.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from nestcraft.net import Net, Piece
+from nestcraft.rejoin import check_page_splits
 from nestcraft.tolerances import TOL, Tolerances
 
 MAX_LISTED = 8  # items named per kind of violation before "... and N more" (readability, not a tolerance)
@@ -100,9 +106,13 @@ def check_net(net: Net, tol: Tolerances = TOL, y_down: bool = True, allow_open: 
     for group in split_groups(net.pieces):
         if len(group) == 1:
             piece = group[0]
+            if piece.split:
+                problems.append(f"piece {piece.name!r}: split ({piece.split}) but no other patch of "
+                                f"{piece.base!r} completes it (patches {piece.base!r}.1 .. n, same vertices)")
             problems += [f"piece {piece.name!r}: {m}" for m in check_piece(piece, tol, y_down, allow_open)]
         else:
             problems += check_split(group, tol, y_down, allow_open)
+    problems += check_page_splits(net, tol)
     problems += _check_pages(net, tol)
     problems += _check_overlaps(net, tol)
     return problems
@@ -110,12 +120,15 @@ def check_net(net: Net, tol: Tolerances = TOL, y_down: bool = True, allow_open: 
 
 def split_groups(pieces: list[Piece]) -> list[list[Piece]]:
     """The pieces grouped into split pieces (patches `<name>.1` .. `<name>.<n>`, n >= 2, all present, same
-    `vertices_3d`, in patch order) and single pieces (groups of one), in the order of their first piece."""
-    by_base: dict[str, dict[int, Piece]] = defaultdict(dict)
+    `vertices_3d`, in patch order) and single pieces (groups of one), in the order of their first piece.
+    A patch with a `split` reason is grouped by its `base`; one without by its name (`/1`, the unfolder)."""
+    by_base: dict[tuple[bool, str], dict[int, Piece]] = defaultdict(dict)
     for p in pieces:
         m = PATCH_NAME.match(p.name)
-        if m:
-            by_base[m["base"]][int(m["k"])] = p
+        if p.split and m and m["base"] == p.base:
+            by_base[True, p.base][int(m["k"])] = p
+        elif not p.split and m:
+            by_base[False, m["base"]][int(m["k"])] = p
     split: dict[int, list[Piece]] = {}
     for patches in by_base.values():
         n = len(patches)
@@ -145,7 +158,8 @@ def check_piece(piece: Piece, tol: Tolerances = TOL, y_down: bool = True, allow_
     exempt = _pairs(edges, edges.counts == 1) if allow_open else set()
     inner, cut_set = _check_patch(piece, edges, exempt, tol, y_down)
     by_edge = _tabs_by_edge(piece.tabs)
-    return out + inner + _check_tab_counts(by_edge, cut_set) + _check_tab_labels(by_edge)
+    return (out + inner + _check_tab_counts(by_edge, cut_set) + _check_tab_labels(by_edge)
+            + _check_edge_labels([piece], by_edge))
 
 
 def check_split(patches: list[Piece], tol: Tolerances = TOL, y_down: bool = True,
@@ -168,8 +182,8 @@ def check_split(patches: list[Piece], tol: Tolerances = TOL, y_down: bool = True
         out += [f"piece {p.name!r}: {m}" for m in inner]
         cut_set |= cuts
     by_edge = _tabs_by_edge([t for p in patches for t in p.tabs])
-    out += [f"split piece {name!r}: {m}"
-            for m in _check_tab_counts(by_edge, cut_set) + _check_tab_labels(by_edge)]
+    out += [f"split piece {name!r}: {m}" for m in _check_tab_counts(by_edge, cut_set)
+            + _check_tab_labels(by_edge) + _check_edge_labels(patches, by_edge)]
     return out
 
 
@@ -390,6 +404,17 @@ def _check_tab_labels(by_edge: dict) -> list[str]:
                    [f"{lab!r} on {', '.join(es)}" for lab, es in sorted(labels.items()) if len(es) > 1])
 
 
+def _check_edge_labels(patches: list[Piece], by_edge: dict) -> list[str]:
+    """The number printed beside a cut edge (`edge_labels`, on every patch that has the edge) is its tab's."""
+    wrong = []
+    for p in patches:
+        for e, label in sorted(p.edge_labels.items()):
+            ts = by_edge.get(tuple(sorted((int(e[0]), int(e[1])))), [])
+            if len(ts) == 1 and str(ts[0].label) != str(label):
+                wrong.append(f"{p.name!r} {_e(sorted(e))} says {label!r}, its tab {ts[0].label!r}")
+    return _listed("edge labels that differ from their tab's label", wrong)
+
+
 def _check_tabs(piece: Piece, edges: MeshEdges, copies: np.ndarray, cut_set: set,
                 tol: Tolerances) -> list[str]:
     """Each tab of the piece: on one of its cut edges, labelled, a simple polygon, attached to a 2D copy
@@ -429,11 +454,14 @@ def _check_pages(net: Net, tol: Tolerances) -> list[str]:
             out.append(f"piece {piece.name!r}: page {piece.page} does not exist ({len(net.pages)} pages)")
             continue
         w, h = net.pages[int(piece.page)]
+        box = net.usable(int(piece.page))
+        x0, y0, x1, y1 = (0.0, 0.0, float(w), float(h)) if box is None else box
+        where = "page" if box is None else f"the printable area ({x0:g}, {y0:g})-({x1:g}, {y1:g}) of page"
         eps = tol.geometric_eps * float(np.hypot(w, h))
-        hi = np.array([w, h]) + eps
+        lo, hi = np.array([x0, y0]) - eps, np.array([x1, y1]) + eps
         outside = [label for label, poly in _polygons(piece)
-                   if poly.size and ((poly.min(axis=0) < -eps).any() or (poly.max(axis=0) > hi).any())]
-        out += _listed(f"piece {piece.name!r}: polygons outside page {piece.page} ({w:g} x {h:g} mm)",
+                   if poly.size and ((poly.min(axis=0) < lo).any() or (poly.max(axis=0) > hi).any())]
+        out += _listed(f"piece {piece.name!r}: polygons outside {where} {piece.page} ({w:g} x {h:g} mm)",
                        outside)
     return out
 
