@@ -2,12 +2,14 @@
 
 A piece (or one patch of the unfolder's split) whose patch does not fit the printable area is cut into
 patches that do ("page" split, see nestcraft.net). Nothing the layout computed is trusted here: the
-patches are re-joined along the edges they share (split edges), each by the rigid motion (rotation and
-translation, no mirror) that lays its copy of a shared edge onto the copy in a patch already placed, over
-a spanning tree of the patches (breadth-first from patch 1, the shortest-named shared edge first). The
-two copies of each tree edge must be congruent. If the re-joined patch has no overlapping faces and its
-faces and remaining tabs fit the printable area, portrait or landscape, in some rotation, with
-`tol.edge_length_mm` to spare on each side, one patch would have done and the split is reported.
+patches are re-joined along edges they share (the split edges, or old cuts between them), each by the
+rigid motion (rotation and translation, no mirror) that lays its copy of a shared edge onto the copy in a
+patch already placed, over a spanning tree of the patches (breadth-first from patch 1, shared edges in
+sorted order). The two copies of each tree edge must be congruent. If the re-joined patch has no
+overlapping faces and its faces and remaining tabs fit the printable area, portrait or landscape, in some
+rotation, with `tol.edge_length_mm` to spare on each side, one patch would have done: the split is
+reported. (One spanning tree is a witness, not a proof: a split is only reported when it is surely
+unneeded.)
 """
 
 from __future__ import annotations
@@ -29,14 +31,16 @@ class Rejoined:
     """The patches of one unit laid out as one patch.
 
     faces_2d : (F, 3, 2) float64, all faces of the patches, moved rigidly.
-    tabs : list of (P, 2) float64, tabs on cut edges that are not split edges, moved with their patch.
-    split_edges : sorted vertex pairs shared by two patches.
+    tabs : list of (P, 2) float64, tabs on edges the patches were not re-joined along, moved with their patch.
+    shared_edges : sorted vertex pairs shared by two patches (the split edges, and old cuts between them).
+    joined_edges : the shared edges re-joined along (a spanning tree of the patches).
     problems : why the patches do not re-join (disconnected, non-congruent shared edges), else empty.
     """
 
     faces_2d: np.ndarray
     tabs: list
-    split_edges: list
+    shared_edges: list
+    joined_edges: list
     problems: list
 
 
@@ -77,6 +81,7 @@ def rejoin(patches: list[Piece], tol: Tolerances = TOL) -> Rejoined:
     split_edges = sorted(e for e, owners in shared.items() if len(owners) == 2)
     motions: dict[int, tuple[np.ndarray, np.ndarray]] = {0: (np.eye(2), np.zeros(2))}
     problems: list[str] = []
+    joined: list[tuple[int, int]] = []
     queue = deque([0])
     while queue:
         i = queue.popleft()
@@ -94,19 +99,20 @@ def rejoin(patches: list[Piece], tol: Tolerances = TOL) -> Rejoined:
                 problems.append(f"shared edge ({e[0]}, {e[1]}) of {patches[i].name!r} and {patches[j].name!r} "
                                 f"is {la:.3f} vs {lb:.3f} mm long (not congruent)")
             motions[j] = _motion(src, dst)
+            joined.append(e)
             queue.append(j)
     missing = [patches[k].name for k in range(len(patches)) if k not in motions]
     if missing:
         problems.append(f"patches {', '.join(map(repr, missing))} share no edge with the others "
                         "(they do not re-join into one patch)")
-    split_set = set(split_edges)
+    joined_set = set(joined)
     faces, tabs = [], []
     for k, p in enumerate(patches):
         rot, t = motions.get(k, (np.eye(2), np.zeros(2)))
         faces.append(np.asarray(p.faces_2d, float) @ rot.T + t)
         tabs += [np.asarray(tab.polygon, float) @ rot.T + t for tab in p.tabs
-                 if tuple(sorted(map(int, tab.edge))) not in split_set]
-    return Rejoined(np.concatenate(faces), tabs, split_edges, problems)
+                 if tuple(sorted(map(int, tab.edge))) not in joined_set]
+    return Rejoined(np.concatenate(faces), tabs, split_edges, sorted(joined), problems)
 
 
 def fitting_rotation(points: np.ndarray, sizes: list[tuple[float, float]], slack: float = 0.0) -> tuple | None:

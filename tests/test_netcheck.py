@@ -376,3 +376,105 @@ def test_open_or_inward_mesh_is_reported():
 
 def test_duplicate_piece_names():
     assert _has(check_net(_net(tetra_net(), tetra_net())), "piece name 'tetra' is used by 2 pieces")
+
+
+# ----------------------------------------------------------------------------- page splits (nestcraft-net/2)
+
+SMALL_PAPER = "100x130"  # printable 80 x 86 mm: the 60 mm tetrahedron's net (120 mm across) needs a split
+
+
+@pytest.fixture(scope="module")
+def page_split():
+    """The tetrahedron laid out on a small custom sheet: split to fit the page, one patch per face group."""
+    from nestcraft.tasks.print.layout import layout
+
+    net = layout([tetra_net()], SMALL_PAPER, size_mm=60.0, model_extent=60.0)
+    assert len(net.pieces) >= 2 and {p.split for p in net.pieces} == {"page"}
+    return net
+
+
+def _split_edge_tab(net: Net) -> tuple[int, Tab]:
+    """A patch index and its tab on an edge shared with another patch."""
+    edges = [{tuple(sorted((int(t[k]), int(t[(k + 1) % 3])))) for t in p.faces_3d for k in range(3)}
+             for p in net.pieces]
+    for i, p in enumerate(net.pieces):
+        for t in p.tabs:
+            e = tuple(sorted(map(int, t.edge)))
+            if any(e in edges[j] for j in range(len(net.pieces)) if j != i):
+                return i, t
+    raise AssertionError("no tab on a split edge")
+
+
+def test_needed_page_split_is_valid(page_split):
+    assert check_net(page_split) == []
+    assert [p.patch for p in page_split.pieces] == list(range(1, len(page_split.pieces) + 1))
+    assert all(p.base == "tetra" and p.split_from == "tetra" for p in page_split.pieces)
+
+
+def test_unneeded_page_split_is_reported(page_split):
+    net = copy.deepcopy(page_split)
+    net.paper, net.paper_mm = "A3", (297.0, 420.0)  # the same patches, as if the sheet were A3
+    problems = check_net(net)
+    assert _has(problems, r"piece 'tetra': the page split of 'tetra' into \d patches was not needed: "
+                          r"re-joined it is [\d.]+ x [\d.]+ mm"), problems
+    net.paper_mm = None
+    assert _has(check_net(net), "split to fit the page, but the net records no paper")
+
+
+def test_page_split_missing_tab_is_reported(page_split):
+    net = copy.deepcopy(page_split)
+    i, tab = _split_edge_tab(net)
+    net.pieces[i].tabs = [t for t in net.pieces[i].tabs if t is not tab]
+    a, b = sorted(map(int, tab.edge))
+    assert _has(check_net(net), rf"split piece 'tetra': cut edges without a tab: \({a}, {b}\)")
+
+
+def test_page_split_patches_overlapping_are_reported(page_split):
+    net = copy.deepcopy(page_split)
+    p, q = net.pieces[0], net.pieces[1]
+    q.page = p.page
+    shift = p.faces_2d.reshape(-1, 2).mean(axis=0) - q.faces_2d.reshape(-1, 2).mean(axis=0)
+    q.faces_2d = q.faces_2d + shift
+    for t in q.tabs:
+        t.polygon = t.polygon + shift
+    assert _has(check_net(net), rf"page {p.page}: overlapping polygons: tetra\.1:.* and tetra\.2:")
+
+
+def test_page_split_patch_off_its_page_is_reported(page_split):
+    net = copy.deepcopy(page_split)
+    p = net.pieces[-1]
+    p.faces_2d = p.faces_2d + (0.0, 8.0)  # into the footer band, still on the sheet
+    for t in p.tabs:
+        t.polygon = t.polygon + (0.0, 8.0)
+    x1, y1 = net.usable(p.page)[2:]
+    assert (np.vstack([p.faces_2d.reshape(-1, 2)] + [t.polygon for t in p.tabs]).max(axis=0) <= (100, 130)).all()
+    assert _has(check_net(net), rf"piece '{p.name}': polygons outside the printable area "
+                                rf"\(10, 22\)-\({x1:g}, {y1:g}\) of page {p.page}")
+
+
+def test_page_split_label_mismatch_and_lone_patch_are_reported(page_split):
+    net = copy.deepcopy(page_split)
+    i, tab = _split_edge_tab(net)
+    other = next(p for j, p in enumerate(net.pieces) if j != i
+                 and tuple(sorted(map(int, tab.edge))) in p.edge_labels)
+    other.edge_labels[tuple(sorted(map(int, tab.edge)))] = "99"
+    assert _has(check_net(net), "edge labels that differ from their tab's label: .*says '99'")
+    lone = copy.deepcopy(page_split)
+    lone.pieces = lone.pieces[:1]
+    problems = check_net(lone)
+    assert _has(problems, r"piece 'tetra.1': split \(page\) but no other patch")
+    assert _has(problems, r"'tetra' is split to fit the page into only one patch")
+
+
+def test_rejoin_restores_the_piece(page_split):
+    """Re-joined along the split edges, the patches have the 3D edge lengths and one connected outline."""
+    from nestcraft.rejoin import rejoin
+
+    joined = rejoin(page_split.pieces)
+    assert joined.problems == [] and len(joined.joined_edges) == len(page_split.pieces) - 1
+    assert set(joined.joined_edges) <= set(joined.shared_edges)
+    whole = shapely.union_all([shapely.Polygon(t).buffer(1e-6) for t in joined.faces_2d])
+    assert whole.geom_type == "Polygon"  # one patch, its faces meeting along the split edges
+    v, f = tetra_mesh()
+    assert np.isclose(whole.area, sum(0.5 * np.linalg.norm(np.cross(v[b] - v[a], v[c] - v[a])) for a, b, c in f),
+                      rtol=1e-4)

@@ -1,4 +1,4 @@
-"""Shape-aware packing of pieces onto pages on a 1 mm occupancy raster.
+"""Shape-aware packing of pieces onto pages (each portrait or landscape) on a 1 mm occupancy raster.
 
 Each piece outline (faces and tabs, united) is grown by half the gap plus one cell and rasterised; two
 pieces whose rasters are disjoint are therefore at least `gap_mm` apart, so the raster is conservative
@@ -60,42 +60,63 @@ def orientation(shape: shapely.Geometry, angle: float, gap_mm: float) -> Orienta
     return Orientation(float(angle), float(x1 - x0), float(y1 - y0), np.array(img, bool))
 
 
-def pack(options: list[list[Orientation]], usable: tuple[float, float, float, float], gap_mm: float,
-         order: list[int]) -> list[tuple[int, int, float, float]]:
-    """(page, orientation index, x, y of the bounding-box corner) per piece, placing pieces in `order`."""
-    x0, y0, x1, y1 = usable
-    uw, uh = x1 - x0, y1 - y0
+def pack(options: list[list[Orientation]], usables: list[tuple[float, float, float, float]], gap_mm: float,
+         order: list[int], prefer: int = 0) -> tuple[list[tuple[int, int, float, float]], list[int]]:
+    """Place pieces in `order` on sheets whose usable area is one of `usables` (x0, y0, x1, y1; the sheet
+    portrait, landscape). Returns (page, orientation index, x, y of the bounding-box corner) per piece and
+    the usable-area index of each page; a new page takes `usables[prefer]` when the piece that opens it
+    fits there, else the first it fits."""
+    grids = []
     pad = pad_cells(gap_mm)
-    shape = (next_fast_len(int(np.ceil(uh / CELL_MM)) + 2 * pad + 4, real=True),
-             next_fast_len(int(np.ceil(uw / CELL_MM)) + 2 * pad + 4, real=True))
+    for x0, y0, x1, y1 in usables:
+        grids.append((next_fast_len(int(np.ceil((y1 - y0) / CELL_MM)) + 2 * pad + 4, real=True),
+                      next_fast_len(int(np.ceil((x1 - x0) / CELL_MM)) + 2 * pad + 4, real=True)))
     pages: list[np.ndarray] = []
+    kinds: list[int] = []
     spectra: list[np.ndarray] = []  # rfft2 of each page's raster, refreshed after each placement
-    masks: dict[tuple[int, int], np.ndarray] = {}  # conj(rfft2) of each orientation's raster
+    masks: dict[tuple[int, int, int], np.ndarray] = {}  # conj(rfft2) of each orientation's raster per sheet kind
     free_cells: list[int] = []
     out: list = [None] * len(options)
     for i in order:
-        for page in range(len(pages) + 1):
-            if page == len(pages):
-                pages.append(np.zeros(shape, bool))
-                spectra.append(None)
-                free_cells.append(shape[0] * shape[1])
-            need = min(int(o.mask.sum()) for o in options[i])
-            if page < len(pages) - 1 and free_cells[page] < need:
+        spot, page = None, 0
+        need = min(int(o.mask.sum()) for o in options[i])
+        for page in range(len(pages)):
+            if free_cells[page] < need:
                 continue  # cannot hold the piece in any orientation: skip the correlations
-            spot = _best_spot(pages[page], spectra[page], options[i], i, masks, uw, uh)
+            spot = _best_spot(pages[page], spectra[page], options[i], (i, kinds[page]), masks,
+                              *_size(usables[kinds[page]]))
             if spot is not None:
                 break
+        if spot is None:
+            tries = [prefer] + [k for k in range(len(usables)) if k != prefer]
+            for kind in tries:
+                spot = _best_spot(np.zeros(grids[kind], bool), None, options[i], (i, kind), masks,
+                                  *_size(usables[kind]))
+                if spot is not None:
+                    break
+            if spot is None:
+                raise ValueError(f"pack: piece {i} fits no sheet in any of its orientations")
+            pages.append(np.zeros(grids[kind], bool))
+            kinds.append(kind)
+            spectra.append(None)
+            free_cells.append(grids[kind][0] * grids[kind][1])
+            page = len(pages) - 1
         _, k, r, c = spot
         o = options[i][k]
         mh, mw = o.mask.shape
         pages[page][r:r + mh, c:c + mw] |= o.mask
         free_cells[page] = int(pages[page].size - pages[page].sum())
         spectra[page] = rfft2(pages[page].astype(np.float32))
+        x0, y0 = usables[kinds[page]][:2]
         out[i] = (page, k, x0 + c * CELL_MM, y0 + r * CELL_MM)
-    return out
+    return out, kinds
 
 
-def _best_spot(occupied, spectrum, options: list[Orientation], piece: int, masks: dict, uw: float, uh: float):
+def _size(usable: tuple[float, float, float, float]) -> tuple[float, float]:
+    return usable[2] - usable[0], usable[3] - usable[1]
+
+
+def _best_spot(occupied, spectrum, options: list[Orientation], key: tuple, masks: dict, uw: float, uh: float):
     """(lower edge, orientation, row, col) of the highest free position over all orientations, or None.
 
     Overlap counts for every offset come from one circular FFT correlation on the page grid; the
@@ -111,9 +132,9 @@ def _best_spot(occupied, spectrum, options: list[Orientation], piece: int, masks
         if spectrum is None:
             free = np.ones((r_max + 1, c_max + 1), bool)
         else:
-            if (piece, k) not in masks:
-                masks[piece, k] = np.conj(rfft2(o.mask.astype(np.float32), s=occupied.shape))
-            hits = irfft2(spectrum * masks[piece, k], s=occupied.shape)
+            if (*key, k) not in masks:
+                masks[(*key, k)] = np.conj(rfft2(o.mask.astype(np.float32), s=occupied.shape))
+            hits = irfft2(spectrum * masks[(*key, k)], s=occupied.shape)
             free = hits[:r_max + 1, :c_max + 1] < 0.5
         if not free.any():
             continue
