@@ -24,8 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nestcraft.errors import UnfoldError
-from nestcraft.net import Piece, Tab
+from nestcraft.net import Fold, Piece, Tab
 from nestcraft.netcheck import base_side, signed_areas_2d
+from nestcraft.tasks.unfold.cuttree import hinge
+from nestcraft.tasks.unfold.folds import fold_angles, fold_kind
 from nestcraft.tasks.unfold.meshgraph import mesh_graph
 from nestcraft.tasks.unfold.overlap import as_quads, cross_overlaps, touch_depth
 from nestcraft.tasks.unfold.tabs import LEAF, TabShaper, TabSpec, output_polygon, tab_quads
@@ -49,7 +51,10 @@ class FaceTooBigError(UnfoldError):
 # -- fitting a point set into a rectangle ---------------------------------------------------------------------
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Convex hull `(H, 2)` of `points (P, 2)`, counter-clockwise, collinear points dropped (monotone chain)."""
-    p = np.unique(np.asarray(points, float).reshape(-1, 2), axis=0)
+    p = np.asarray(points, float).reshape(-1, 2)
+    p = p[np.lexsort((p[:, 1], p[:, 0]))]
+    if len(p) > 1:
+        p = p[np.concatenate([[True], (np.diff(p, axis=0) != 0).any(axis=1)])]
     if len(p) < 3:
         return p
     pts = p.tolist()
@@ -75,15 +80,16 @@ def _extents(hull: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.ptp(x, axis=0), np.ptp(y, axis=0)
 
 
-def fit_scale(points: np.ndarray, usable_mm: tuple[float, float]) -> tuple[float, float]:
+def fit_scale(points: np.ndarray, usable_mm: tuple[float, float], is_hull: bool = False) -> tuple[float, float]:
     """Largest factor the points can be scaled by and still fit a `(w, h)` rectangle, and the rotation.
 
     Width and height of the rotated hull are sinusoids between *breakpoints* (angles where a hull edge
     is horizontal or vertical), concave where positive, so `min(w / W, h / H)` peaks at a breakpoint or
     where `h W = w H`; both are enumerated (period pi). Rotation by `angle` is `p -> R(angle) p`.
+    `is_hull` says the points already are a counter-clockwise convex hull.
     """
     w, h = float(usable_mm[0]), float(usable_mm[1])
-    hull = convex_hull(points)
+    hull = np.asarray(points, float) if is_hull else convex_hull(points)
     if len(hull) < 2:
         return np.inf, 0.0
     d = np.roll(hull, -1, axis=0) - hull
@@ -153,6 +159,11 @@ class _Piece:
     safe: np.ndarray  # (E, 2, 4, 2) safe tab on each side of each fold edge (NaN elsewhere)
     eps: float
     area: float  # faces + existing tabs, piece units^2
+    nbrs: list = field(default_factory=list)  # per face: (neighbour, fold edge) in the tree
+    tab_edge: np.ndarray = None  # (T,) edge of each existing tab
+    removed: np.ndarray = None  # (T,) existing tabs dropped (their edge became a fold by `reattach`)
+    joined: set = field(default_factory=set)  # cut edges `reattach` made folds
+    blob_area: np.ndarray = None  # (F,) area of each face and its own tabs
     next_label: int = 1
     prefix: str = ""
     labels: dict = field(default_factory=dict)  # cut edge (sorted pair) -> label text
@@ -176,9 +187,10 @@ def _prepare(piece: Piece, tol: Tolerances) -> _Piece:
     if int(fold.sum()) != g.n_faces - 1:
         raise UnfoldError(f"{int(fold.sum())} folds for {g.n_faces} faces: not one patch's fold tree",
                           f"piece {piece.name!r}")
-    tab_face, quads = [], []
+    tab_face, quads, tab_edge = [], [], []
     for t in piece.tabs:
         e = index[tuple(sorted((int(t.edge[0]), int(t.edge[1]))))]
+        tab_edge.append(e)
         poly = np.asarray(t.polygon, float) * np.array([1.0, flip])
         owner = -1
         for s in range(2):
@@ -202,6 +214,15 @@ def _prepare(piece: Piece, tol: Tolerances) -> _Piece:
     tree_edges = np.flatnonzero(fold)
     p = _Piece(piece, g, flip, xy, fold, tab_face_a, tab_quad, face_hull, tree_edges,
                _safe_tabs(g, xy, tree_edges), touch_depth(as_quads(g.face_local), tol), total)
+    p.nbrs = [[] for _ in range(g.n_faces)]
+    for e in tree_edges.tolist():
+        a, b = int(g.edge_faces[e, 0]), int(g.edge_faces[e, 1])
+        p.nbrs[a].append((b, e))
+        p.nbrs[b].append((a, e))
+    p.tab_edge = np.array(tab_edge, np.int64)
+    p.removed = np.zeros(len(tab_edge), bool)
+    p.blob_area = np.abs(signed_areas_2d(xy))
+    np.add.at(p.blob_area, tab_face_a, [_poly_area(q) for q in tab_quad])
     _read_labels(p)
     return p
 
@@ -252,28 +273,31 @@ class _Patch:
     hull: np.ndarray
 
 
-def _fits(points: np.ndarray, box: tuple[float, float]) -> bool:
-    return fit_scale(points, box)[0] >= 1.0 - FIT_REL
+def _fits(hull: np.ndarray, box: tuple[float, float]) -> bool:
+    """Whether a convex hull fits the box: cheap rejects (area, width) and accepts (upright) first."""
+    if len(hull) >= 3 and _poly_area(hull) > box[0] * box[1]:
+        return False
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    size = hi - lo
+    if (size[0] <= box[0] and size[1] <= box[1]) or (size[0] <= box[1] and size[1] <= box[0]):
+        return True
+    return fit_scale(hull, box, is_hull=True)[0] >= 1.0 - FIT_REL
 
 
 def _hull_area(hull: np.ndarray) -> float:
     return _poly_area(hull) if len(hull) >= 3 else 0.0
 
 
-def _rooted(p: _Piece, root: int) -> tuple[list[int], np.ndarray, np.ndarray]:
-    """Breadth-first order, parent and parent edge of the fold tree rooted at `root`."""
+def _rooted(p: _Piece, root: int, members: np.ndarray | None = None) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """Breadth-first order, parent and parent edge of the fold tree (restricted to `members`) from `root`."""
     g = p.g
-    nbrs: list[list[tuple[int, int]]] = [[] for _ in range(g.n_faces)]
-    for e in p.tree_edges.tolist():
-        a, b = int(g.edge_faces[e, 0]), int(g.edge_faces[e, 1])
-        nbrs[a].append((b, e))
-        nbrs[b].append((a, e))
     parent = np.full(g.n_faces, -1, np.int64)
     parent_edge = np.full(g.n_faces, -1, np.int64)
-    order, seen = [root], np.zeros(g.n_faces, bool)
+    seen = np.zeros(g.n_faces, bool) if members is None else ~members
+    order = [root]
     seen[root] = True
     for v in order:
-        for u, e in nbrs[v]:
+        for u, e in p.nbrs[v]:
             if not seen[u]:
                 seen[u] = True
                 parent[u], parent_edge[u] = v, e
@@ -281,33 +305,36 @@ def _rooted(p: _Piece, root: int) -> tuple[list[int], np.ndarray, np.ndarray]:
     return order, parent, parent_edge
 
 
-def _centroid(p: _Piece) -> int:
-    """The face whose removal leaves the smallest largest sub-tree."""
-    order, parent, _ = _rooted(p, 0)
-    n = len(order)
-    size = np.ones(n, np.int64)
-    biggest = np.zeros(n, np.int64)
+def _centroid(p: _Piece, members: np.ndarray | None = None, root: int = 0) -> int:
+    """The face whose removal leaves the smallest largest sub-tree (of the tree or its `members`)."""
+    order, parent, _ = _rooted(p, root, members)
+    size = np.ones(p.g.n_faces, np.int64)
+    biggest = np.zeros(p.g.n_faces, np.int64)
     for v in order[::-1]:
         if parent[v] >= 0:
             size[parent[v]] += size[v]
             biggest[parent[v]] = max(biggest[parent[v]], size[v])
-    return int(np.argmin(np.maximum(biggest, n - size)))
+    n = len(order)
+    return min(order, key=lambda v: (max(biggest[v], n - size[v]), v))
 
 
-def _greedy(p: _Piece, box: tuple[float, float], root: int, rng: np.random.Generator,
-            noise: float) -> list[_Patch] | None:
-    """Bottom-up: each face takes its children's open sub-trees, smallest hull first, while the union fits;
-    the others are closed as patches, their new cut's safe tab on the child's side if it still fits there,
-    else on the parent's. None if a tab fits neither side."""
-    order, parent, parent_edge = _rooted(p, root)
+def _greedy(p: _Piece, box: tuple[float, float], root: int, rng: np.random.Generator, noise: float,
+            members: np.ndarray | None = None, extra: dict | None = None) -> list[_Patch] | None:
+    """Bottom-up over the tree (or its connected `members`): each face takes its children's open sub-trees,
+    smallest hull first, while the union fits; the others are closed as patches, their new cut's safe tab
+    on the child's side if it still fits there, else on the parent's. `extra` maps faces to safe tabs
+    `(edge, side)` they already hold. None if a tab fits neither side."""
+    order, parent, parent_edge = _rooted(p, root, members)
     g = p.g
-    children: list[list[int]] = [[] for _ in range(g.n_faces)]
+    children: dict[int, list[int]] = {v: [] for v in order}
     for v in order[1:]:
-        children[parent[v]].append(v)
+        children[int(parent[v])].append(v)
     open_: dict[int, _Patch] = {}
     done: list[_Patch] = []
     for v in order[::-1]:
-        comp = _Patch([v], [], p.face_hull[v])
+        held = (extra or {}).get(v, [])
+        hull = p.face_hull[v] if not held else convex_hull(np.vstack([p.face_hull[v]] + [p.safe[t] for t in held]))
+        comp = _Patch([v], list(held), hull)
         kids = children[v]
         keys = [_hull_area(open_[c].hull) * (1.0 + noise * rng.random()) for c in kids]
         closed = []
@@ -338,20 +365,26 @@ def _greedy(p: _Piece, box: tuple[float, float], root: int, rng: np.random.Gener
     return done + [open_[root]]
 
 
-def _merge(p: _Piece, patches: list[_Patch], box: tuple[float, float], blob_area: np.ndarray) -> list[_Patch]:
+def _between(p: _Piece, patches: list[_Patch]) -> list[tuple[int, int, int]]:
+    """Tree edges `(edge, i, j)`, i < j, joining two of `patches`."""
+    patch_of = np.full(p.g.n_faces, -1, np.int64)
+    for i, q in enumerate(patches):
+        patch_of[q.faces] = i
+    ends = patch_of[p.g.edge_faces[p.tree_edges]]
+    keep = (ends[:, 0] >= 0) & (ends[:, 1] >= 0) & (ends[:, 0] != ends[:, 1])
+    return [(int(e), int(min(a, b)), int(max(a, b))) for e, (a, b) in zip(p.tree_edges[keep], ends[keep],
+                                                                             strict=True)]
+
+
+def _merge(p: _Piece, patches: list[_Patch], box: tuple[float, float]) -> list[_Patch]:
     """Merge neighbouring patches while some union (less the tab of the cut between them) fits; each
     round takes the union with the smallest bounding rectangle."""
-    g = p.g
     limit = box[0] * box[1]
     while True:
-        patch_of = np.empty(g.n_faces, np.int64)
-        for i, q in enumerate(patches):
-            patch_of[q.faces] = i
-        area = np.array([blob_area[q.faces].sum() for q in patches])
+        area = [p.blob_area[q.faces].sum() for q in patches]
         best = None
-        for e in p.tree_edges.tolist():
-            i, j = sorted((int(patch_of[g.edge_faces[e, 0]]), int(patch_of[g.edge_faces[e, 1]])))
-            if i == j or area[i] + area[j] > limit:
+        for e, i, j in _between(p, patches):
+            if area[i] + area[j] > limit:
                 continue
             tabs = [t for t in patches[i].tabs + patches[j].tabs if t[0] != e]
             pts = [p.face_hull[f] for f in patches[i].faces + patches[j].faces] + [p.safe[t] for t in tabs]
@@ -368,9 +401,6 @@ def _merge(p: _Piece, patches: list[_Patch], box: tuple[float, float], blob_area
 
 def partition(p: _Piece, box: tuple[float, float], seed: int) -> list[_Patch] | None:
     """The best of `TRIALS` seeded partitions: fewest patches, then smallest rectangles, fewest new cuts."""
-    blob_area = np.zeros(p.g.n_faces)
-    np.add.at(blob_area, np.arange(p.g.n_faces), np.abs(signed_areas_2d(p.xy)))
-    np.add.at(blob_area, p.tab_face, [_poly_area(q) for q in p.tab_quad])
     best, best_key = None, None
     centroid = _centroid(p)
     for trial in range(TRIALS):
@@ -379,11 +409,81 @@ def partition(p: _Piece, box: tuple[float, float], seed: int) -> list[_Patch] | 
         found = _greedy(p, box, root, rng, 0.0 if trial < 2 else 0.5)
         if found is None:
             continue
-        found = _merge(p, found, box, blob_area)
+        found = _merge(p, found, box)
         key = (len(found), round(sum(rect_area(q.hull) for q in found), 6), sum(len(q.tabs) for q in found))
         if best_key is None or key < best_key:
             best, best_key = found, key
     return best
+
+
+# -- re-attaching patches across other shared edges ----------------------------------------------------------
+def _polys(p: _Piece, q: _Patch, skip: int = -1) -> np.ndarray:
+    """Faces, existing tabs and safe tabs `(N, 4, 2)` of a patch, without the tabs of edge `skip`."""
+    faces = np.array(q.faces, np.int64)
+    tabs = np.flatnonzero(np.isin(p.tab_face, faces) & ~p.removed & (p.tab_edge != skip))
+    new = [t for t in q.tabs if t[0] != skip]
+    parts = [as_quads(p.xy[faces]), p.tab_quad[tabs]]
+    if new:
+        parts.append(p.safe[[e for e, _ in new], [s for _, s in new]])
+    return np.concatenate(parts)
+
+
+def _move(p: _Piece, faces: list, rot: np.ndarray, shift: np.ndarray) -> None:
+    """Move faces rigidly with their tabs (existing and safe) and hulls: `p -> rot @ p + shift`."""
+    faces_a = np.array(faces, np.int64)
+    p.xy[faces_a] = p.xy[faces_a] @ rot.T + shift
+    tabs = np.isin(p.tab_face, faces_a)
+    p.tab_quad[tabs] = p.tab_quad[tabs] @ rot.T + shift
+    for s in range(2):
+        sides = p.tree_edges[np.isin(p.g.edge_faces[p.tree_edges, s], faces_a)]
+        p.safe[sides, s] = p.safe[sides, s] @ rot.T + shift
+    for f in faces:
+        p.face_hull[f] = p.face_hull[f] @ rot.T + shift
+
+
+def reattach(p: _Piece, patches: list[_Patch], box: tuple[float, float]) -> list[_Patch]:
+    """Join patches across any edge they share: the smaller one is hinged rigidly onto the other along it
+    (its faces keep their relative places), where the union fits and nothing overlaps exactly; the edge
+    becomes a fold and loses its tab. Each round takes the join with the smallest bounding rectangle."""
+    g = p.g
+    limit = box[0] * box[1]
+    while True:
+        patch_of = np.empty(g.n_faces, np.int64)
+        for i, q in enumerate(patches):
+            patch_of[q.faces] = i
+        ends = patch_of[g.edge_faces[g.interior]]
+        edges = np.flatnonzero(g.interior)[ends[:, 0] != ends[:, 1]]
+        if not len(edges):
+            return patches
+        size = np.array([len(q.faces) for q in patches])
+        area = np.array([p.blob_area[q.faces].sum() for q in patches])
+        fa, fb = g.edge_faces[edges, 0], g.edge_faces[edges, 1]
+        a_first = (size[patch_of[fa]] > size[patch_of[fb]]) | (
+            (size[patch_of[fa]] == size[patch_of[fb]]) & (patch_of[fa] < patch_of[fb]))
+        anchor, mover = np.where(a_first, fa, fb), np.where(a_first, fb, fa)
+        rot, shift = hinge(g, edges, mover, p.xy[mover], p.xy[anchor])
+        options = []
+        for k, e in enumerate(edges.tolist()):
+            i, j = int(patch_of[anchor[k]]), int(patch_of[mover[k]])
+            if area[i] + area[j] > limit:
+                continue
+            hull = convex_hull(np.vstack([patches[i].hull, patches[j].hull @ rot[k].T + shift[k]]))
+            if _fits(hull, box):
+                options.append((rect_area(hull), e, k, i, j, hull))
+        for _, e, k, i, j, hull in sorted(options, key=lambda o: o[:2]):
+            moved = _polys(p, patches[j], e) @ rot[k].T + shift[k]
+            if len(cross_overlaps(_polys(p, patches[i], e), moved, p.eps)):
+                continue
+            _move(p, patches[j].faces, rot[k], shift[k])
+            p.removed |= p.tab_edge == e
+            if not p.fold[e]:
+                p.joined.add(e)
+            tabs = [t for t in patches[i].tabs + patches[j].tabs if t[0] != e]
+            union = _Patch(patches[i].faces + patches[j].faces, tabs, hull)
+            patches = [q for n, q in enumerate(patches) if n not in (i, j)] + [union]
+            break
+        else:
+            return patches
 
 
 # -- tabs, labels and the output pieces -----------------------------------------------------------------------
@@ -411,7 +511,7 @@ def _grow(p: _Piece, shaper: TabShaper, caps: tuple, e: int, s0: int, patch_of: 
             k, cand, usable, others = free[s]
             for c in range(len(caps)):
                 i = lev * len(caps) + c
-                if usable[i] and _fits(np.vstack([others.reshape(-1, 2), cand[i]]), box):
+                if usable[i] and _fits(convex_hull(np.vstack([others.reshape(-1, 2), cand[i]])), box):
                     del polys[home][("n", e)]
                     polys[k][("n", e)] = cand[i]
                     return
@@ -425,16 +525,18 @@ def _assemble(p: _Piece, patches: list[_Patch], box: tuple[float, float]) -> lis
     for i, q in enumerate(patches):
         patch_of[q.faces] = i
     reserved = {e: s for q in patches for e, s in q.tabs}
-    ends = patch_of[g.edge_faces[p.tree_edges]]
-    new = p.tree_edges[ends[:, 0] != ends[:, 1]]
-    new = new[np.lexsort((new, ends[ends[:, 0] != ends[:, 1]].max(1), ends[ends[:, 0] != ends[:, 1]].min(1)))]
+    new = np.array(sorted(reserved), np.int64)
+    ends = np.sort(patch_of[g.edge_faces[new]], axis=1).reshape(-1, 2)
+    new = new[np.lexsort((new, ends[:, 1], ends[:, 0]))]
     fold = p.fold.copy()
     fold[new] = False
+    fold[list(p.joined)] = True
     shaper = TabShaper(g, TabSpec())
     caps = (shaper.all_caps(fold, share=LEAF), shaper.all_caps(fold))
     polys: list[dict] = [{} for _ in patches]
     for t, f in enumerate(p.tab_face.tolist()):
-        polys[patch_of[f]][("t", t)] = p.tab_quad[t]
+        if not p.removed[t]:
+            polys[patch_of[f]][("t", t)] = p.tab_quad[t]
     for f in range(g.n_faces):
         polys[patch_of[f]][("f", f)] = as_quads(p.xy[f][None])[0]
     for e in new.tolist():
@@ -447,9 +549,10 @@ def _assemble(p: _Piece, patches: list[_Patch], box: tuple[float, float]) -> lis
     for i, e in enumerate(new.tolist()):
         labels[pairs[e]] = f"{p.prefix}{p.next_label + i}"
     old_cuts = {tuple(sorted(map(int, c))) for c in np.asarray(src.cuts, np.int64).reshape(-1, 2)}
-    new_set = set(new.tolist())
     folds = {tuple(sorted(map(int, f.edge))): f for f in src.folds}
-    flip = np.array([1.0, p.flip])
+    angle, convex = fold_angles(g)
+    for e in p.joined:
+        folds[pairs[e]] = Fold(pairs[e], fold_kind(bool(convex[e])), float(angle[e]))
     out = []
     for i, q in enumerate(patches):
         faces = np.sort(np.array(q.faces, np.int64))
@@ -462,16 +565,16 @@ def _assemble(p: _Piece, patches: list[_Patch], box: tuple[float, float]) -> lis
             return np.stack([a[..., 0] - lo[0], y], axis=-1)
 
         edges = np.unique(g.face_edges[faces]).tolist()
-        cuts = [e for e in edges if pairs[e] in old_cuts or e in new_set]
-        tabs = [Tab(src.tabs[t].edge, frame(np.asarray(src.tabs[t].polygon, float) * flip), src.tabs[t].label)
-                for t in range(len(src.tabs)) if ("t", t) in polys[i]]
+        cuts = [e for e in edges if not fold[e] and (g.interior[e] or pairs[e] in old_cuts)]
+        tabs = [Tab(t.edge, frame(polys[i][("t", k)][:len(t.polygon)]), t.label)
+                for k, t in enumerate(src.tabs) if ("t", k) in polys[i]]
         tabs += [Tab(pairs[e], output_polygon(frame(polys[i][("n", e)])), labels[pairs[e]])
                  for e in new.tolist() if ("n", e) in polys[i]]
         out.append(Piece(
             name=f"{src.name}.{i + 1}", page=src.page, vertices_3d=np.asarray(src.vertices_3d).copy(),
             faces_3d=np.asarray(src.faces_3d)[faces].copy(), faces_2d=frame(p.xy[faces]),
             cuts=np.array([pairs[e] for e in cuts], np.int64).reshape(-1, 2), tabs=tabs,
-            folds=[folds[pairs[e]] for e in edges if fold[e] and pairs[e] in folds],
+            folds=[folds[pairs[e]] for e in edges if fold[e]],
             edge_labels={pairs[e]: labels[pairs[e]] for e in cuts if pairs[e] in labels}))
     return out
 
@@ -521,4 +624,4 @@ def split_to_fit(piece: Piece, scale: float, usable_mm: tuple[float, float], see
     if patches is None:
         raise UnfoldError(f"no split into patches that fit {w:g} x {h:g} mm found in {TRIALS} trials "
                           "(a new cut's tab fits on neither side)", source)
-    return _assemble(p, patches, box)
+    return _assemble(p, reattach(p, patches, box), box)
