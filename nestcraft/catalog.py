@@ -8,7 +8,9 @@ paper, seed). See catalog/README.md for a field-by-field description.
 
 from __future__ import annotations
 
+import math
 import re
+from collections import Counter
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -33,10 +35,17 @@ NAME = r"^[a-z0-9][a-z0-9_-]*$"
 COLOUR = re.compile(r"^#[0-9a-fA-F]{6}$")
 DEFAULT_MODE = "inflation"  # smooth and seamless on any papermesh (see catalog/README.md, "Textures")
 MAX_TEXTURES = 3  # one per process ink: C, M, Y
+MAX_ENTRY_BYTES = 1_000_000  # an entry file is read only below this size: a model takes a few kB
+MAX_DEPTH = 32  # nesting of mappings and lists; the deepest legitimate one (`inside` selections) is ~10
+MAX_NODES = 200_000  # scalars, mappings and lists after aliases are expanded (a YAML "billion laughs")
+MAX_TEXT = 2_000  # characters of a title, provenance or licence
+SHOWN = 60  # characters of a bad value quoted in an error message
+MAX_FACES = 10_000  # per papermesh: a net is cut by hand, and the unfolder's overlap test grows with faces^2
+DENSITY_KG_M3 = 800.0  # paper and card: thickness = grammage / density (160 g/m2 -> 0.2 mm)
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class MeshSource(_Strict):
@@ -226,7 +235,7 @@ class Structure(_Strict):
 
 
 class GroupOptions(_Strict):
-    faces: int | None = Field(None, ge=4, description="face budget of this group's papermesh")
+    faces: int | None = Field(None, ge=4, le=MAX_FACES, description="face budget of this group's papermesh")
     view: int = Field(0, ge=0, description="cut this level along the view ranked here among distinct planes "
                       "(0 = best, 1 = the second best; later ones are still tried if it fails)")
     min_edge_mm: float | None = Field(None, ge=TOL.cut_min_edge_mm, le=TOL.min_edge_mm,
@@ -236,9 +245,11 @@ class GroupOptions(_Strict):
 
 
 class Options(_Strict):
-    faces: int = Field(150, ge=4, description="default face budget per papermesh")
+    faces: int = Field(150, ge=4, le=MAX_FACES, description="default face budget per papermesh")
     size_mm: float = Field(200.0, gt=0, description="largest dimension of the assembled model")
-    paper: Literal["A4", "A3"] = "A4"
+    paper: str = Field("A4", description="A4, A3, Letter, Legal, Tabloid or WxH in mm (e.g. 210x297)")
+    margin_mm: float = Field(10.0, gt=0, description="printer margin on every side of a page (mm)")
+    paper_mm: float | None = Field(None, gt=0, le=5, description="paper thickness (mm); default grammage / 800 kg/m3")
     clearance_mm: float = Field(1.0, ge=0, description="gap between an inner papermesh and its parent")
     seed: int = 0
     views: int = Field(256, ge=16, le=4096, description="view directions ranked by viewpoint entropy")
@@ -248,21 +259,43 @@ class Options(_Strict):
     dpi: int = Field(300, ge=150, le=1200, description="print resolution of projected textures (pixels per inch)")
     bleed_mm: float = Field(1.0, ge=0, le=5, description="projected textures extend this far past the cut lines")
 
+    @field_validator("paper")
+    @classmethod
+    def _paper(cls, v: str) -> str:
+        from nestcraft.tasks.print.paper import parse_paper
+
+        parse_paper(v)  # ValueError: unknown name or a bad WxH
+        return v
+
+    @model_validator(mode="after")
+    def _margin_fits(self):
+        from nestcraft.tasks.print.paper import parse_paper
+
+        paper = parse_paper(self.paper)
+        if 2 * self.margin_mm >= min(paper.width_mm, paper.height_mm):
+            raise ValueError(f"`margin_mm` {self.margin_mm:g} leaves no printable area on {paper.name} "
+                             f"({paper.width_mm:g} x {paper.height_mm:g} mm)")
+        return self
+
+    @property
+    def paper_thickness_mm(self) -> float:
+        """`paper_mm`, else derived from the grammage: g/m2 over kg/m3 is mm (160 g/m2 card: 0.2 mm)."""
+        return self.paper_mm if self.paper_mm is not None else self.grammage_gsm / DENSITY_KG_M3
+
 
 class Entry(_Strict):
     name: str = Field(pattern=NAME)
-    title: str
-    provenance: str
-    licence: str
+    title: str = Field(max_length=MAX_TEXT)
+    provenance: str = Field(max_length=MAX_TEXT)
+    licence: str = Field(max_length=MAX_TEXT)
     procedural: bool = False
     options: Options = Options()
     structures: list[Structure] = Field(min_length=1)
     groups: dict[str, GroupOptions] = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _consistent(self):
-        names = [s.name for s in self.structures]
-        dupes = sorted({n for n in names if names.count(n) > 1})
+    def _consistent(self):  # linear in the structures: an entry of 4,000 checks in a blink
+        dupes = sorted(n for n, k in Counter(s.name for s in self.structures).items() if k > 1)
         if dupes:
             raise ValueError(f"structure names must be unique; repeated: {', '.join(dupes)}")
         shells = {s.group_name for s in self.structures if s.role == "shell"}
@@ -277,8 +310,12 @@ class Entry(_Strict):
         for g in self.groups:
             if g not in shells:
                 raise ValueError(f"groups.{g}: no shell structure belongs to this group (empty group)")
+        by_group: dict[str, list[tuple[int, Structure]]] = {}
+        for i, s in enumerate(self.structures):
+            if s.textured:
+                by_group.setdefault(s.group_name, []).append((i, s))
         for g in shells:
-            textures = [(i, s) for i, s in enumerate(self.structures) if s.textured and s.group_name == g]
+            textures = by_group.get(g, [])
             if len(textures) > MAX_TEXTURES:
                 raise ValueError(f"group {g!r} has {len(textures)} textures ({', '.join(s.name for _, s in textures)}"
                                  f"); at most {MAX_TEXTURES}, one per ink C, M, Y")
@@ -308,28 +345,118 @@ class Entry(_Strict):
 
     def group_names(self) -> list[str]:
         """Shell groups in catalog order."""
-        out: list[str] = []
-        for s in self.structures:
-            if s.role == "shell" and s.group_name not in out:
-                out.append(s.group_name)
-        return out
+        return list(dict.fromkeys(s.group_name for s in self.structures if s.role == "shell"))
+
+
+class _EntryLoader(yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader):
+    """Safe YAML that refuses a key given twice in one mapping (plain YAML keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node.start_mark.line + 1)
+            except TypeError:  # an unhashable key (a list or mapping): the constructor explains it
+                break
+            if first != key_node.start_mark.line + 1:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {_shown(key)} (first on line {first})", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _check_shape(root: yaml.Node) -> None:
+    """Refuse a document nested deeper than MAX_DEPTH or larger than MAX_NODES once aliases are expanded,
+    walking the composed nodes iteratively (no recursion, no construction yet)."""
+    stack, count = [(root, 1)], 0
+    while stack:
+        node, depth = stack.pop()
+        count += 1
+        if depth > MAX_DEPTH:
+            raise ValueError(f"nested deeper than {MAX_DEPTH} levels (line {node.start_mark.line + 1})")
+        if count > MAX_NODES:
+            raise ValueError(f"more than {MAX_NODES} values once aliases are expanded")
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend((child, depth + 1) for child in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            stack.extend((part, depth + 1) for pair in node.value for part in pair)
+
+
+def _parse(text: str, source: str):
+    """The YAML document of an entry, or CatalogError with its first line of explanation."""
+    loader = _EntryLoader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None:
+            return None
+        _check_shape(root)
+        return loader.construct_document(root)
+    except yaml.YAMLError as exc:
+        raise CatalogError(f"not valid YAML: {_first_line(exc)}", source) from None
+    except ValueError as exc:
+        raise CatalogError(f"not valid YAML: {exc}", source) from None
+    except RecursionError:  # a composer nested beyond Python's stack (only before _check_shape could run)
+        raise CatalogError(f"not valid YAML: nested deeper than {MAX_DEPTH} levels", source) from None
+    finally:
+        loader.dispose()
+
+
+def _first_line(exc: yaml.YAMLError) -> str:
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if problem and mark is not None:
+        return _shown(f"{problem} (line {mark.line + 1}, column {mark.column + 1})", 200, quote=False)
+    return _shown(str(exc).splitlines()[0], 200, quote=False)
+
+
+def _shown(value, limit: int = SHOWN, quote: bool = True) -> str:
+    """A value for an error message: its repr (or text), cut to `limit` characters."""
+    text = repr(value) if quote else str(value)
+    return text if len(text) <= limit else f"{text[:limit - 12]}... ({len(text)} chars)"
 
 
 def load_entry(path: str | Path) -> Entry:
-    """Read and validate one catalog YAML; every mistake is reported with the file and the field."""
+    """Read and validate one catalog YAML; every mistake is reported with the file and the field.
+
+    The file is size-checked before it is read (MAX_ENTRY_BYTES), must be UTF-8, may not repeat a key, nest
+    deeper than MAX_DEPTH or expand past MAX_NODES values, and its `name` must be its file name.
+    """
     path = Path(path)
+    source = str(path)
     if not path.exists():
-        raise CatalogError("catalog entry not found", str(path))
+        raise CatalogError("catalog entry not found", source)
+    if not path.is_file():
+        raise CatalogError("is a folder, not a catalog entry file (.yaml)", source)
+    size = path.stat().st_size
+    if size > MAX_ENTRY_BYTES:
+        raise CatalogError(f"entry file is {size:,} bytes; at most {MAX_ENTRY_BYTES:,} (an entry takes a few kB)",
+                           source)
+    raw = path.read_bytes()
     try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise CatalogError(f"not valid YAML: {str(exc).splitlines()[0]}", str(path)) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CatalogError(f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}", source) from None
+    doc = _parse(text, source)
     if not isinstance(doc, dict):
-        raise CatalogError("expected a mapping of fields at the top level", str(path))
+        raise CatalogError("expected a mapping of fields at the top level", source)
     try:
-        return Entry.model_validate(doc)
+        entry = Entry.model_validate(doc)
     except ValidationError as exc:
-        raise CatalogError("; ".join(_describe(e) for e in exc.errors()), str(path)) from None
+        raise CatalogError(describe_errors(exc), source) from None
+    except RecursionError:
+        raise CatalogError(f"nested deeper than {MAX_DEPTH} levels", source) from None
+    stem = path.name.removesuffix(".yaml").removesuffix(".yml")
+    if entry.name != stem:
+        raise CatalogError(f"name: {entry.name!r} differs from the file name {path.name!r}; they must match "
+                           "(builds, manifests and outputs are keyed by the name)", source)
+    return entry
+
+
+def describe_errors(exc: ValidationError, prefix: str = "") -> str:
+    """A pydantic ValidationError as one line: the first few problems, each `field: problem`."""
+    errors = exc.errors()
+    head = [_describe({**e, "loc": (prefix, *e["loc"]) if prefix else e["loc"]}) for e in errors[:5]]
+    return "; ".join(head) + (f"; and {len(errors) - 5} more" if len(errors) > 5 else "")
 
 
 def _describe(err: dict) -> str:
@@ -338,11 +465,13 @@ def _describe(err: dict) -> str:
     loc = re.sub(r"(source)\.(mesh|volume|procedural)(?=\.|$)", r"\1", loc)
     kind = err["type"]
     if kind == "extra_forbidden":
-        return f"{loc}: unknown field"
+        return f"{_shown(loc, 120, quote=False)}: unknown field"
     if kind == "missing":
         return f"{loc}: required field missing"
-    msg = err["msg"].removeprefix("Value error, ")
+    msg = _shown(err["msg"].removeprefix("Value error, "), 300, quote=False)
     got = err.get("input")
+    if kind == "finite_number" or (isinstance(got, float) and not math.isfinite(got)):
+        msg = "expected a finite number"
     if kind not in ("value_error",) and not isinstance(got, dict | list):
-        msg = f"{msg} (got {got!r})"
+        msg = f"{msg} (got {_shown(got)})"
     return f"{loc}: {msg}" if loc else msg

@@ -14,11 +14,52 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from typer._click import exceptions as click_errors  # typer parses with its own copy of click
+from typer.core import TyperGroup
 
 from nestcraft.errors import NestcraftError
 
+
+class _OneLineErrors(TyperGroup):
+    """The command group with click's usage errors (a bad option value, a missing argument) as one line
+    `error: <command>: <problem>` and exit code 2, instead of a usage box."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click_errors.NoArgsIsHelpError as exc:  # the help was printed
+            sys.exit(exc.exit_code)
+        except click_errors.ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            where = f"{ctx.command_path}: " if ctx is not None else ""
+            got = _given(exc, sys.argv[1:] if args is None else list(args))
+            err_console.print(f"[bold red]error:[/] {escape(_one_line(where + exc.format_message() + got))} "
+                              f"(see --help)", highlight=False, soft_wrap=True)
+            sys.exit(2)
+        except typer.Abort:
+            err_console.print("aborted", highlight=False)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+def _given(exc: Exception, args: list[str]) -> str:
+    """` (got 'abc')`: the value the user gave a badly-typed option (typer's message leaves it out)."""
+    opts = getattr(getattr(exc, "param", None), "opts", None) or []
+    for i, arg in enumerate(args):
+        for opt in opts:
+            if arg == opt and i + 1 < len(args):
+                return f" (got {args[i + 1]!r})"
+            if opt.startswith("--") and arg.startswith(opt + "="):
+                return f" (got {arg[len(opt) + 1:]!r})"
+    return ""
+
+
 app = typer.Typer(
+    cls=_OneLineErrors,
     help="nestcraft: turn anatomical 3D models into nested papercrafts (cut, fold, glue; C/M/Y layers).",
     no_args_is_help=True,
     add_completion=False,
@@ -101,9 +142,54 @@ def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None
             set_reporter(None)
 
 
+def _one_line(text: str, limit: int = 2000) -> str:
+    """One console line: newlines folded to spaces, cut to `limit` characters (a 100 KB title stays quick)."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else f"{text[:limit - 20]} ... ({len(text)} chars)"
+
+
+def _print_error(exc: NestcraftError, label: str = "error:") -> None:
+    """`error: <file>: <problem>` on stderr, the file name and problem shown verbatim (no console markup)."""
+    err_console.print(f"[bold red]{label}[/] {escape(_one_line(exc))}", highlight=False, soft_wrap=True)
+
+
 def _fail(exc: NestcraftError) -> None:
-    err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+    _print_error(exc)
     raise typer.Exit(code=2)
+
+
+def _check_size(option: str, value: float | None, where: str | None = None) -> None:
+    """A length option must be a finite number > 0 (NaN, inf, 0 and negatives exit 2 with one line)."""
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        _fail(NestcraftError(f"{option} must be a finite number of mm > 0, got {value:g}", where))
+
+
+def _check_faces(faces: int | None, where: str) -> None:
+    """A face budget between 4 and MAX_FACES (a larger one cannot be unfolded or cut by hand)."""
+    from nestcraft.catalog import MAX_FACES
+
+    if faces is None:
+        return
+    if faces < 4:
+        _fail(NestcraftError(f"face budget {faces} is below 4, the smallest closed triangle mesh", where))
+    if faces > MAX_FACES:
+        _fail(NestcraftError(f"face budget {faces} is above {MAX_FACES:,}, the most a papermesh may have (its net "
+                             "is cut by hand; the unfolder's overlap test grows with the square of the faces)",
+                             where))
+
+
+def _check_paper(paper: str | None) -> None:
+    """`--paper`: A4, A3, Letter, Legal, Tabloid or WxH in mm."""
+    if paper is None:
+        return
+    from nestcraft.tasks.print.paper import parse_paper
+
+    try:
+        parse_paper(paper)
+    except ValueError as exc:
+        _fail(NestcraftError(f"--paper: {exc}"))
 
 
 def _version(value: bool) -> None:
@@ -140,29 +226,58 @@ def build(
     out: Path | None = typer.Option(None, "--out", "-o", help="Output folder (default: build/<entry>/)."),
     store: str | None = typer.Option(None, "--store", help=STORE_HELP),
     workers: int | None = typer.Option(None, "--workers", "-j", min=1, help=WORKERS_HELP),
+    paper: str | None = typer.Option(None, "--paper", help="Paper for this build, overriding the entry's "
+                                     "options.paper: A4, A3, Letter, Legal, Tabloid or WxH in mm."),
+    size_mm: float | None = typer.Option(None, "--size-mm", help="Largest dimension of the assembled model for "
+                                         "this build (overrides options.size_mm)."),
+    margin_mm: float | None = typer.Option(None, "--margin-mm", help="Printer margin on every side of a page "
+                                           "for this build (overrides options.margin_mm, default 10)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show Prefect's run logs on the console."),
 ) -> None:
     """Run the whole pipeline for one catalog entry and write its outputs; prints a summary table.
 
     Every step is a cached Prefect task keyed by the content of its inputs, its parameters and its code
     version: a second build of an unchanged entry runs nothing, and changing an option re-runs only the
-    steps that depend on it.
+    steps that depend on it (--paper, --size-mm and --margin-mm change this build only, not the entry).
     """
+    _check_paper(paper)
+    _check_size("--size-mm", size_mm)
+    _check_size("--margin-mm", margin_mm)
+    overrides = {k: v for k, v in (("paper", paper), ("size_mm", size_mm), ("margin_mm", margin_mm))
+                 if v is not None}
     _quiet_prefect(verbose)
-    from nestcraft.catalog import load_entry
-    try:
-        load_entry(entry)  # validate before Prefect starts: bad entries fail fast and quietly
-    except NestcraftError as exc:
-        _fail(exc)
+    _preflight(entry, overrides)  # before Prefect starts: bad entries and sources fail fast and quietly
     from nestcraft.flows.build import build_model
     from nestcraft.workers import step_workers
 
     _quiet_prefect(verbose)
     t0 = time.perf_counter()
+    extra = {"overrides": overrides} if overrides else {}
     with step_workers(workers) as pool:
         pool.warm()  # the workers start while Prefect's server does
-        result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers)
+        result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers, **extra)
     _print_build(result, time.perf_counter() - t0)
+
+
+def _preflight(entry: Path, overrides: dict) -> None:
+    """Validate the entry, its options with this build's overrides, and its source files (paths, emptiness,
+    volume headers) in this process, so a bad input exits 2 before Prefect or any worker starts."""
+    from nestcraft.catalog import Options, load_entry
+    from nestcraft.sources import check_sources
+
+    try:
+        parsed = load_entry(entry)
+        if overrides:
+            try:
+                Options.model_validate({**parsed.options.model_dump(), **overrides})
+            except ValueError as exc:  # pydantic's ValidationError: e.g. a margin wider than the paper
+                from nestcraft.catalog import describe_errors
+
+                raise NestcraftError(describe_errors(exc, "options"), f"{entry} (with the command's options)") \
+                    from None
+        check_sources(parsed, entry.resolve().parent)
+    except NestcraftError as exc:
+        _fail(exc)
 
 
 def _print_build(result, seconds: float) -> None:
@@ -215,7 +330,9 @@ def unfold(
     out: Path = typer.Option(..., "--out", "-o", help="Output PDF (duplex: fronts and mirrored backs)."),
     faces: int | None = typer.Option(None, "--faces", "-f", help="First approximate the mesh by a papermesh "
                                      "with at most this many faces; without it the mesh is unfolded as it is."),
-    paper: str = typer.Option("A4", "--paper", help="A4 or A3."),
+    paper: str = typer.Option("A4", "--paper", help="A4, A3, Letter, Legal, Tabloid or WxH in mm (e.g. 250x350)."),
+    margin_mm: float | None = typer.Option(None, "--margin-mm", help="Printer margin on every side of a page "
+                                           "(default 10 mm)."),
     size_mm: float | None = typer.Option(None, "--size-mm", help="Largest dimension of the assembled model "
                                          "(default: the largest size at which the patch fits one page)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the cut-tree search (same seed, same PDF)."),
@@ -235,12 +352,21 @@ def unfold(
     Cut lines are solid, valley folds dashed, mountain folds dash-dot; every cut edge has exactly one tab and
     carries the same number as its tab. Steps are cached: a rerun with the same inputs is instant.
     """
-    if paper not in ("A4", "A3"):
-        _fail(NestcraftError(f"--paper must be A4 or A3, got {paper!r}"))
-    if faces is not None and faces < 4:
-        _fail(NestcraftError(f"face budget {faces} is below 4, the smallest closed triangle mesh", str(mesh)))
+    _check_paper(paper)
+    _check_size("--size-mm", size_mm)
+    _check_size("--margin-mm", margin_mm)
+    if margin_mm is not None:
+        from nestcraft.tasks.print.paper import parse_paper
+
+        sheet = parse_paper(paper)
+        if 2 * margin_mm >= min(sheet.width_mm, sheet.height_mm):
+            _fail(NestcraftError(f"--margin-mm {margin_mm:g} leaves no printable area on {sheet.name} "
+                                 f"({sheet.width_mm:g} x {sheet.height_mm:g} mm)"))
+    _check_faces(faces, str(mesh))
     if not mesh.exists():
         _fail(NestcraftError("file not found", str(mesh)))
+    if mesh.is_dir():
+        _fail(NestcraftError("is a folder, not a mesh file", str(mesh)))
     _quiet_prefect(verbose)
     from nestcraft.flows.unfold import unfold_direct, unfold_mesh
     from nestcraft.progress import UNFOLD_STEPS
@@ -249,10 +375,11 @@ def unfold(
     if as_flow is None:
         as_flow = verbose or bool(os.environ.get("PREFECT_API_URL"))
     t0 = time.perf_counter()
+    extra = {"margin_mm": margin_mm} if margin_mm is not None else {}
     run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
-                    starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS)
-    table = Table(title=f"{mesh.name} -> {out}", title_justify="left")
+                    starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS, **extra)
+    table = Table(title=escape(f"{mesh.name} -> {out}"), title_justify="left")
     for col in ("faces", "cut edges", "patches", "pages", "size", "unfold s", "total s", "steps cached"):
         table.add_column(col, justify="right")
     st = run.unfold_stats
@@ -262,7 +389,7 @@ def unfold(
                   f"{cached}/{len(run.records)}")
     console.print(table)
     for f in run.files:
-        console.print(f"wrote {f}")
+        console.print(f"wrote {f}", markup=False, highlight=False)
 
 
 @app.command()
@@ -279,6 +406,8 @@ def approximate(
     Prints the fidelity figures: symmetric mean and Hausdorff distance (in % of the bounding-box diagonal),
     the smallest angle and edge at print scale, and the time taken.
     """
+    _check_size("--size-mm", size_mm)
+    _check_faces(faces, str(mesh))
     from nestcraft.tasks.input.load import prepare_surface, read_mesh
     from nestcraft.tasks.papermesh.approximate import approximate as run_approximate
     from nestcraft.tasks.print.export import write_ply
@@ -286,6 +415,10 @@ def approximate(
     try:
         v, f = read_mesh(mesh)
         surface = prepare_surface(v, f, str(mesh))
+        if surface.report.self_intersections:
+            raise NestcraftError(f"{surface.report.self_intersections} faces intersect other faces of the mesh: "
+                                 "its inside is ill-defined, so no papermesh can follow it; repair it first "
+                                 "(nestcraft inspect counts them)", str(mesh))
         extent = float((surface.vertices.max(0) - surface.vertices.min(0)).max())
         result = run_approximate(surface.vertices, surface.faces, faces, size_mm / extent, seed=seed)
     except NestcraftError as exc:
@@ -298,7 +431,7 @@ def approximate(
         out.parent.mkdir(parents=True, exist_ok=True)
         trimesh.Trimesh(result.vertices, result.faces, process=False).export(out)
     s = result.stats
-    table = Table(title=f"{mesh.name} -> {out.name}", title_justify="left")
+    table = Table(title=escape(f"{mesh.name} -> {out.name}"), title_justify="left")
     for col in ("input faces", "faces", "seconds", "mean err", "Hausdorff", "min angle", "min edge", "genus"):
         table.add_column(col, justify="right")
     table.add_row(str(len(surface.faces)), str(s.faces), f"{s.seconds:.2f}",
@@ -306,7 +439,7 @@ def approximate(
                   f"{s.min_angle_deg:.1f}°", f"{s.min_edge_mm:.1f} mm", str(s.genus))
     console.print(table)
     for note in s.notes:
-        console.print(f"note: {note}")
+        console.print(f"note: {note}", markup=False, highlight=False)
 
 
 @app.command()
@@ -324,7 +457,7 @@ def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> Non
 
     v, f = weld(v, f, 1e-8 * float(np.linalg.norm(np.ptp(v, axis=0))))
     report = mesh_report(v, f)
-    table = Table(title=str(mesh), title_justify="left", show_header=False)
+    table = Table(title=escape(str(mesh)), title_justify="left", show_header=False)
     for key, value in vars(report).items():
         table.add_row(key, f"{value:.6g}" if isinstance(value, float) else str(value))
     console.print(table)
@@ -334,7 +467,7 @@ def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> Non
 def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalog folder.")) -> None:
     """Validate every entry of a catalog folder and check that its source files exist."""
     from nestcraft.catalog import load_entry
-    from nestcraft.sources import resolve_sources
+    from nestcraft.sources import check_sources
 
     if not folder.is_dir():  # as flows/catalog.py:catalog_entries, without importing Prefect
         _fail(NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder)))
@@ -345,12 +478,13 @@ def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalo
     for path in paths:
         try:
             entry = load_entry(path)
-            resolve_sources(entry, path.resolve().parent)
-            console.print(f"ok     {path}: {entry.title} ({len(entry.structures)} structures, "
-                          f"{len(entry.group_names())} papermeshes)")
+            check_sources(entry, path.resolve().parent)
+            console.print(_one_line(f"ok     {path}: {entry.title} ({len(entry.structures)} structures, "
+                                    f"{len(entry.group_names())} papermeshes)"),
+                          markup=False, highlight=False, soft_wrap=True)
         except NestcraftError as exc:
             bad += 1
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            _print_error(exc)
     if bad:
         raise typer.Exit(code=2)
 
@@ -433,7 +567,8 @@ def store_verify(store: str | None = typer.Option(None, "--store", help=STORE_HE
     s = _open_store(store)
     problems = s.verify()
     for ref, problem in problems:
-        err_console.print(f"[bold red]bad:[/] {ref}: {problem}", highlight=False, soft_wrap=True)
+        err_console.print(f"[bold red]bad:[/] {escape(_one_line(f'{ref}: {problem}'))}", highlight=False,
+                          soft_wrap=True)
     console.print(f"{len(s.refs())} artifacts, {len(problems)} bad; {len(s.temporaries())} temporary groups "
                   "(ignored; gc removes those of ended writers)")
     if problems:

@@ -47,3 +47,7 @@ class NestingError(NestcraftError):
 
 class UnfoldError(NestcraftError):
     """An unfolding or layout that cannot be produced as asked."""
+
+
+class ResourceError(NestcraftError):
+    """An input that would need more memory than the machine gives nestcraft (refused before allocating)."""

@@ -115,8 +115,27 @@ def resolve_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
         path = resolve_source(spec, catalog_dir, f"{entry.name}: structures.{s.name}.source.{field}")
         if not path.exists():
             raise InputError("file not found", str(path))
+        if not path.is_file():
+            raise InputError(f"is a folder, not a {field} file (structures.{s.name}.source.{field})", str(path))
         out[s.name] = str(path)
     return out
+
+
+def check_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
+    """`resolve_sources`, then the cheap checks a build would otherwise fail on late: no source file is
+    empty, and every NIfTI volume's header declares dimensions that fit in memory (read without its voxels)."""
+    paths = resolve_sources(entry, catalog_dir)
+    for s in entry.structures:
+        path = paths[s.name]
+        if path is None:
+            continue
+        if Path(path).stat().st_size == 0:
+            raise InputError("file is empty", path)
+        if getattr(s.source, "volume", None) and path.lower().endswith((".nii", ".nii.gz")):
+            from nestcraft.tasks.input.volume import read_volume_header
+
+            read_volume_header(path)
+    return paths
 
 
 def entry_fingerprint(entry_path: str | Path) -> str:

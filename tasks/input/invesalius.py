@@ -26,7 +26,8 @@ from xml.parsers.expat import ExpatError
 import numpy as np
 
 from nestcraft.errors import InputError
-from nestcraft.tasks.input.volume import Volume
+from nestcraft.resources import check_memory
+from nestcraft.tasks.input.volume import WORK_BYTES_PER_VOXEL, Volume
 
 MAIN_PLIST = "main.plist"
 AXIAL = 1  # InVesalius' `orientation` code of an axial acquisition
@@ -130,6 +131,10 @@ def read_inv3(path: str | Path) -> Volume:
                     f"{meta['dtype'].name} needs {expected} (truncated or wrong metadata)",
                     source,
                 )
+            dims = " x ".join(str(d) for d in meta["shape"])
+            check_memory(expected + math.prod(meta["shape"]) * WORK_BYTES_PER_VOXEL,
+                         f"the project declares {dims} voxels ({meta['dtype'].name}); reading and meshing them",
+                         source)  # before the matrix is decompressed
             raw = _read_member(archive, members[name])
     except (tarfile.TarError, EOFError, OSError, zlib.error) as exc:
         raise InputError(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import struct
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,8 @@ def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndar
     path = Path(path)
     if not path.exists():
         raise InputError("file not found", str(path))
+    if path.is_dir():
+        raise InputError("is a folder, not a mesh file", str(path))
     suffix = _mesh_suffix(path)
     if suffix not in MESH_SUFFIXES:
         raise InputError(
@@ -59,15 +62,18 @@ def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndar
         )
     if path.stat().st_size == 0:
         raise InputError("file is empty", str(path))
+    _check_not_other_format(path, suffix)
     if suffix in (".gii", ".gii.gz"):
         vertices, faces = _read_gifti(path, gzipped=suffix == ".gii.gz")
     elif suffix == ".fif":
         vertices, faces = _read_bem_fif(path)
     else:
         vertices, faces = _read_trimesh(path, suffix)
-    vertices = vertices * scale
+    with np.errstate(all="ignore"):  # NaN or huge coordinates are reported below, not warned about
+        vertices = vertices * scale
     if len(faces) == 0 or len(vertices) == 0:
-        raise InputError("mesh is empty (no faces)", str(path))
+        raise InputError(f"mesh is empty (no faces in this {suffix[1:].upper()} file: truncated, or not a "
+                         "mesh?)", str(path))
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         raise InputError(
@@ -79,12 +85,59 @@ def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndar
     return vertices, faces
 
 
+# Leading bytes of files that are not meshes, for a clear message instead of "mesh is empty".
+_OTHER_FORMATS = {b"\x89PNG": "a PNG image", b"\xff\xd8\xff": "a JPEG image", b"GIF8": "a GIF image",
+                  b"%PDF": "a PDF document", b"PK\x03\x04": "a ZIP archive", b"\x1f\x8b": "gzip data",
+                  b"\x7fELF": "a program (ELF)", b"\x5c\x41\x1c\x00": "a NIfTI image"}
+
+
+def _check_not_other_format(path: Path, suffix: str) -> None:
+    """Refuse a file whose leading bytes say it is something else (a PNG saved as `.stl`)."""
+    with path.open("rb") as f:
+        head = f.read(8)
+    for magic, what in _OTHER_FORMATS.items():
+        if head.startswith(magic) and not (magic == b"\x1f\x8b" and suffix.endswith(".gz")) \
+                and not (magic == b"PK\x03\x04" and suffix in (".glb", ".gltf")):
+            raise InputError(f"not a {suffix[1:].upper()} mesh: the file is {what}", str(path))
+
+
+def _check_off_counts(path: Path) -> None:
+    """An OFF file's header announces its vertex and face counts; fewer or more lines than that is a
+    truncated or corrupt file (trimesh reads as many faces as the header says, silently)."""
+    with path.open("rb") as f:
+        raw = f.read()
+    lines = [ln.split(b"#", 1)[0].strip() for ln in raw.splitlines()]
+    lines = [ln for ln in lines if ln]
+    if not lines:
+        return
+    head = lines[0].split()
+    keyword = head[0].upper() if head else b""
+    if not keyword.endswith(b"OFF") or keyword.startswith(b"ST") or b"N" in keyword.replace(b"OFF", b""):
+        return  # a variant (COFF, NOFF, STOFF ...) or no keyword: trimesh's own parser decides
+    counts = head[1:] if len(head) > 1 else (lines[1].split() if len(lines) > 1 else [])
+    body = lines[1:] if len(head) > 1 else lines[2:]
+    try:
+        n_vertices, n_faces = int(counts[0]), int(counts[1])
+    except (IndexError, ValueError):
+        raise InputError("OFF header has no vertex and face counts (expected `OFF` then `V F E`)", str(path)) \
+            from None
+    if n_vertices < 0 or n_faces < 0:
+        raise InputError(f"OFF header announces {n_vertices} vertices and {n_faces} faces", str(path))
+    if len(body) != n_vertices + n_faces:
+        raise InputError(f"OFF header announces {n_vertices} vertices and {n_faces} faces ({n_vertices + n_faces} "
+                         f"lines), the file holds {len(body)} (truncated or corrupt)", str(path))
+
+
 def _read_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
     """STL/OBJ/PLY/OFF/GLB via trimesh, without processing (no welding, no reordering)."""
     if suffix == ".stl":
         _check_binary_stl(path)
+    if suffix == ".off":
+        _check_off_counts(path)
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # corrupt files make numpy and trimesh warn before they raise
+            loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds for corrupt files
         raise InputError(f"unreadable {suffix[1:].upper()} file: {type(exc).__name__}: {exc}", str(path)) from None
     if not isinstance(loaded, trimesh.Trimesh):
@@ -158,6 +211,8 @@ def _check_binary_stl(path: Path) -> None:
         text_probe = path.read_bytes()[:4096]
         if b"facet" in text_probe or len(text_probe) < 84:
             return  # ASCII STL
+    if head[:5].lower() == b"solid" and b"facet" in path.read_bytes()[:4096]:
+        return  # ASCII STL with a NUL in its name
     if len(head) < 84:
         raise InputError("truncated STL: shorter than its 84-byte header", str(path))
     (count,) = struct.unpack("<I", head[80:84])
@@ -305,12 +360,26 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_
                     ) -> LoadedSurface:
     """Weld, close small holes, orient outward and check: the mesh must end up closed and 2-manifold
     (or, with `allow_open`, 2-manifold with its large holes left open)."""
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.asarray(faces, np.int64)
+    if len(faces) == 0:
+        raise InputError("mesh is empty (no faces)", source)
+    if not np.isfinite(vertices).all():
+        raise InputError("vertices have NaN or infinite coordinates", source)
+    with np.errstate(all="ignore"):  # a degenerate mesh is refused below in words, without numpy's warnings
+        return _prepare(vertices, faces, source, allow_open)
+
+
+def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool) -> LoadedSurface:
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    if diag <= 0:
+    if not diag > 0:
         raise MeshError("mesh is degenerate (all vertices coincide)", source)
     tri = vertices[faces]
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     degenerate = np.flatnonzero(area2 <= (TOL.weld_frac * diag) ** 2)
+    if len(degenerate) == len(faces):
+        raise MeshError(f"mesh is degenerate: all {len(faces)} faces have zero area (collinear or coincident "
+                        "vertices)", source)
     vertices, faces = weld(vertices, faces, TOL.weld_frac * diag)
     if len(faces) == 0:
         raise InputError("mesh is empty after removing degenerate faces", source)

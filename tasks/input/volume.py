@@ -26,10 +26,14 @@ from skimage import measure
 from nestcraft.errors import CatalogError, InputError, MeshError
 from nestcraft.geometry.measure import face_volumes, signed_volume
 from nestcraft.geometry.topology import face_components, topology, weld
+from nestcraft.resources import check_memory
 from nestcraft.tasks.input import morphology as morph
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
 LEVEL_NUDGE = 1e-5  # fraction of the field's range by which samples at the iso-level are lifted
+# Peak bytes per voxel of `volume_surface` besides the data itself (masks, crops, distance transforms, blurred
+# fields, marching cubes): measured 44 (closing) and 53 (closing + grow_mm) on a 200^3 ball, with imports.
+WORK_BYTES_PER_VOXEL = 48
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,11 +149,11 @@ def read_volume(path: str | Path) -> Volume:
         raise InputError(f"expected a NIfTI file ({' or '.join(NIFTI_SUFFIXES)})", source)
     if path.stat().st_size == 0:
         raise InputError("empty file (0 bytes)", source)
+    image = read_volume_header(source)  # the voxels are read below, once their size is checked
     try:
-        image = nib.load(source, mmap=False)
         data = np.asarray(image.dataobj)
-    except (ImageFileError, OSError, EOFError, ValueError, zlib.error) as exc:
-        raise InputError(f"unreadable or truncated NIfTI ({type(exc).__name__}: {exc})", source) from exc
+    except (ImageFileError, OSError, EOFError, ValueError, zlib.error, MemoryError) as exc:
+        raise InputError(f"unreadable or truncated NIfTI ({type(exc).__name__}: {_line(exc)})", source) from None
     while data.ndim > 3 and data.shape[-1] == 1:
         data = data[..., 0]
     if data.ndim != 3:
@@ -159,10 +163,48 @@ def read_volume(path: str | Path) -> Volume:
     affine = np.asarray(image.affine, np.float64)
     if not np.isfinite(affine).all() or abs(np.linalg.det(affine[:3, :3])) < 1e-12:
         raise InputError("the voxel-to-world affine is singular or not finite", source)
+    if data.dtype.kind in "fc":
+        bad = ~np.isfinite(data)
+        if bad.any():
+            first = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise InputError(f"{int(bad.sum())} voxels are NaN or infinite (first at voxel {first}); nestcraft "
+                             "cannot tell inside from outside there: replace them (e.g. by 0)", source)
     data = np.ascontiguousarray(data)
     data.flags.writeable = False
     voxel_mm = tuple(float(v) for v in np.linalg.norm(affine[:3, :3], axis=0))
     return Volume(data=data, affine=affine, voxel_mm=voxel_mm, path=source)
+
+
+def _line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 200 else text[:190] + " ..."
+
+
+def read_volume_header(source: str):
+    """The nibabel image of a NIfTI file with its header checked (`check_volume_header`); no voxel read."""
+    try:
+        image = nib.load(source, mmap=False)
+    except (ImageFileError, OSError, EOFError, ValueError, zlib.error) as exc:
+        raise InputError(f"unreadable NIfTI header ({type(exc).__name__}: {_line(exc)})", source) from None
+    check_volume_header(image, source)
+    return image
+
+
+def check_volume_header(image, source: str) -> None:
+    """Refuse, before any voxel is read, a header whose dimensions are not positive or whose voxels would
+    not fit in memory through the pipeline (data as read, scaled to float64 if the header scales it, plus
+    WORK_BYTES_PER_VOXEL), with the figures."""
+    shape = tuple(int(d) for d in image.shape)
+    if not shape or min(shape) < 1:
+        raise InputError(f"empty volume, shape {shape}", source)
+    voxels = math.prod(shape)
+    dtype = np.dtype(image.get_data_dtype())
+    slope, inter = getattr(image.dataobj, "slope", 1.0), getattr(image.dataobj, "inter", 0.0)
+    scaled = dtype.kind in "iub" and not (slope in (1.0, None) and inter in (0.0, None))
+    itemsize = 8 if scaled else dtype.itemsize
+    dims = " x ".join(str(d) for d in shape)
+    check_memory(voxels * (itemsize + WORK_BYTES_PER_VOXEL),
+                 f"the header declares {dims} voxels ({voxels:,}, {dtype.name}); reading and meshing them", source)
 
 
 def resample_like(volume: Volume, reference: Volume, order: int = 0) -> Volume:

@@ -17,10 +17,13 @@ import numpy as np
 
 from nestcraft.errors import MeshError
 from nestcraft.geometry.topology import topology
-from nestcraft.tasks.input.volume import Volume
+from nestcraft.resources import check_memory
+from nestcraft.tasks.input.volume import WORK_BYTES_PER_VOXEL, Volume
 
 JITTER = (0.5 + 1e-3 * np.sqrt(2), 0.5 + 1e-3 * np.sqrt(3))  # column centre within its cell, in pitches
 PAD = 2  # empty cells around the surface's box, so closing and growing have room
+GRID_BYTES_PER_CELL = 17  # int32 entry/exit counts, their int64 running sum, the bool mask, the float32 volume
+BYTES_PER_HIT = 160  # the ~20 float64/int64 arrays per (triangle, column) candidate of the ray test
 
 
 def voxelize(vertices: np.ndarray, faces: np.ndarray, pitch_mm: float, margin_mm: float = 0.0,
@@ -33,8 +36,8 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, pitch_mm: float, margin_mm
     """
     V = np.asarray(vertices, float)
     F = np.asarray(faces, np.int64)
-    if not pitch_mm > 0:
-        raise MeshError(f"voxel pitch must be > 0, got {pitch_mm}", source)
+    if not (pitch_mm > 0 and np.isfinite(pitch_mm)):
+        raise MeshError(f"voxel pitch must be a finite number > 0, got {pitch_mm}", source)
     topo = topology(F, len(V))
     if not topo.manifold:
         raise MeshError(f"cannot voxelize: the surface is not closed (closed={topo.closed}, oriented={topo.oriented})",
@@ -43,6 +46,9 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, pitch_mm: float, margin_mm
     lo = V.min(axis=0) - pad * pitch_mm
     shape = tuple(int(s) for s in np.ceil((V.max(axis=0) + pad * pitch_mm - lo) / pitch_mm) + 1)
     nx, ny, nz = shape
+    cells = float(nx) * ny * nz
+    check_memory(cells * (GRID_BYTES_PER_CELL + WORK_BYTES_PER_VOXEL), f"voxel_mm {pitch_mm:g} gives a grid of "
+                 f"{nx} x {ny} x {nz} cells ({cells:.3g}) for this mesh; voxelizing and meshing it", source)
     T = (V[F] - lo) / pitch_mm  # (F, 3 corners, 3) in grid units
     # columns whose centre (i + jx, j + jy) may fall in each triangle's xy box
     x0 = np.ceil(T[:, :, 0].min(axis=1) - JITTER[0]).astype(np.int64)
@@ -51,6 +57,8 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, pitch_mm: float, margin_mm
     y1 = np.floor(T[:, :, 1].max(axis=1) - JITTER[1]).astype(np.int64)
     wx, wy = np.maximum(x1 - x0 + 1, 0), np.maximum(y1 - y0 + 1, 0)
     counts = wx * wy
+    check_memory(float(counts.sum()) * BYTES_PER_HIT, f"voxel_mm {pitch_mm:g}: the ray test of {len(F)} "
+                 f"triangles against {nx * ny} columns", source)
     tri = np.repeat(np.arange(len(F)), counts)
     local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
     ci = x0[tri] + local % np.maximum(wx[tri], 1)
