@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +54,7 @@ PAPER_MM = {name: p.size for name, p in PAPERS.items()}  # portrait width, heigh
 GAP_MM = 3.0  # space between two packed pieces
 SWEEP_DEG = 0.05  # coarse orientation sweep for the best fit, refined 25-fold around the best
 SHUFFLES = 2  # seeded random orderings tried besides the two fixed ones
+LABEL_NUMBER = re.compile(r"^.*?(\d+)$")  # an edge label: optional prefix, then its number
 
 
 @dataclass(frozen=True)
@@ -259,6 +261,7 @@ def _fit_to_pages(todo: list[Piece], prints: list[Footprint], scale: float, fram
                 raise UnfoldError(f"split_to_fit gave patch {part.name!r} of {unit.name!r} that does not fit "
                                   f"{frames[0].paper} at size {size_mm:g} mm", source="layout")
             out.append((part, pfp))
+    out = _unique_new_labels(todo, out)
     counts: dict[str, int] = {}
     for p, _ in out:
         counts[p.base] = counts.get(p.base, 0) + 1
@@ -270,6 +273,43 @@ def _fit_to_pages(todo: list[Piece], prints: list[Footprint], scale: float, fram
             p = dataclasses.replace(p, name=f"{p.base}.{seen[p.base]}", patch=seen[p.base])
         renamed.append((p, fp))
     return [p for p, _ in renamed], [fp for _, fp in renamed]
+
+
+def _labels(p: Piece) -> set[str]:
+    return {str(t.label) for t in p.tabs} | {str(x) for x in p.edge_labels.values()}
+
+
+def _unique_new_labels(todo: list[Piece], out: list[tuple[Piece, Footprint]]) -> list[tuple[Piece, Footprint]]:
+    """Renumber the labels of new cut edges of page splits of the unfolder's patches after every number the
+    piece uses: `split_to_fit` sees one patch, so its new numbers may repeat another patch's."""
+    by_base: dict[str, list[Piece]] = {}
+    for u in todo:
+        by_base.setdefault(u.base, []).append(u)
+    old = {u.name: _labels(u) for u in todo}
+    nxt = {base: 1 + max([int(m[1]) for u in us for lab in _labels(u) if (m := LABEL_NUMBER.match(lab))],
+                         default=0) for base, us in by_base.items()}
+    renamed = {}
+    result = []
+    for p, fp in out:
+        if p.split != "page" or len(by_base[p.base]) == 1:
+            result.append((p, fp))
+            continue
+        mapping = renamed.setdefault(p.split_from, {})
+        for lab in sorted(_labels(p) - old[p.split_from], key=_label_key):
+            if lab not in mapping:
+                m = LABEL_NUMBER.match(lab)
+                mapping[lab] = f"{m[0][:-len(m[1])] if m else ''}{nxt[p.base]}"
+                nxt[p.base] += 1
+        p = dataclasses.replace(
+            p, tabs=[dataclasses.replace(t, label=mapping.get(str(t.label), t.label)) for t in p.tabs],
+            edge_labels={e: mapping.get(str(lab), lab) for e, lab in p.edge_labels.items()})
+        result.append((p, fp))
+    return result
+
+
+def _label_key(label: str) -> tuple:
+    m = LABEL_NUMBER.match(label)
+    return (int(m[1]) if m else -1, label)
 
 
 def _orientations(piece: Piece, fp: Footprint, scale: float, frames: list[PageFrame],
