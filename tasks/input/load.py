@@ -362,8 +362,13 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_
     (or, with `allow_open`, 2-manifold with its large holes left open)."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(f"expected (V, 3) vertices and (F, 3) triangles, got {vertices.shape} and {faces.shape}",
+                         source)
     if len(faces) == 0:
         raise InputError("mesh is empty (no faces)", source)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError(f"faces index vertices that do not exist (0 to {len(vertices) - 1} exist)", source)
     if not np.isfinite(vertices).all():
         raise InputError("vertices have NaN or infinite coordinates", source)
     with np.errstate(all="ignore"):  # a degenerate mesh is refused below in words, without numpy's warnings
