@@ -111,14 +111,42 @@ def _centroid(p: TreeState, members: np.ndarray | None = None, root: int = 0) ->
     return min(order, key=lambda v: (max(biggest[v], n - size[v]), v))
 
 
-def greedy(p: TreeState, box: tuple[float, float], root: int, rng: np.random.Generator, noise: float,
-            members: np.ndarray | None = None, extra: dict | None = None) -> list[Patch] | None:
-    """Bottom-up over the tree (or its connected `members`): each face takes its children's open sub-trees,
-    smallest hull first, while the union fits; the others are closed as patches, their new cut's safe tab
-    on the child's side if it still fits there, else on the parent's. `extra` maps faces to safe tabs
-    `(edge, side)` they already hold. None if a tab fits neither side."""
-    order, parent, parent_edge = _rooted(p, root, members)
+def _close(p: TreeState, box: tuple[float, float], comp: Patch, kids: list, parent_edge: np.ndarray,
+           merge: bool) -> tuple[Patch, list[Patch]] | None:
+    """Face `comp` with its children's open sub-trees `kids [(child, patch)]`: merge each (if `merge`)
+    while the union fits, close the others, each closed one's safe tab on its side if it fits there, else
+    on comp's. The new comp and the closed patches, or None if a tab fits neither side."""
     g = p.g
+    closed = []
+    for c, oc in kids:
+        merged = convex_hull(np.vstack([comp.hull, oc.hull])) if merge else None
+        if merge and fits(merged, box):
+            comp = Patch(comp.faces + oc.faces, comp.tabs + oc.tabs, merged)
+        else:
+            closed.append((c, oc))
+    done = []
+    for c, oc in closed:
+        e = int(parent_edge[c])
+        sc = 0 if g.edge_faces[e, 0] == c else 1
+        hull = convex_hull(np.vstack([oc.hull, p.safe[e, sc]]))
+        if fits(hull, box):
+            done.append(Patch(oc.faces, oc.tabs + [(e, sc)], hull))
+            continue
+        hull = convex_hull(np.vstack([comp.hull, p.safe[e, 1 - sc]]))
+        if not fits(hull, box):
+            return None
+        comp = Patch(comp.faces, comp.tabs + [(e, 1 - sc)], hull)
+        done.append(oc)
+    return comp, done
+
+
+def greedy(p: TreeState, box: tuple[float, float], root: int, rng: np.random.Generator, noise: float,
+           members: np.ndarray | None = None, extra: dict | None = None) -> list[Patch] | None:
+    """Bottom-up over the tree (or its connected `members`): each face takes its children's open sub-trees,
+    smallest hull first, while the union fits; the others are closed as patches (`_close`). Where a new
+    cut's tab then fits neither side, all children are closed instead. `extra` maps faces to safe tabs
+    `(edge, side)` they already hold. None if a tab still fits neither side."""
+    order, parent, parent_edge = _rooted(p, root, members)
     children: dict[int, list[int]] = {v: [] for v in order}
     for v in order[1:]:
         children[int(parent[v])].append(v)
@@ -127,34 +155,15 @@ def greedy(p: TreeState, box: tuple[float, float], root: int, rng: np.random.Gen
     for v in order[::-1]:
         held = (extra or {}).get(v, [])
         hull = p.face_hull[v] if not held else convex_hull(np.vstack([p.face_hull[v]] + [p.safe[t] for t in held]))
-        comp = Patch([v], list(held), hull)
         kids = children[v]
         keys = [_hull_area(open_[c].hull) * (1.0 + noise * rng.random()) for c in kids]
-        closed = []
-        for c in [kids[i] for i in np.argsort(keys, kind="stable")]:
-            oc = open_.pop(c)
-            merged = convex_hull(np.vstack([comp.hull, oc.hull]))
-            if fits(merged, box):
-                comp.faces += oc.faces
-                comp.tabs += oc.tabs
-                comp.hull = merged
-            else:
-                closed.append((c, oc))
-        for c, oc in closed:
-            e = int(parent_edge[c])
-            sc = 0 if g.edge_faces[e, 0] == c else 1
-            hull = convex_hull(np.vstack([oc.hull, p.safe[e, sc]]))
-            if fits(hull, box):
-                oc.tabs.append((e, sc))
-                oc.hull = hull
-            else:
-                hull = convex_hull(np.vstack([comp.hull, p.safe[e, 1 - sc]]))
-                if not fits(hull, box):
-                    return None
-                comp.tabs.append((e, 1 - sc))
-                comp.hull = hull
-            done.append(oc)
-        open_[v] = comp
+        ordered = [(kids[i], open_.pop(kids[i])) for i in np.argsort(keys, kind="stable")]
+        base = Patch([v], list(held), hull)
+        joined = _close(p, box, base, ordered, parent_edge, True) or _close(p, box, base, ordered, parent_edge, False)
+        if joined is None:
+            return None
+        open_[v] = joined[0]
+        done += joined[1]
     return done + [open_[root]]
 
 
