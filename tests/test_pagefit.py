@@ -18,7 +18,13 @@ from scipy.spatial import ConvexHull
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net, check_split, signed_areas_2d
-from nestcraft.tasks.unfold.pagefit import FaceTooBigError, area_lower_bound, piece_points, split_to_fit
+from nestcraft.tasks.unfold.pagefit import (
+    FaceTooBigError,
+    area_lower_bound,
+    piece_points,
+    split_group_to_fit,
+    split_to_fit,
+)
 from nestcraft.tasks.unfold.rectfit import fit_scale, fits_page
 from nestcraft.tasks.unfold.unfolder import prefix_labels, unfold
 from nestcraft.tolerances import TOL
@@ -246,3 +252,32 @@ def test_fit_scale_is_exact_against_a_fine_sweep():
     assert fits_page(square, (1.0, 1.0)) and not fits_page(square * 1.001, (1.0, 1.0))
     assert fits_page(np.array([[0, 0], [1.3, 0]]), (1.0, 1.0))  # a segment fits along the diagonal
     assert not fits_page(np.array([[0, 0], [1.5, 0]]), (1.0, 1.0))
+
+
+def test_patches_of_an_already_split_piece_are_split_and_renumbered():
+    """With no search budget the unfolder splits the initial tree into overlap-free patches; at a size
+    where some of them do not fit the page they are split further, named <name>.1 .. <name>.m again,
+    with cut numbers unique over the whole piece."""
+    v, f = read_off(DATA / "tiger-112.off")
+    group = unfold(v, f, "tiger", seed=0, workers=1, max_iterations=0).pieces
+    assert len(group) >= 2
+    scale = 1.3 * min(fit_scale(piece_points(p), A4_USABLE)[0] for p in group)  # the largest do not fit
+    out = split_group_to_fit(group, scale, A4_USABLE)
+    assert len(out) > len(group)
+    assert [p.name for p in out] == [f"tiger.{k}" for k in range(1, len(out) + 1)]
+    assert all(fits_page(piece_points(p) * scale, A4_USABLE) for p in out)
+    assert check_split(out) == [] and check_net(Net([], out)) == []
+    got = sorted(map(tuple, np.concatenate([p.faces_3d for p in out]).tolist()))
+    assert got == sorted(map(tuple, f.tolist()))
+
+
+@pytest.mark.slow
+def test_near_the_face_limit_every_patch_still_fits(pieces):
+    """At 90 % of the largest scale a face fits, patches hold a few faces each and still pass."""
+    piece = pieces["tiger-112"]
+    with pytest.raises(FaceTooBigError) as err:
+        split_to_fit(piece, 100.0, A4_USABLE)
+    scale = 0.9 * err.value.max_scale
+    out = split_to_fit(piece, scale, A4_USABLE)
+    verify_split(piece, out, scale)
+    assert len(out) >= 20

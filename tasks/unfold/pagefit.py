@@ -16,13 +16,14 @@ New cut edges are numbered after the piece's existing labels, so numbers stay un
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
 
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Fold, Piece, Tab
-from nestcraft.netcheck import base_side, signed_areas_2d
+from nestcraft.netcheck import PATCH_NAME, base_side, signed_areas_2d
 from nestcraft.tasks.unfold.folds import fold_angles, fold_kind
 from nestcraft.tasks.unfold.meshgraph import mesh_graph
 from nestcraft.tasks.unfold.overlap import as_quads, cross_overlaps, touch_depth
@@ -264,6 +265,31 @@ def split_to_fit(piece: Piece, scale: float, usable_mm: tuple[float, float], see
     UnfoldError
         Bad `scale` or `usable_mm`, a piece that is not one patch, or no partition found in `TRIALS`.
     """
+    return _split(piece, scale, usable_mm, seed, tol, None)
+
+
+def split_group_to_fit(patches: list[Piece], scale: float, usable_mm: tuple[float, float], seed: int = 0,
+                       tol: Tolerances = TOL) -> list[Piece]:
+    """`split_to_fit` for the patches `<name>.1 .. <name>.n` of a piece the unfolder already split: each
+    patch that does not fit is split, new cut numbers continue after the largest of the whole group, and
+    the result is renumbered `<name>.1 .. <name>.m` (patches that fit come back unchanged but renamed)."""
+    match = PATCH_NAME.match(patches[0].name) if patches else None
+    if match is None:
+        raise UnfoldError("expected the patches <name>.1 .. <name>.n of one split piece",
+                          patches[0].name if patches else "split_group_to_fit")
+    numbers = [int(m["number"]) for q in patches for t in q.tabs if (m := LABEL.match(str(t.label)))]
+    next_label = max(numbers, default=0) + 1
+    out: list[Piece] = []
+    for q in patches:
+        parts = _split(q, scale, usable_mm, seed, tol, next_label)
+        used = [int(m["number"]) for r in parts for t in r.tabs if (m := LABEL.match(str(t.label)))]
+        next_label = max([next_label - 1] + used) + 1
+        out += parts
+    return [dataclasses.replace(q, name=f"{match['base']}.{k + 1}") for k, q in enumerate(out)]
+
+
+def _split(piece: Piece, scale: float, usable_mm: tuple[float, float], seed: int, tol: Tolerances,
+           next_label: int | None) -> list[Piece]:
     source = f"piece {piece.name!r}"
     w, h = (float(x) for x in usable_mm)
     if not (np.isfinite(scale) and scale > 0):
@@ -273,6 +299,8 @@ def split_to_fit(piece: Piece, scale: float, usable_mm: tuple[float, float], see
     if fits_page(piece_points(piece) * scale, (w, h)):
         return [piece]
     p = _prepare(piece, tol)
+    if next_label is not None:
+        p.next_label = max(p.next_label, next_label)
     box = ((w - SLACK_MM) / scale, (h - SLACK_MM) / scale)
     face_fit = np.array([fit_scale(hull, box)[0] for hull in p.face_hull])
     worst = int(np.argmin(face_fit))
