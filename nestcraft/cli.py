@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from inspect import signature
 from pathlib import Path
 
 import typer
@@ -376,6 +377,9 @@ def unfold(
         as_flow = verbose or bool(os.environ.get("PREFECT_API_URL"))
     t0 = time.perf_counter()
     extra = {"margin_mm": margin_mm} if margin_mm is not None else {}
+    if extra and "margin_mm" not in signature(getattr(unfold_direct, "fn", unfold_direct)).parameters:
+        _fail(NestcraftError("--margin-mm: this version's unfold flow takes no margin yet (flows/unfold.py); "
+                             "leave it out for the 10 mm default"))
     run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
                     starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS, **extra)

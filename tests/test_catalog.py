@@ -95,3 +95,72 @@ def test_unknown_data_package(tmp_path):
 def test_shipped_entries_validate(path):
     entry = load_entry(path)
     assert entry.name == path.stem
+
+
+# -- paper, margin and thickness (issue 12) ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("paper", ["A4", "a3", "Letter", "US Legal", "tabloid", "250x350", "200 x 300 mm"])
+def test_every_paper_spec_is_accepted(tmp_path, paper):
+    e = load_entry(_write(tmp_path, GOOD.replace("size_mm: 150}", f"size_mm: 150, paper: {paper!r}}}")))
+    assert e.options.paper == paper and e.options.margin_mm == 10.0
+
+
+@pytest.mark.parametrize("options, expected", [
+    ("paper: B5", "options.paper: paper 'B5' is not known"),
+    ("paper: 0x300", "options.paper"),
+    ("margin_mm: 0", "options.margin_mm: Input should be greater than 0"),
+    ("margin_mm: .inf", "options.margin_mm: expected a finite number"),
+    ("margin_mm: 105", "`margin_mm` 105 leaves no printable area on A4 (210 x 297 mm)"),
+    ("paper: 100x100, margin_mm: 50", "leaves no printable area on 100x100"),
+    ("paper_mm: -0.1", "options.paper_mm: Input should be greater than 0"),
+    ("paper_mm: .nan", "options.paper_mm: expected a finite number"),
+])
+def test_bad_paper_options_name_the_field(tmp_path, options, expected):
+    with pytest.raises(CatalogError) as info:
+        load_entry(_write(tmp_path, GOOD.replace("size_mm: 150}", f"size_mm: 150, {options}}}")))
+    assert expected in str(info.value)
+
+
+def test_paper_thickness_derives_from_the_grammage_unless_given(tmp_path):
+    e = load_entry(_write(tmp_path, GOOD))
+    assert e.options.paper_mm is None and e.options.paper_thickness_mm == pytest.approx(0.2)  # 160 g/m2 card
+    e = load_entry(_write(tmp_path, GOOD.replace("size_mm: 150}", "size_mm: 150, grammage_gsm: 80}")))
+    assert e.options.paper_thickness_mm == pytest.approx(0.1)
+    e = load_entry(_write(tmp_path, GOOD.replace("size_mm: 150}", "size_mm: 150, paper_mm: 0.35}")))
+    assert e.options.paper_thickness_mm == 0.35
+
+
+# -- parsing limits --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text, expected", [
+    (GOOD + "title: Twice\n", "duplicate key 'title' (first on line 3)"),
+    (GOOD.replace("core: {faces: 60}", "core: {faces: 60, faces: 70}"), "duplicate key 'faces'"),
+    (GOOD.replace("name: demo", "name: other"), "name: 'other' differs from the file name 'demo.yaml'"),
+    (GOOD + "x: " + "[" * 40 + "]" * 40 + "\n", "nested deeper than 32 levels"),
+    (GOOD.replace("title: Demo", "title: " + "t" * 5000), "title: String should have at most 2000 characters"),
+])
+def test_parsing_limits(tmp_path, text, expected):
+    with pytest.raises(CatalogError) as info:
+        load_entry(_write(tmp_path, text))
+    assert expected in str(info.value) and "\n" not in str(info.value)
+
+
+def test_an_entry_is_size_checked_before_it_is_read(tmp_path, monkeypatch):
+    path = _write(tmp_path, GOOD + "#" * 1_000_001 + "\n")
+    monkeypatch.setattr(Path, "read_bytes", lambda self: pytest.fail("read before the size check"))
+    with pytest.raises(CatalogError, match="at most 1,000,000"):
+        load_entry(path)
+
+
+def test_a_long_value_is_quoted_short_in_the_error(tmp_path):
+    with pytest.raises(CatalogError) as info:
+        load_entry(_write(tmp_path, GOOD.replace("faces: 120", "faces: " + "9x" * 50_000)))
+    assert "options.faces" in str(info.value) and "(100002 chars)" in str(info.value) and len(str(info.value)) < 400
+
+
+def test_4000_structures_validate(tmp_path):
+    rows = "".join(f"  - {{name: s{k}, source: {{mesh: s.stl}}, group: core}}\n" for k in range(4000))
+    e = load_entry(_write(tmp_path, GOOD.replace("structures:\n", "structures:\n" + rows)))
+    assert len(e.structures) == 4003 and e.group_names() == ["core", "outer"]

@@ -123,3 +123,47 @@ def test_cli_build_prints_one_line_per_step_and_writes_build_log(tmp_path, prefe
     log = (out / "build.log").read_text().splitlines()
     assert log[0].startswith("nestcraft ") and "nested @ " in log[0]
     assert sum(" ran " in ln for ln in log[1:-1]) == 13 and log[-1].startswith("13 steps, 13 ran, 0 cached")
+
+
+def test_build_passes_paper_size_and_margin_overrides_to_the_flow(tmp_path, monkeypatch):
+    """`build --paper --size-mm --margin-mm` validates them, then hands them to build_model as `overrides`."""
+    import nestcraft.flows.build as build_flow
+    from nestcraft.errors import NestcraftError
+
+    calls: list[tuple[tuple, dict]] = []
+
+    def fake_build(*args, **kwargs):
+        calls.append((args, kwargs))
+        raise NestcraftError("stopped before building", "fake")
+
+    monkeypatch.setattr(build_flow, "build_model", fake_build)
+    entry = write_model(tmp_path / "catalog")
+    store = tmp_path / "store.zarr"
+    base = ["build", str(entry), "--store", str(store), "-j", "1"]
+    _one_error_line(_cli([*base, "--paper", "Letter", "--size-mm", "180", "--margin-mm", "8"]), "stopped before")
+    assert calls[-1][1]["overrides"] == {"paper": "Letter", "size_mm": 180.0, "margin_mm": 8.0}
+    _one_error_line(_cli(base), "stopped before")
+    assert "overrides" not in calls[-1][1] or not calls[-1][1]["overrides"]  # no options: the entry's own
+    n = len(calls)
+    _one_error_line(_cli([*base, "--paper", "A5x"]), "--paper", "'A5x'")
+    _one_error_line(_cli([*base, "--size-mm", "0"]), "--size-mm", "> 0")
+    _one_error_line(_cli([*base, "--paper", "100x100", "--margin-mm", "60"]), "margin_mm", "no printable area")
+    assert len(calls) == n and not store.exists()  # refused before the flow: nothing started, nothing stored
+
+
+@pytest.mark.parametrize("paper", ["A4", "A3", "Letter", "Legal", "Tabloid", "250x350"])
+def test_unfold_accepts_every_paper(paper, tmp_path, monkeypatch):
+    import nestcraft.flows.unfold as unfold_flow
+    from nestcraft.errors import NestcraftError
+
+    seen: list[str] = []
+
+    def fake_unfold(mesh, out, faces, paper, *args, **kwargs):
+        seen.append(paper)
+        raise NestcraftError("stopped before unfolding", mesh)
+
+    monkeypatch.setattr(unfold_flow, "unfold_direct", fake_unfold)
+    mesh = tmp_path / "m.stl"
+    mesh.write_text("solid m\nendsolid m\n")
+    _one_error_line(_cli(["unfold", str(mesh), "-o", str(tmp_path / "m.pdf"), "--paper", paper]), "stopped before")
+    assert seen == [paper]

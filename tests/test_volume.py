@@ -310,3 +310,56 @@ def test_bad_selection_raises_catalog_error(kwargs, field):
     with pytest.raises(CatalogError) as caught:
         VolumeSelection(**kwargs)
     assert field in caught.value.source
+
+
+# -- bounded resources: headers are checked before any voxel is read -------------------------------------------
+
+
+def _claiming(path: Path, shape: tuple[int, int, int]) -> Path:
+    """A small .nii.gz whose header declares `shape` uint8 voxels; only 4 kB of them follow."""
+    header = nib.Nifti1Header()
+    header.set_data_shape(shape)
+    header.set_data_dtype(np.uint8)
+    header["vox_offset"] = 352
+    path.write_bytes(gzip.compress(header.binaryblock + b"\0" * 4 + bytes(4096)))
+    return path
+
+
+@pytest.mark.parametrize("n", [1000, 2000])
+def test_a_header_claiming_absurd_dimensions_is_refused_before_allocation(tmp_path, n):
+    import tracemalloc
+
+    from nestcraft.errors import ResourceError
+
+    path = _claiming(tmp_path / "big.nii.gz", (n, n, n))
+    tracemalloc.start()
+    try:
+        with pytest.raises(ResourceError) as info:
+            read_volume(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert f"{n} x {n} x {n} voxels" in str(info.value) and str(path) in str(info.value)
+    assert "GB" in str(info.value) and "NESTCRAFT_MAX_MEMORY_MB" in str(info.value)
+    assert peak < 20e6  # the 10^9-voxel array was never allocated
+
+
+def test_the_memory_cap_follows_the_environment(tmp_path, monkeypatch):
+    from nestcraft.errors import ResourceError
+
+    path = write(tmp_path / "v.nii.gz", np.zeros((40, 40, 40), np.uint8))
+    assert read_volume(path).data.shape == (40, 40, 40)
+    monkeypatch.setenv("NESTCRAFT_MAX_MEMORY_MB", "1")  # 64,000 voxels x 49 bytes = 3.1 MB > 1 MB
+    with pytest.raises(ResourceError, match=r"40 x 40 x 40 voxels .* more than the memory cap of 0.001 GB"):
+        read_volume(path)
+    monkeypatch.setenv("NESTCRAFT_MAX_MEMORY_MB", "lots")
+    with pytest.raises(InputError, match="NESTCRAFT_MAX_MEMORY_MB"):
+        read_volume(path)
+
+
+def test_nan_voxels_in_a_float_volume_are_refused(tmp_path):
+    data = np.zeros((10, 10, 10), np.float32)
+    data[2, 3, 4] = np.nan
+    path = write(tmp_path / "nan.nii.gz", data)
+    with pytest.raises(InputError, match=r"1 voxels are NaN or infinite \(first at voxel \(2, 3, 4\)\)"):
+        read_volume(path)

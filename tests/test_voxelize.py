@@ -90,3 +90,20 @@ def test_mesh_source_with_a_large_hole_is_refused_before_voxelizing(tmp_path):
     _write_off(path, V, F[keep])
     with pytest.raises(MeshError, match=r"cup\.off.*too large to close"):
         read_structure(path, {"mesh": "cup.off", "closing_mm": 3.0})
+
+
+def test_a_grid_too_fine_for_memory_is_refused_before_allocation():
+    import tracemalloc
+
+    from nestcraft.errors import ResourceError
+
+    v, f = icosphere(2, radius=20.0)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ResourceError) as info:
+            voxelize(v, f, 0.0001, source="ball.stl")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert "ball.stl" in str(info.value) and "voxel_mm 0.0001" in str(info.value) and "GB" in str(info.value)
+    assert peak < 20e6
