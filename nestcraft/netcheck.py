@@ -197,6 +197,10 @@ def _shape_problems(piece: Piece) -> list[str]:
         return [f"faces_2d has shape {f2.shape}, expected {(len(f3), 3, 2)}"]
     if f3.min() < 0 or f3.max() >= len(v3):
         return [f"faces_3d indexes vertices outside 0..{len(v3) - 1}"]
+    bad = np.flatnonzero(~np.isfinite(f2).all(axis=(1, 2)))
+    if len(bad) or not np.isfinite(v3).all():
+        return _listed("coordinates that are not finite (NaN or infinite)",
+                       [f"faces_2d face {f}" for f in bad] + ([] if np.isfinite(v3).all() else ["vertices_3d"]))
     return []
 
 
@@ -431,6 +435,9 @@ def _check_tabs(piece: Piece, edges: MeshEdges, copies: np.ndarray, cut_set: set
             if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2:
                 bad_poly.append(f"{_e(e)} shape {poly.shape}")
                 continue
+            if not np.isfinite(poly).all():
+                bad_poly.append(f"{_e(e)} has coordinates that are not finite (NaN or infinite)")
+                continue
             shape = shapely.Polygon(poly)
             if not shape.is_valid or shape.area <= tol.overlap_area_mm2:
                 bad_poly.append(f"{_e(e)} {shapely.is_valid_reason(shape)}, area {shape.area:.3g}")
@@ -484,7 +491,7 @@ def _check_overlaps(net: Net, tol: Tolerances) -> list[str]:
         groups[key] += [(piece.name, label, poly) for label, poly in _polygons(piece)]
     out = []
     for key in sorted(groups, key=str):
-        items = [it for it in groups[key] if len(it[2]) >= 3]
+        items = [it for it in groups[key] if len(it[2]) >= 3 and np.isfinite(it[2]).all()]
         shapes = np.array([shapely.Polygon(poly) for _, _, poly in items], dtype=object)
         usable = shapely.is_valid(shapes) & (shapely.area(shapes) > tol.overlap_area_mm2)
         idx = np.flatnonzero(usable)

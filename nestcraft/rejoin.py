@@ -169,6 +169,9 @@ def check_page_splits(net: Net, tol: Tolerances = TOL) -> list[str]:
             out.append(f"piece {base!r}: {unit!r} is split to fit the page into only one patch "
                        f"({patches[0].name!r})")
             continue
+        if not all(np.isfinite(np.asarray(p.faces_2d, float)).all()
+                   and all(np.isfinite(np.asarray(t.polygon, float)).all() for t in p.tabs) for p in patches):
+            continue  # reported by the piece checks; no re-join from non-finite corners
         joined = rejoin(patches, tol)
         out += [f"piece {base!r}: page split of {unit!r}: {m}" for m in joined.problems]
         if joined.problems:

@@ -478,3 +478,16 @@ def test_rejoin_restores_the_piece(page_split):
     v, f = tetra_mesh()
     assert np.isclose(whole.area, sum(0.5 * np.linalg.norm(np.cross(v[b] - v[a], v[c] - v[a])) for a, b, c in f),
                       rtol=1e-4)
+
+
+@pytest.mark.parametrize("where", ["face", "tab", "vertex"])
+def test_non_finite_coordinates_are_problems_not_crashes(where):
+    piece = tetra_net()
+    if where == "face":
+        piece.faces_2d[0, 0, 0] = np.nan
+    elif where == "tab":
+        piece.tabs[0].polygon[0, 0] = np.inf
+    else:
+        piece.vertices_3d[1, 2] = np.nan
+    problems = check_net(Net(pages=[(300.0, 300.0)], pieces=[piece, _shift(tetra_net(name="other"), 150, 150)]))
+    assert _has(problems, "not finite"), problems
