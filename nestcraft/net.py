@@ -94,7 +94,7 @@ class Net:
     margin_mm: float = 10.0  # page margin the layout used (header, footer and crosshairs sit in it)
     size_mm: float | None = None  # the assembled model's largest dimension, when laid out
     paper: str | None = None  # paper name as laid out ("A4", "250x350"), None before layout
-    paper_mm: tuple[float, float] | None = None  # the paper's (width, height) as named (portrait for names)
+    paper_size_mm: tuple[float, float] | None = None  # the paper's (width, height) as named (portrait for names)
     header_mm: float | None = None  # bands inside the margin kept free of patches (None: unknown, /1)
     footer_mm: float | None = None
 
@@ -108,10 +108,10 @@ class Net:
 
     def usable_sizes(self) -> list[tuple[float, float]]:
         """(w, h) of the printable area of the paper, portrait then landscape; [] when not recorded."""
-        if self.paper_mm is None or self.header_mm is None or self.footer_mm is None:
+        if self.paper_size_mm is None or self.header_mm is None or self.footer_mm is None:
             return []
         m, bands = self.margin_mm, self.header_mm + self.footer_mm
-        return [(a - 2 * m, b - 2 * m - bands) for a, b in (self.paper_mm, self.paper_mm[::-1])]
+        return [(a - 2 * m, b - 2 * m - bands) for a, b in (self.paper_size_mm, self.paper_size_mm[::-1])]
 
     def to_json(self) -> dict:
         """The `nestcraft-net/2` document (plain JSON types); patches grouped under their piece."""
@@ -119,7 +119,8 @@ class Net:
         for p in self.pieces:
             groups.setdefault(p.base, []).append(p)
         paper = None if self.paper is None else {
-            "name": self.paper, "size_mm": None if self.paper_mm is None else [float(x) for x in self.paper_mm],
+            "name": self.paper,
+            "size_mm": None if self.paper_size_mm is None else [float(x) for x in self.paper_size_mm],
             "margin_mm": float(self.margin_mm), "header_mm": _num(self.header_mm),
             "footer_mm": _num(self.footer_mm)}
         return {
@@ -151,7 +152,7 @@ class Net:
         size = paper.get("size_mm")
         return cls(pages=[tuple(pg["size_mm"]) for pg in doc["pages"]], pieces=pieces,
                    margin_mm=float(doc.get("margin_mm", 10.0)), size_mm=doc.get("model_size_mm"),
-                   paper=paper.get("name"), paper_mm=None if size is None else tuple(size),
+                   paper=paper.get("name"), paper_size_mm=None if size is None else tuple(size),
                    header_mm=paper.get("header_mm"), footer_mm=paper.get("footer_mm"))
 
     @classmethod
@@ -251,7 +252,7 @@ def net_to_dataset(net: Net):
 
     data, attrs = {}, {"format": FORMAT, "pages": [list(map(float, p)) for p in net.pages],
                        "margin_mm": float(net.margin_mm), "size_mm": net.size_mm, "paper": net.paper,
-                       "paper_mm": None if net.paper_mm is None else [float(x) for x in net.paper_mm],
+                       "paper_size_mm": None if net.paper_size_mm is None else [float(x) for x in net.paper_size_mm],
                        "header_mm": _num(net.header_mm), "footer_mm": _num(net.footer_mm), "pieces": []}
     for k, p in enumerate(net.pieces):
         pre = f"p{k}_"
@@ -302,5 +303,5 @@ def net_from_dataset(ds) -> Net:
     a = ds.attrs
     return Net(pages=[tuple(p) for p in a["pages"]], pieces=pieces, margin_mm=float(a.get("margin_mm", 10.0)),
                size_mm=a.get("size_mm"), paper=a.get("paper"),
-               paper_mm=None if a.get("paper_mm") is None else tuple(a["paper_mm"]),
+               paper_size_mm=None if a.get("paper_size_mm") is None else tuple(a["paper_size_mm"]),
                header_mm=a.get("header_mm"), footer_mm=a.get("footer_mm"))

@@ -53,8 +53,8 @@ def _split_net() -> Net:
 
 def _same_v2(a: Net, b: Net) -> None:
     _same(a, b)
-    assert (a.paper, a.paper_mm, a.margin_mm, a.header_mm, a.footer_mm) \
-        == (b.paper, b.paper_mm, b.margin_mm, b.header_mm, b.footer_mm)
+    assert (a.paper, a.paper_size_mm, a.margin_mm, a.header_mm, a.footer_mm) \
+        == (b.paper, b.paper_size_mm, b.margin_mm, b.header_mm, b.footer_mm)
     for p, q in zip(a.pieces, b.pieces, strict=True):
         assert (p.base, p.patch, p.split, p.split_from, p.edge_labels) \
             == (q.base, q.patch, q.split, q.split_from, q.edge_labels)

@@ -413,11 +413,11 @@ def test_needed_page_split_is_valid(page_split):
 
 def test_unneeded_page_split_is_reported(page_split):
     net = copy.deepcopy(page_split)
-    net.paper, net.paper_mm = "A3", (297.0, 420.0)  # the same patches, as if the sheet were A3
+    net.paper, net.paper_size_mm = "A3", (297.0, 420.0)  # the same patches, as if the sheet were A3
     problems = check_net(net)
     assert _has(problems, r"piece 'tetra': the page split of 'tetra' into \d patches was not needed: "
                           r"re-joined it is [\d.]+ x [\d.]+ mm"), problems
-    net.paper_mm = None
+    net.paper_size_mm = None
     assert _has(check_net(net), "split to fit the page, but the net records no paper")
 
 

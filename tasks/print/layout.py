@@ -223,7 +223,7 @@ def layout(pieces: list[Piece], paper: str = "A4", size_mm: float | None = None,
     first = frames[0]
     return Net(pages=[(frames[k].width, frames[k].height) for k in kinds], pieces=out,
                margin_mm=float(first.margin), size_mm=float(size_mm), paper=first.paper,
-               paper_mm=(first.width, first.height), header_mm=HEADER_MM, footer_mm=FOOTER_MM)
+               paper_size_mm=(first.width, first.height), header_mm=HEADER_MM, footer_mm=FOOTER_MM)
 
 
 def _fit_to_pages(todo: list[Piece], prints: list[Footprint], scale: float, frames: list[PageFrame],
