@@ -56,7 +56,6 @@ class TreeState:
     labels: dict = field(default_factory=dict)  # cut edge (sorted pair) -> label text
 
 
-
 @dataclass
 class Patch:
     """A connected sub-tree of the fold tree: its faces, the safe tabs it holds `(edge, side)`, its hull."""
@@ -67,7 +66,7 @@ class Patch:
 
 
 def fits(hull: np.ndarray, box: tuple[float, float]) -> bool:
-    """Whether a convex hull fits the box: cheap rejects (area, width) and accepts (upright) first."""
+    """Whether a convex hull fits the box: cheap reject (area) and accept (upright) first, then exact."""
     if len(hull) >= 3 and poly_area(hull) > box[0] * box[1]:
         return False
     lo, hi = hull.min(axis=0), hull.max(axis=0)
@@ -81,12 +80,12 @@ def _hull_area(hull: np.ndarray) -> float:
     return poly_area(hull) if len(hull) >= 3 else 0.0
 
 
-def _rooted(p: TreeState, root: int, members: np.ndarray | None = None) -> tuple[list[int], np.ndarray, np.ndarray]:
-    """Breadth-first order, parent and parent edge of the fold tree (restricted to `members`) from `root`."""
+def _rooted(p: TreeState, root: int) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """Breadth-first order, parent and parent edge of the fold tree from `root`."""
     g = p.g
     parent = np.full(g.n_faces, -1, np.int64)
     parent_edge = np.full(g.n_faces, -1, np.int64)
-    seen = np.zeros(g.n_faces, bool) if members is None else ~members
+    seen = np.zeros(g.n_faces, bool)
     order = [root]
     seen[root] = True
     for v in order:
@@ -98,9 +97,9 @@ def _rooted(p: TreeState, root: int, members: np.ndarray | None = None) -> tuple
     return order, parent, parent_edge
 
 
-def _centroid(p: TreeState, members: np.ndarray | None = None, root: int = 0) -> int:
-    """The face whose removal leaves the smallest largest sub-tree (of the tree or its `members`)."""
-    order, parent, _ = _rooted(p, root, members)
+def _centroid(p: TreeState) -> int:
+    """The face whose removal leaves the smallest largest sub-tree."""
+    order, parent, _ = _rooted(p, 0)
     size = np.ones(p.g.n_faces, np.int64)
     biggest = np.zeros(p.g.n_faces, np.int64)
     for v in order[::-1]:
@@ -140,25 +139,23 @@ def _close(p: TreeState, box: tuple[float, float], comp: Patch, kids: list, pare
     return comp, done
 
 
-def greedy(p: TreeState, box: tuple[float, float], root: int, rng: np.random.Generator, noise: float,
-           members: np.ndarray | None = None, extra: dict | None = None) -> list[Patch] | None:
-    """Bottom-up over the tree (or its connected `members`): each face takes its children's open sub-trees,
-    smallest hull first, while the union fits; the others are closed as patches (`_close`). Where a new
-    cut's tab then fits neither side, all children are closed instead. `extra` maps faces to safe tabs
-    `(edge, side)` they already hold. None if a tab still fits neither side."""
-    order, parent, parent_edge = _rooted(p, root, members)
+def greedy(p: TreeState, box: tuple[float, float], root: int, rng: np.random.Generator,
+           noise: float) -> list[Patch] | None:
+    """Bottom-up over the tree from `root`: each face takes its children's open sub-trees, smallest hull
+    first (hull areas times `1 + noise * U(0, 1)`), while the union fits; the others are closed as
+    patches (`_close`). Where a new cut's tab then fits neither side, all children are closed instead.
+    None if a tab still fits neither side."""
+    order, parent, parent_edge = _rooted(p, root)
     children: dict[int, list[int]] = {v: [] for v in order}
     for v in order[1:]:
         children[int(parent[v])].append(v)
     open_: dict[int, Patch] = {}
     done: list[Patch] = []
     for v in order[::-1]:
-        held = (extra or {}).get(v, [])
-        hull = p.face_hull[v] if not held else convex_hull(np.vstack([p.face_hull[v]] + [p.safe[t] for t in held]))
         kids = children[v]
         keys = [_hull_area(open_[c].hull) * (1.0 + noise * rng.random()) for c in kids]
         ordered = [(kids[i], open_.pop(kids[i])) for i in np.argsort(keys, kind="stable")]
-        base = Patch([v], list(held), hull)
+        base = Patch([v], [], p.face_hull[v])
         joined = _close(p, box, base, ordered, parent_edge, True) or _close(p, box, base, ordered, parent_edge, False)
         if joined is None:
             return None
