@@ -13,9 +13,10 @@ from PIL import Image
 
 from nestcraft.errors import InputError, UnfoldError
 from nestcraft.net import Net
-from nestcraft.tasks.print.layout import layout, page_frame
+from nestcraft.tasks.print.codes import piece_codes
+from nestcraft.tasks.print.layout import PageFrame, layout
 from nestcraft.tasks.print.pdf import TAB_BACK, TAB_FRONT, write_pdf
-from nestcraft.tasks.print.sheet import BOX_EM, PT_MM, mark_number, mirrored, readable_angle, sheet_plan, text_width_mm
+from nestcraft.tasks.print.sheet import mark_number, mirrored, readable_angle, sheet_plan
 from nestcraft.tasks.print.svg import sheet_svg, write_svgs
 from tests.test_layout import EXTENT, pieces
 
@@ -57,15 +58,18 @@ def test_pages_and_sizes(pdf, net):
     assert info.sheets == 2 and info.instruction_pages == 2
     assert info.pages == 2 + 2 * len(net.pages) == 6
     sizes = _pdfinfo_sizes(path, info.pages)
-    assert len(sizes) == 6 and all(s.startswith("595.28 x 841.89 pts") for s in sizes), sizes
-    assert info.page_sizes == ((210.0, 297.0),) * 6
+    want = [net.pages[0]] * 2 + [pg for pg in net.pages for _ in range(2)]  # portrait or landscape A4
+    assert all(sorted(pg) == [210.0, 297.0] for pg in want)
+    assert sizes == [f"{w / 25.4 * 72:.2f} x {h / 25.4 * 72:.2f} pts (A4)" for w, h in want], sizes
+    assert info.page_sizes == tuple(tuple(map(float, pg)) for pg in want)
 
 
 def test_without_legend_and_on_a3(tmp_path):
     n = layout(pieces(), "A3", size_mm=100.0, model_extent=EXTENT)
     info = write_pdf(n, tmp_path / "a3.pdf", "A3 model", legend=False)
     assert info.pages == 2 * len(n.pages) and info.instruction_pages == 0
-    assert all(s.startswith("841.89 x 1190.55 pts") for s in _pdfinfo_sizes(tmp_path / "a3.pdf", info.pages))
+    assert all(s.startswith(("841.89 x 1190.55 pts", "1190.55 x 841.89 pts"))
+               for s in _pdfinfo_sizes(tmp_path / "a3.pdf", info.pages))
 
 
 def test_same_net_same_bytes(pdf, net, tmp_path):
@@ -100,10 +104,10 @@ def _mark_centres(img: np.ndarray, frame) -> np.ndarray:
     return np.array(out)
 
 
-def test_registration_marks_line_up_through_the_sheet(pngs):
-    frame = page_frame("A4")
-    expected = frame.registration_marks() * PX - 0.5
-    for front, back in zip(pngs[2::2], pngs[3::2], strict=True):
+def test_registration_marks_line_up_through_the_sheet(pngs, net):
+    for (w, h), front, back in zip(net.pages, pngs[2::2], pngs[3::2], strict=True):
+        frame = PageFrame("A4", w, h, net.margin_mm)
+        expected = frame.registration_marks() * PX - 0.5
         f = _mark_centres(front, frame)
         b = _mark_centres(back[:, ::-1], frame)  # held to the light: the back seen mirrored
         assert np.abs(f - b).max() < 1.0, (f, b)
@@ -142,22 +146,20 @@ def test_back_is_the_front_mirrored(pngs):
 
 
 def test_labels_are_readable_and_inside_their_piece(net):
+    codes = piece_codes(net.pieces)
     for page in range(len(net.pages)):
         plan = sheet_plan(net, page)
         cut_edges = sum(len(p.cuts) for p in net.pieces if p.page == page)
         assert len(plan.numbers) == 2 * cut_edges  # one on the tab, one along the matching edge
+        assert plan.small == plan.unfit == 0
         paper = shapely.union_all([shapely.Polygon(t) for _, tris in plan.faces for t in tris]
                                   + [shapely.Polygon(t) for t in plan.tabs]).buffer(0.05)
         for lab in plan.numbers + plan.names:
             assert -90 < lab.angle_deg <= 90 and -90 < mirrored(lab, plan.width).angle_deg <= 90
-            w, h = text_width_mm(lab.text, lab.size_pt), BOX_EM * lab.size_pt * PT_MM
-            a = np.radians(lab.angle_deg)
-            u, v = np.array([np.cos(a), -np.sin(a)]), np.array([np.sin(a), np.cos(a)])
-            box = [np.array([lab.x, lab.y]) + sx * w / 2 * u + sy * h / 2 * v for sx, sy in
-                   ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-            assert paper.contains(shapely.Polygon(box)), lab
-        names = {p.name for p in net.pieces if p.page == page}
-        assert all(lab.text.split(" ")[0] in names for lab in plan.numbers)
+            assert paper.contains(shapely.Polygon(lab.corners())), lab
+        on_page = {codes[p.name].code for p in net.pieces if p.page == page}
+        assert all(lab.text.split(" ")[0] in on_page for lab in plan.numbers if " " in lab.text)
+        assert {lab.text.split(" ")[0] for lab in plan.names} == {codes[n].tag for n in plan.piece_names}
 
 
 def test_readable_angles_and_six_nine():
@@ -200,7 +202,8 @@ def test_svg_layers(net, tmp_path):
         text = path.read_text()
         assert text == sheet_svg(net, page)
         root = ET.fromstring(text)
-        assert root.get("width") == "210mm" and root.get("viewBox") == "0 0 210 297"
+        w, h = (f"{v:g}" for v in net.pages[page])
+        assert root.get("width") == f"{w}mm" and root.get("viewBox") == f"0 0 {w} {h}"
         layers = {g.get("id"): g for g in root.findall("s:g", ns)}
         assert {"cut", "mountain", "valley", "labels"} <= set(layers)
         plan = sheet_plan(net, page)

@@ -30,22 +30,13 @@ from nestcraft.caching import step_task
 from nestcraft.errors import InputError, UnfoldError
 from nestcraft.net import Net, net_from_dataset
 from nestcraft.store import Store
+from nestcraft.tasks.print.codes import PieceCode, piece_codes
+from nestcraft.tasks.print.labels import BOLD_PATH, FONT_PATH
 from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
-from nestcraft.tasks.print.sheet import (
-    CAP_EM,
-    FONT_PATH,
-    PT_MM,
-    Label,
-    SheetPlan,
-    edge_label,
-    mirrored,
-    polylines,
-    sheet_plan,
-)
+from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
 from nestcraft.tasks.projection.colour import FILTER_OF_INK, INKS, MAX_INK
 
-BOLD_PATH = FONT_PATH.replace("DejaVuSans.ttf", "DejaVuSans-Bold.ttf")
 FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
 PALETTE = ((0.90, 0.94, 1.00), (1.00, 0.93, 0.86), (0.89, 0.97, 0.89), (1.00, 0.91, 0.95),
            (0.96, 0.96, 0.86), (0.91, 0.90, 1.00))  # light face tints, one per piece in turn
@@ -55,6 +46,7 @@ OUTLINE_BACK = dict(width=0.12, color=(0.6, 0.6, 0.6), dash=None)
 VALLEY = dict(width=0.25, color=(0.05, 0.25, 0.75), dash=(2.0, 1.2))
 MOUNTAIN = dict(width=0.25, color=(0.75, 0.1, 0.1), dash=(2.4, 0.8, 0.3, 0.8))
 FLAT = dict(width=0.1, color=(0.8, 0.8, 0.8), dash=None)
+LEADER = dict(width=0.15, color=(0.25, 0.25, 0.25), dash=None)  # from a moved number to its edge or tab
 INK_NAMES = {"C": "cyan", "M": "magenta", "Y": "yellow"}
 
 
@@ -92,7 +84,7 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     pdf = _document(title)
     if legend:
         _instructions(pdf, net, plans, title, filters=bool(inks))
-        _legend(pdf, plans, inks)
+        _legend(pdf, plans, inks, piece_codes(net.pieces))
     for plan in plans:
         frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
         _page(pdf, plan, frame, title, back=False, colours=colours, images=images)
@@ -169,14 +161,14 @@ def _stroke(pdf: FPDF, segments: np.ndarray, width: float, color, dash) -> None:
                 path.line_to(float(x), float(y))
 
 
-def _text(pdf: FPDF, label: Label, bold: bool = False) -> None:
-    pdf.set_font("DejaVu", style="B" if bold else "", size=label.size_pt)
-    w = pdf.get_string_width(label.text)
-    x, y = label.x - w / 2, label.y + 0.5 * CAP_EM * label.size_pt * PT_MM
+def _text(pdf: FPDF, label: Label) -> None:
+    """Draw a label with its ink box centred on (x, y): from its baseline origin, rotated about it."""
+    pdf.set_font("DejaVu", style="B" if label.bold else "", size=label.size_pt)
+    x, y = label.origin()
     if label.angle_deg == 0:
         pdf.text(x, y, label.text)
         return
-    with pdf.rotation(label.angle_deg, label.x, label.y):
+    with pdf.rotation(label.angle_deg, x, y):
         pdf.text(x, y, label.text)
 
 
@@ -214,6 +206,7 @@ def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
         _stroke(pdf, m(plan.flat), **FLAT)
         _stroke(pdf, m(plan.mountain), **VALLEY)  # seen from the inside, mountain and valley swap
         _stroke(pdf, m(plan.valley), **MOUNTAIN)
+        _stroke(pdf, m(plan.leaders), **LEADER)
         pdf.set_text_color(0)
         for lab in plan.numbers:
             _text(pdf, mirrored(lab, w))
@@ -221,7 +214,7 @@ def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
         _stroke(pdf, plan.cut, **CUT)
         pdf.set_text_color(40)
         for lab in plan.names:
-            _text(pdf, lab, bold=True)
+            _text(pdf, lab)
     _frame(pdf, plan, frame, title, back)
 
 
@@ -278,7 +271,10 @@ def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str, filte
                    align="L")
     sections = [
         ("How to print", [
-            f"Paper: {_paper_name(w, h)} portrait, 160–220 g/m² card stock.",
+            f"Paper: {_paper_name(w, h)}, 160–220 g/m² card stock; each sheet prints "
+            + ("portrait" if all(p[0] <= p[1] for p in net.pages) else
+               "as its header says (portrait or landscape: let the printer turn the page, never scale it)")
+            + ".",
             "Print double-sided, flip on the LONG edge (long-edge duplex).",
             "Actual size: 100 %, no scaling, no “fit to page”. Measure the 50 mm bar at the bottom of "
             "each front to check.",
@@ -291,8 +287,13 @@ def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str, filte
             "Back (inside): score the fold lines with a blunt blade or an empty ball pen, then fold. "
             "Dashed = valley fold (towards you), dash-dot = mountain fold (away from you), as seen from "
             "the back. Light grey lines are nearly flat: bend them gently or not at all.",
-            "Every cut edge has a number on the back, e.g. “head/top 12”: glue the grey tab with that "
-            "number under the edge with the same number of the same piece.",
+            "Every piece has a short code (e.g. “H1”; the table on the next page says which piece and "
+            "level it is), printed on its front. Every cut edge has a number on the back, e.g. “H1 12” "
+            "(or just “12” where the code does not fit): glue the grey tab with that number under the "
+            "edge with the same number of the same piece. A number with a thin line points to its edge "
+            "or tab.",
+            "A piece printed in several patches (“H1.1”, “H1.2”) has the numbers of the edges between "
+            "them on both patches: glue the patches together first, then close the piece.",
             "Numbers that could be read upside down carry a dot: “6.” and “9.”.",
             "Close the last tabs from the outside with tweezers. When pieces nest inside each other, "
             "build the innermost ones first.",
@@ -319,7 +320,12 @@ def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str, filte
 
 
 def _paper_name(w: float, h: float) -> str:
-    return next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), f"{w:g} x {h:g} mm")
+    """`A4` for a named paper in either orientation, else `W x H mm`."""
+    return next((k for k, v in PAPER_MM.items() if np.allclose(sorted(v), sorted((w, h)))), f"{w:g} x {h:g} mm")
+
+
+def _orientation(w: float, h: float) -> str:
+    return "landscape" if w > h else "portrait"
 
 
 def _ink_legend(pdf: FPDF, rows: list[tuple[str, str, str]], y: float, room: float) -> float:
@@ -350,7 +356,54 @@ def _ink_legend(pdf: FPDF, rows: list[tuple[str, str, str]], y: float, room: flo
     return y + 2.0
 
 
-def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] | None = None) -> None:
+def code_rows(plans: list[SheetPlan], codes: Mapping[str, PieceCode]) -> list[tuple[str, str, str, str]]:
+    """(code, piece, level, sheets) per piece in net order; a split piece lists each patch's sheet."""
+    rows: dict[str, list] = {}
+    for plan in plans:
+        for name in plan.piece_names:
+            pc = codes[name]
+            row = rows.setdefault(pc.piece, [pc.code, pc.piece, pc.level, {}])
+            row[3][pc.patch] = plan.page + 1
+    out = []
+    for code, piece, level, sheets in sorted(rows.values(), key=lambda r: min(
+            i for i, n in enumerate(codes) if codes[n].piece == r[1])):
+        where = (str(sheets[0]) if list(sheets) == [0] else
+                 ", ".join(f"{code}.{k} on {sheets[k]}" for k in sorted(sheets)))
+        out.append((code, piece, level, where))
+    return out
+
+
+def _code_table(pdf: FPDF, plans: list[SheetPlan], codes: Mapping[str, PieceCode], y: float, w: float,
+                bottom: float) -> None:
+    """The table of piece codes (code, piece, level, sheet) from `y` down to `bottom`, in as many column
+    blocks as it needs (8.5 pt, caps over 2 mm)."""
+    rows = code_rows(plans, codes)
+    pdf.set_font("DejaVu", style="B", size=13)
+    pdf.text(20, y, "Sheets and pieces")
+    pdf.set_font("DejaVu", size=9)
+    pdf.text(20, y + 5.0, "code: printed on the piece’s front and with each of its edge numbers on the back")
+    y += 11.0
+    step = 4.6
+    per_block = max(int((bottom - y) // step) - 1, 1)
+    blocks = -(-len(rows) // per_block)
+    width = (w - 40.0) / blocks
+    cols = (0.0, 0.14, 0.55, 0.80) if blocks == 1 else (0.0, 0.18, 0.62, 0.80)
+    heads = ("code", "piece", "level", "sheet") if blocks == 1 else ("code", "piece", "level", "sheet")
+    for b in range(blocks):
+        x0 = 20.0 + b * width
+        pdf.set_font("DejaVu", style="B", size=8.5)
+        for frac, head in zip(cols, heads, strict=True):
+            pdf.text(x0 + frac * width, y, head)
+        pdf.set_font("DejaVu", size=8.5)
+        for r, row in enumerate(rows[b * per_block:(b + 1) * per_block]):
+            yy = y + (r + 1) * step
+            for c, (frac, text) in enumerate(zip(cols, row, strict=True)):
+                nxt = cols[c + 1] if c + 1 < len(cols) else 1.0
+                pdf.text(x0 + frac * width, yy, _clip(pdf, text, (nxt - frac) * width - 1.5))
+
+
+def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] | None = None,
+            codes: Mapping[str, PieceCode] | None = None) -> None:
     w, h = plans[0].width, plans[0].height
     pdf.add_page(format=(w, h))
     pdf.set_xy(20, 22)
@@ -367,15 +420,15 @@ def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] 
     pdf.set_fill_color(*_rgb255((TAB_BACK,) * 3))
     pdf.polygon([(25, y + 4), (65, y + 4), (60, y - 2), (30, y - 2)], style="F")
     _stroke(pdf, np.array([[[25.0, y + 4], [65.0, y + 4]]]), **VALLEY)
-    _text(pdf, Label("head/top 12", 45.0, y + 1.0, 0.0, 6.0))
+    _text(pdf, Label("H1 12", 45.0, y + 1.0, 0.0, 8.0))
     pdf.set_font("DejaVu", size=10)
-    pdf.text(72, y + 2.3, "glue tab (shaded) with its number: glue under edge “head/top 12”")
+    pdf.text(72, y + 2.3, "glue tab (shaded) with its number: glue under edge “H1 12”")
     y += 12.0
     tri = np.array([[25.0, y + 12], [65.0, y + 12], [45.0, y - 2]])
     pdf.set_fill_color(*_rgb255(PALETTE[0]))
     pdf.polygon([tuple(p) for p in tri], style="F")
     _stroke(pdf, np.array([[tri[0], tri[1]], [tri[1], tri[2]], [tri[2], tri[0]]]), **OUTLINE_BACK)
-    _text(pdf, edge_label(tri, 0, ("head/top 12", "12")))
+    _text(pdf, edge_label(tri, 0, ("H1 12", "12")))
     pdf.set_font("DejaVu", size=10)
     pdf.text(72, y + 7.3, "edge number, inside the face along its cut edge (back)")
     y += 20.0
@@ -387,15 +440,9 @@ def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] 
     pdf.text(72, y + 1.3, "crosshair: front and back coincide when held to the light")
     y += 16.0
     if inks:
-        y = _ink_legend(pdf, inks, y, h - 30 - y - 12.0 - 5.0 * len(plans))
+        y = _ink_legend(pdf, inks, y, h - 30 - y - 18.0 - 4.6 * min(len(codes), 12))
         y += 6.0
-    pdf.set_font("DejaVu", style="B", size=13)
-    pdf.text(20, y, "Sheets")
-    pdf.set_font("DejaVu", size=9)
-    pdf.set_xy(22, y + 3)
-    for plan in plans:
-        pdf.set_x(22)
-        pdf.multi_cell(w - 44, 5, f"sheet {plan.page + 1}: " + ", ".join(plan.piece_names), align="L")
+    _code_table(pdf, plans, codes, y, w, h - 32.0)
     pdf.set_y(h - 30)
     pdf.set_x(20)
     pdf.set_font("DejaVu", size=8)

@@ -5,41 +5,47 @@ seen from the front, i.e. from the outside of the model; a glue tab's hinge fold
 is a mountain from the front. The back of a sheet shows the same plan mirrored (x' = width - x), where
 mountain and valley swap.
 
-Labels are placed to be readable: edge numbers sit inside the face along their cut edge, tab numbers on
-their tab, each rotated parallel to the edge into (-90, 90] degrees so text is never upside down, and
-sized from the DejaVu Sans metrics to fit the triangle or tab.
+Labels are short and legible: every number is its piece's code and the edge number (`H1 12`, or just
+`12` where the code does not fit), at least `labels.MIN_CAP_MM` high, placed by `labels.place` inside its
+face along the cut edge or on its tab (parallel to the edge, turned into (-90, 90] degrees so it is never
+upside down), elsewhere in the piece with a leader line when it does not fit there, never over another
+label or a line. The patches of a split piece carry the numbers of the edges between them on both sides:
+the tab in one patch, the edge in the other. Each front names its patch: code and piece name.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
+import shapely
+from shapely.prepared import prep
 
 from nestcraft.net import Net, Piece
-from nestcraft.netcheck import base_side, edge_copies_2d, mesh_edges
+from nestcraft.netcheck import base_side, edge_copies_2d, mesh_edges, split_groups
+from nestcraft.tasks.print.codes import PieceCode, piece_codes
+from nestcraft.tasks.print.labels import (
+    CLEAR_MM,
+    FONT_PATH,
+    PT_MM,
+    Label,
+    Request,
+    box_corners,
+    cap_em,
+    floor_pt,
+    ink_box,
+    place,
+)
 from nestcraft.tolerances import TOL, Tolerances
 
-FONT_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
-PT_MM = 25.4 / 72.0
-CAP_EM = 0.73  # DejaVu Sans height of digits and capitals, per em: the baseline sits half of it below centre
-BOX_EM = 0.85  # label box height per em used for fitting (caps plus a little descender)
-NUMBER_PT = (3.0, 7.0)  # smallest and largest size of edge and tab numbers
-NAME_PT = (4.0, 11.0)  # smallest and largest size of a piece name on the front
-EDGE_GAP_MM = 0.6  # space between a cut edge and its number
+__all__ = ["CAP_EM", "FONT_PATH", "PT_MM", "Label", "SheetPlan", "edge_label", "mirrored", "polylines",
+           "sheet_plan", "text_width_mm"]
+
+CAP_EM = cap_em()  # DejaVu Sans cap height per em (0.729)
+NUMBER_PT = (10.0, 8.8, floor_pt())  # sizes tried for edge and tab numbers, largest first (floor: 2 mm caps)
+NAME_PT = (14.0, 12.0, 10.0, 8.8, floor_pt(bold=True))  # sizes tried for the names on the fronts
+ANCHOR_MM = 1.0  # a leader ends this far inside the face from the cut edge it names
 ROTATES_TO = str.maketrans("0123456789", "01xxxx9x86")  # digits read upside down ("x": not a digit)
-
-
-@dataclass(frozen=True)
-class Label:
-    """A centred single-line text: centre (x, y) mm, angle counter-clockwise as seen, size in points."""
-
-    text: str
-    x: float
-    y: float
-    angle_deg: float
-    size_pt: float
 
 
 @dataclass(frozen=True)
@@ -50,7 +56,10 @@ class SheetPlan:
     tabs : (P, 2) float64 tab outlines.
     cut, mountain, valley, flat : (N, 2, 2) float64 segments; mountain/valley as seen from the front,
         flat = folds under TOL.flat_fold_deg.
-    names : piece names on the front; numbers : edge and tab numbers (drawn on the back, mirrored).
+    names : patch names on the front; numbers : edge and tab numbers (drawn on the back, mirrored), a
+        number that had to move carries its leader line.
+    small : numbers set under the legible floor (MIN_CAP_MM), the only way they fitted without overlap.
+    unfit : labels that found no free place even then (set at their smallest size at home all the same).
     """
 
     page: int
@@ -65,22 +74,19 @@ class SheetPlan:
     flat: np.ndarray
     names: tuple[Label, ...]
     numbers: tuple[Label, ...]
+    small: int = 0
+    unfit: int = 0
+
+    @property
+    def leaders(self) -> np.ndarray:
+        """(N, 2, 2) leader lines of the numbers that moved away from their edge or tab."""
+        return np.asarray([lab.leader for lab in self.numbers if lab.leader is not None], float).reshape(-1, 2, 2)
 
 
-@lru_cache(maxsize=1)
-def _measurer():
-    from fpdf import FPDF
-
-    pdf = FPDF(unit="mm")
-    pdf.add_font("DejaVu", fname=FONT_PATH)
-    pdf.set_font("DejaVu", size=10)
-    return pdf
-
-
-@lru_cache(maxsize=4096)
-def text_width_mm(text: str, size_pt: float = 1.0) -> float:
-    """Advance width of `text` in DejaVu Sans at `size_pt`, in mm."""
-    return _measurer().get_string_width(text) * size_pt / 10.0
+def text_width_mm(text: str, size_pt: float = 1.0, bold: bool = False) -> float:
+    """Width of the ink of `text` in DejaVu Sans at `size_pt`, in mm."""
+    x0, _, x1, _ = ink_box(text, size_pt, bold)
+    return x1 - x0
 
 
 def readable_angle(angle_deg: float) -> float:
@@ -95,7 +101,9 @@ def readable_angle(angle_deg: float) -> float:
 
 def mirrored(label: Label, width: float) -> Label:
     """The label as printed on the back of a long-edge duplex sheet: centre x' = width - x, still readable."""
-    return Label(label.text, width - label.x, label.y, readable_angle(-label.angle_deg), label.size_pt)
+    leader = None if label.leader is None else tuple((width - x, y) for x, y in label.leader)
+    return Label(label.text, width - label.x, label.y, readable_angle(-label.angle_deg), label.size_pt,
+                 label.bold, leader)
 
 
 def mark_number(label: str) -> str:
@@ -107,76 +115,75 @@ def mark_number(label: str) -> str:
     return label + "." if ambiguous else label
 
 
-def number_texts(piece_name: str, label: str) -> tuple[str, str]:
-    """(full, short) text of an edge number: prefixed with the piece name, and the bare number."""
+def number_texts(code: str, label: str) -> tuple[str, str]:
+    """(coded, bare) text of an edge number: `H1 12` and `12`."""
     number = mark_number(str(label))
-    return (number if not piece_name else f"{piece_name} {number}"), number
+    return (f"{code} {number}" if code else number), number
 
 
-def _fit(candidates: tuple[str, str], limit, lo: float, hi: float) -> tuple[str, float]:
-    """The first text whose largest fitting size `limit(k_w, k_h)` reaches `lo`, clamped to [lo, hi]."""
-    k_h = BOX_EM * PT_MM
-    for text in candidates:
-        size = limit(text_width_mm(text), k_h)
-        if size >= lo:
-            return text, min(size, hi)
-    return candidates[-1], lo
+def _direction_deg(p: np.ndarray, q: np.ndarray) -> float:
+    d = q - p
+    return readable_angle(np.degrees(np.arctan2(-d[1], d[0])))
 
 
-def edge_label(tri: np.ndarray, k: int, texts: tuple[str, str]) -> Label:
-    """A number inside triangle `tri : (3, 2)` along its side k -> k+1, as large as fits."""
+def edge_label(tri: np.ndarray, k: int, texts: tuple[str, ...], sizes: tuple[float, ...] = NUMBER_PT) -> Label:
+    """A number inside triangle `tri : (3, 2)` along its side k -> k+1, as large as fits (alone)."""
+    labels, _, _ = place([_edge_request(tri, k, texts, [], sizes)])
+    return labels[0]
+
+
+def _edge_request(tri: np.ndarray, k: int, texts: tuple[str, ...], near: list[np.ndarray],
+                  sizes: tuple[float, ...] = NUMBER_PT) -> Request:
     p, q, apex = tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]
-    length = float(np.linalg.norm(q - p))
-    d = (q - p) / length
-    height = abs(float(np.cross(d, apex - p)))
-    g = min(EDGE_GAP_MM, 0.25 * height)
-
-    def limit(k_w, k_h):  # box of width k_w s and height k_h s at distance g: width at its top must fit
-        return length * (1 - g / height) / (k_w + length * k_h / height)
-
-    text, size = _fit(texts, limit, *NUMBER_PT)
     mid = 0.5 * (p + q)
-    t_c = g + 0.5 * BOX_EM * PT_MM * size
-    centre = mid + (apex - mid) * (t_c / height)  # the median bisects every cross-section
-    return Label(text, float(centre[0]), float(centre[1]), readable_angle(np.degrees(np.arctan2(-d[1], d[0]))),
-                 float(size))
+    height = abs(float(np.cross((q - p) / np.linalg.norm(q - p), apex - p)))
+    anchor = mid + (apex - mid) * min(0.3, ANCHOR_MM / max(height, 1e-9))
+    return Request(texts, sizes, (_direction_deg(p, q),), [tri, *near], mid, anchor,
+                   extra_angles=(0.0, _direction_deg(q, apex), _direction_deg(apex, p)))
 
 
-def tab_label(poly: np.ndarray, base: np.ndarray, texts: tuple[str, str]) -> Label:
-    """A number on a tab `poly : (P, 2)` hinged on `base : (2, 2)`, centred at half height."""
-    p, q = base
-    length = float(np.linalg.norm(q - p))
-    d = (q - p) / length
-    n = np.array([-d[1], d[0]])
-    rel = poly - p
-    up = rel @ n
-    if np.abs(up).max() > 0 and up[np.argmax(np.abs(up))] < 0:
-        n, up = -n, -up
-    h = float(up.max())
-    along = rel @ d
-    top = along[up >= h * (1 - 1e-6)]
-    t0, t1 = float(top.min()), float(top.max())
-    shrink = t1 - t0 - length  # width change from base to top (<= 0 for a tapered tab)
-
-    def limit(k_w, k_h):
-        return min((length + shrink / 2) / max(k_w - shrink * k_h / (2 * h), 1e-12), 0.7 * h / k_h)
-
-    text, size = _fit(texts, limit, *NUMBER_PT)
-    centre = p + d * (0.5 * (t0 + t1 + length) / 2) + n * (h / 2)
-    return Label(text, float(centre[0]), float(centre[1]), readable_angle(np.degrees(np.arctan2(-d[1], d[0]))),
-                 float(size))
+def _tab_request(poly: np.ndarray, base: np.ndarray, texts: tuple[str, ...], near: list[np.ndarray]) -> Request:
+    centre = poly.mean(axis=0)
+    hinge = near[0]
+    sides = tuple(_direction_deg(hinge[j], hinge[(j + 1) % 3]) for j in range(3))
+    return Request(texts, NUMBER_PT, (_direction_deg(base[0], base[1]),), [poly, *near], centre, centre,
+                   extra_angles=(0.0, *sides))
 
 
-def name_label(piece: Piece) -> Label:
-    """The piece name, level, in the face with the largest inscribed circle."""
+def _near_faces(f2: np.ndarray, point: np.ndarray, skip: int) -> list[np.ndarray]:
+    """The triangles of the patch but `skip`, nearest to `point` first."""
+    d = np.linalg.norm(f2.mean(axis=1) - point, axis=1)
+    return [f2[int(i)] for i in np.argsort(d, kind="stable") if i != skip]
+
+
+def name_label(piece: Piece, texts: tuple[str, ...] | None = None) -> tuple[Label, bool]:
+    """The patch's name on its front, inside its faces (never over a cut line), as large as fits.
+
+    Returns the label and whether it fitted (else it sits at the smallest size in the roomiest face).
+    """
     tri = np.asarray(piece.faces_2d, float)
+    texts = texts or (piece.name,)
     side = np.linalg.norm(tri[:, [1, 2, 0]] - tri[:, [2, 0, 1]], axis=2)  # side opposite each corner
     area = 0.5 * np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
-    r = 2 * area / side.sum(axis=1)
-    f = int(np.argmax(r))
-    centre = (side[f, :, None] * tri[f]).sum(axis=0) / side[f].sum()
-    text, size = _fit((piece.name,), lambda k_w, k_h: 2 * r[f] / np.hypot(k_w, k_h), *NAME_PT)
-    return Label(text, float(centre[0]), float(centre[1]), 0.0, float(size))
+    r = 2 * area / np.maximum(side.sum(axis=1), 1e-12)
+    centres = (side[:, :, None] * tri).sum(axis=1) / np.maximum(side.sum(axis=1), 1e-12)[:, None]
+    order = np.argsort(-r, kind="stable")[:40]
+    room = prep(shapely.union_all([shapely.Polygon(t) for t in tri]).buffer(-CLEAR_MM))
+    rect = shapely.minimum_rotated_rectangle(shapely.MultiPoint(tri.reshape(-1, 2)))
+    ring = np.asarray(rect.exterior.coords)[:3] if rect.geom_type == "Polygon" else np.zeros((3, 2))
+    first, second = ring[1] - ring[0], ring[2] - ring[1]
+    long_side = first if np.linalg.norm(first) >= np.linalg.norm(second) else second
+    angles = (0.0, readable_angle(np.degrees(np.arctan2(-long_side[1], long_side[0]))))
+    for text in texts:
+        for size in NAME_PT:
+            x0, y0, x1, y1 = ink_box(text, size, True)
+            for angle in angles:
+                for f in order:
+                    c = centres[f]
+                    if room.contains(shapely.Polygon(box_corners(c, 0.5 * (x1 - x0), 0.5 * (y1 - y0), angle))):
+                        return Label(text, float(c[0]), float(c[1]), float(angle), float(size), True), True
+    c = centres[order[0]]
+    return Label(texts[-1], float(c[0]), float(c[1]), 0.0, NAME_PT[-1], True), False
 
 
 def polylines(segments: np.ndarray, digits: int = 4) -> list[np.ndarray]:
@@ -218,8 +225,13 @@ def _segments(items: list) -> np.ndarray:
     return np.asarray(items, float).reshape(-1, 2, 2)
 
 
-def piece_drawing(piece: Piece, tol: Tolerances = TOL) -> dict:
-    """Lines by kind and labels of one piece (see SheetPlan); tolerates incomplete nets."""
+def piece_drawing(piece: Piece, tol: Tolerances = TOL, code: str = "",
+                  group_labels: dict[tuple[int, int], str] | None = None) -> dict:
+    """Lines by kind and label requests of one piece or patch (see SheetPlan); tolerates incomplete nets.
+
+    group_labels : cut edge (sorted pair) -> tab label over all patches of a split piece, so that an edge
+        whose tab is in another patch is numbered too.
+    """
     f3 = np.asarray(piece.faces_3d, np.int64)
     f2 = np.asarray(piece.faces_2d, float)
     edges = mesh_edges(f3)
@@ -227,28 +239,32 @@ def piece_drawing(piece: Piece, tol: Tolerances = TOL) -> dict:
     index = {(int(a), int(b)): i for i, (a, b) in enumerate(edges.pairs)}
     cuts = {tuple(sorted((int(a), int(b)))) for a, b in np.asarray(piece.cuts, np.int64).reshape(-1, 2)}
     folds = {tuple(sorted((int(f.edge[0]), int(f.edge[1])))): f for f in piece.folds}
-    out = {"cut": [], "mountain": [], "valley": [], "flat": [], "numbers": []}
-    tab_of, tab_by_edge = {}, {}
+    out = {"cut": [], "mountain": [], "valley": [], "flat": [], "requests": []}
+    labels = dict(group_labels or {})
+    tab_of = {}
     for t in piece.tabs:
         e = tuple(sorted((int(t.edge[0]), int(t.edge[1]))))
+        labels.setdefault(e, t.label)
         poly = np.asarray(t.polygon, float)
         i = index.get(e)
         side, base = -1, -1
-        if i is not None and edges.counts[i] == 2:
-            for s in range(2):
+        if i is not None:
+            for s in range(int(min(edges.counts[i], 2))):
                 base = base_side(poly, copies[i, s], tol.edge_length_mm)
                 if base >= 0:
                     side = s
                     break
-        tab_of[e], tab_by_edge[e] = side, t
+        tab_of[e] = side
         nxt = np.roll(poly, -1, axis=0)
         for j in range(len(poly)):
             if j != base and np.linalg.norm(nxt[j] - poly[j]) > 0:
                 out["cut"].append((poly[j], nxt[j]))
-        texts = number_texts(piece.name, t.label)
         if side >= 0:
-            out["mountain"].append(tuple(copies[i, side]))
-            out["numbers"].append(tab_label(poly, copies[i, side], texts))
+            hinge = copies[i, side]
+            out["mountain"].append(tuple(hinge))
+            face = int(edges.faces[i, side])
+            near = [f2[face], *_near_faces(f2, poly.mean(axis=0), face)]
+            out["requests"].append(_tab_request(poly, hinge, number_texts(code, t.label), near))
     for i, pair in enumerate(edges.pairs):
         e = (int(pair[0]), int(pair[1]))
         if e in cuts:
@@ -257,10 +273,10 @@ def piece_drawing(piece: Piece, tol: Tolerances = TOL) -> dict:
                 if f < 0 or tab_of.get(e, -1) == s:
                     continue
                 out["cut"].append(tuple(copies[i, s]))
-                tab = tab_by_edge.get(e)
-                if tab is not None:
-                    out["numbers"].append(edge_label(f2[f], int(edges.corners[i, s]),
-                                                     number_texts(piece.name, tab.label)))
+                if e in labels:
+                    k = int(edges.corners[i, s])
+                    near = _near_faces(f2, 0.5 * (f2[f, k] + f2[f, (k + 1) % 3]), int(f))
+                    out["requests"].append(_edge_request(f2[f], k, number_texts(code, labels[e]), near))
         elif edges.counts[i] == 2:
             fold = folds.get(e)
             flat = fold is None or abs(float(fold.angle_deg)) < tol.flat_fold_deg
@@ -269,11 +285,30 @@ def piece_drawing(piece: Piece, tol: Tolerances = TOL) -> dict:
     return out
 
 
+def _group_labels(net: Net) -> dict[str, dict[tuple[int, int], str]]:
+    """Net piece name -> cut edge -> tab label over its split piece's patches (empty for whole pieces)."""
+    out: dict[str, dict[tuple[int, int], str]] = {}
+    for group in split_groups(net.pieces):
+        labels = {tuple(sorted((int(t.edge[0]), int(t.edge[1])))): t.label for p in group for t in p.tabs}
+        for p in group:
+            out[p.name] = labels if len(group) > 1 else {}
+    return out
+
+
+def name_texts(pc: PieceCode) -> tuple[str, str]:
+    """(full, short) front name of a patch: `H1.2 head/top` and `H1.2`."""
+    return f"{pc.tag} {pc.piece}", pc.tag
+
+
 def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
     """The drawing of layout page `page` of `net`."""
     w, h = net.pages[page]
     on_page = [(k, p) for k, p in enumerate(net.pieces) if int(p.page) == page]
-    parts = [piece_drawing(p, tol) for _, p in on_page]
+    codes = piece_codes(net.pieces)
+    groups = _group_labels(net)
+    parts = [piece_drawing(p, tol, codes[p.name].code, groups.get(p.name)) for _, p in on_page]
+    numbers, small, unfit = place([r for d in parts for r in d["requests"]])
+    names = [name_label(p, name_texts(codes[p.name])) for _, p in on_page]
     return SheetPlan(
         page=page, width=float(w), height=float(h),
         piece_names=tuple(p.name for _, p in on_page),
@@ -283,6 +318,8 @@ def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
         mountain=_segments([s for d in parts for s in d["mountain"]]),
         valley=_segments([s for d in parts for s in d["valley"]]),
         flat=_segments([s for d in parts for s in d["flat"]]),
-        names=tuple(name_label(p) for _, p in on_page),
-        numbers=tuple(lab for d in parts for lab in d["numbers"]),
+        names=tuple(lab for lab, _ in names),
+        numbers=tuple(numbers),
+        small=small,
+        unfit=unfit + sum(not ok for _, ok in names),
     )

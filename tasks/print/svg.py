@@ -23,7 +23,7 @@ import numpy as np
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.tasks.print.layout import MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
-from nestcraft.tasks.print.sheet import CAP_EM, PT_MM, Label, SheetPlan, polylines, sheet_plan
+from nestcraft.tasks.print.sheet import PT_MM, Label, SheetPlan, polylines, sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, clip_rings, png_bytes
 
 INKSCAPE_NS = "http://www.inkscape.org/namespaces/inkscape"
@@ -51,11 +51,13 @@ def _path(segments: np.ndarray) -> str:
 
 
 def _text(label: Label) -> str:
+    """A `<text>` whose ink box is centred on the label's centre (baseline origin, rotated about it)."""
     size_mm = label.size_pt * PT_MM
-    baseline = label.y + 0.5 * CAP_EM * size_mm
-    rot = f' transform="rotate({_f(-label.angle_deg)} {_f(label.x)} {_f(label.y)})"' if label.angle_deg else ""
-    return (f'<text x="{_f(label.x)}" y="{_f(baseline)}" font-size="{_f(size_mm)}"{rot}>'
-            f"{escape(label.text)}</text>")
+    x, y = label.origin()
+    rot = f' transform="rotate({_f(-label.angle_deg)} {_f(x)} {_f(y)})"' if label.angle_deg else ""
+    weight = ' font-weight="bold"' if label.bold else ""
+    return f'<text x="{_f(x)}" y="{_f(y)}" font-size="{_f(size_mm)}"{weight}{rot}>{escape(label.text)}</text>'
+
 
 
 def _textures_layer(plan: SheetPlan, images: Mapping[str, PieceImage]) -> list[str]:
@@ -105,10 +107,12 @@ def sheet_svg(net: Net, page: int, margin_mm: float | None = None,
     for layer in ("cut", "mountain", "valley", "flat"):
         lines.append(f'<g id="{layer}" fill="none" stroke-linecap="round" {LAYER_STYLE[layer]}>'
                      f"{_path(getattr(plan, layer))}</g>")
-    lines.append(f'<g id="labels" font-family={quoteattr("DejaVu Sans")} text-anchor="middle" fill="#000000">')
+    lines.append(f'<g id="labels" font-family={quoteattr("DejaVu Sans")} fill="#000000">')
     lines += [_text(lab) for lab in plan.numbers]
-    lines += [_text(lab).replace("<text ", '<text font-weight="bold" ', 1) for lab in plan.names]
+    lines += [_text(lab) for lab in plan.names]
     lines.append("</g>")
+    if len(plan.leaders):
+        lines.append(f'<g id="leaders" fill="none" stroke="#404040" stroke-width="0.15">{_path(plan.leaders)}</g>')
     cross = [f'<circle cx="{_f(x)}" cy="{_f(y)}" r="{_f(MARK_R_MM)}"/>'
              f'<path d="M{_f(x - MARK_ARM_MM)} {_f(y)}H{_f(x + MARK_ARM_MM)}M{_f(x)} {_f(y - MARK_ARM_MM)}'
              f'V{_f(y + MARK_ARM_MM)}"/>' for x, y in marks]

@@ -1,0 +1,386 @@
+"""Printed labels: their ink boxes (DejaVu Sans glyph outlines) and placement without overlaps.
+
+A label is a single line of text whose ink box (the union of its glyphs' bounding boxes) is centred on
+(x, y) in the page frame (mm, y down), turned counter-clockwise by `angle_deg` as seen. Placement works on
+requests: texts (preferred first, e.g. `H1 12` then `12`), sizes (largest first, none under the legible
+floor `MIN_CAP_MM` of cap height) and convex regions (the home face or tab first, then nearby faces). A
+label is placed where its box, grown by `CLEAR_MM`, lies inside a region and keeps `GAP_MM` from every
+label placed before; a label that had to leave its home region gets a leader line to its anchor (the edge
+or tab it names), which no other label box may touch. Everything is deterministic: candidates are tried in
+a fixed order and the first free one wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+FONT_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
+BOLD_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf"
+PT_MM = 25.4 / 72.0
+MIN_CAP_MM = 2.0  # smallest cap height of any printed number or name (legible at arm's length)
+CLEAR_MM = 0.3  # ink box to the lines around it (half a 0.25 mm line plus air)
+GAP_MM = 0.35  # between two label boxes, and between a box and another label's leader
+LEADER_GAP_MM = 0.2  # a leader starts this far outside its own label's box
+NEAR_FACES = 24  # a label that does not fit its home moves to one of its this many nearest faces (legible)
+SMALL_PT = (7.0, 6.0, 5.0, 4.0)  # last resort, under the floor: sizes tried at home before any overlap
+
+
+@lru_cache(maxsize=2)
+def _font(bold: bool):
+    """(cmap, advances, glyph boxes (x0, y0, x1, y1) or None, units per em) of DejaVu Sans (Bold)."""
+    from fontTools.ttLib import TTFont
+
+    font = TTFont(BOLD_PATH if bold else FONT_PATH)
+    glyf = font["glyf"]
+    boxes = {name: (None if not hasattr(glyf[name], "xMin") else
+                    (glyf[name].xMin, glyf[name].yMin, glyf[name].xMax, glyf[name].yMax))
+             for name in font.getGlyphOrder()}
+    advances = {name: adv for name, (adv, _) in font["hmtx"].metrics.items()}
+    return font.getBestCmap(), advances, boxes, float(font["head"].unitsPerEm)
+
+
+def cap_em(bold: bool = False) -> float:
+    """Cap height per em (the top of `H`): 0.729 for DejaVu Sans."""
+    cmap, _, boxes, upm = _font(bold)
+    return boxes[cmap[ord("H")]][3] / upm
+
+
+def cap_mm(size_pt: float, bold: bool = False) -> float:
+    """Printed cap height in mm of text at `size_pt`."""
+    return cap_em(bold) * size_pt * PT_MM
+
+
+def floor_pt(bold: bool = False) -> float:
+    """The smallest size (a multiple of 0.1 pt) whose cap height reaches MIN_CAP_MM."""
+    return float(np.ceil(MIN_CAP_MM / (cap_em(bold) * PT_MM) * 10.0 - 1e-9) / 10.0)
+
+
+@lru_cache(maxsize=8192)
+def ink_box(text: str, size_pt: float, bold: bool = False) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) mm of the glyph ink of `text` from its baseline origin, y up, no kerning (as fpdf2)."""
+    cmap, advances, boxes, upm = _font(bold)
+    pen, lo_x, lo_y, hi_x, hi_y = 0.0, np.inf, np.inf, -np.inf, -np.inf
+    for ch in text:
+        name = cmap.get(ord(ch), ".notdef")
+        box = boxes.get(name)
+        if box is not None:
+            lo_x, lo_y = min(lo_x, pen + box[0]), min(lo_y, box[1])
+            hi_x, hi_y = max(hi_x, pen + box[2]), max(hi_y, box[3])
+        pen += advances[name]
+    if not np.isfinite(lo_x):
+        return 0.0, 0.0, 0.0, 0.0
+    k = size_pt * PT_MM / upm
+    return lo_x * k, lo_y * k, hi_x * k, hi_y * k
+
+
+def frame(angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u, up): unit vectors of the text direction and of 'up' in the y-down page frame."""
+    a = np.radians(angle_deg)
+    return np.array([np.cos(a), -np.sin(a)]), np.array([-np.sin(a), -np.cos(a)])
+
+
+@dataclass(frozen=True)
+class Label:
+    """A single-line text: ink box centre (x, y) mm, angle counter-clockwise as seen, size in points.
+
+    leader : ((x0, y0), (x1, y1)) line from just outside the box to what the label names, or None.
+    """
+
+    text: str
+    x: float
+    y: float
+    angle_deg: float
+    size_pt: float
+    bold: bool = False
+    leader: tuple[tuple[float, float], tuple[float, float]] | None = None
+
+    def origin(self) -> tuple[float, float]:
+        """Baseline start (mm, y down) that puts the ink box centre at (x, y)."""
+        x0, y0, x1, y1 = ink_box(self.text, self.size_pt, self.bold)
+        u, up = frame(self.angle_deg)
+        o = np.array([self.x, self.y]) - 0.5 * (x0 + x1) * u - 0.5 * (y0 + y1) * up
+        return float(o[0]), float(o[1])
+
+    def corners(self, grow: float = 0.0) -> np.ndarray:
+        """(4, 2) corners of the ink box grown by `grow` mm, counter-clockwise as seen."""
+        x0, y0, x1, y1 = ink_box(self.text, self.size_pt, self.bold)
+        return box_corners(np.array([self.x, self.y]), 0.5 * (x1 - x0) + grow, 0.5 * (y1 - y0) + grow,
+                           self.angle_deg)
+
+
+def box_corners(centre: np.ndarray, a: float, b: float, angle_deg: float) -> np.ndarray:
+    """(4, 2) corners of a box of half extents a (along the text) and b (across) about `centre`."""
+    u, up = frame(angle_deg)
+    return np.array([centre + sx * a * u + sy * b * up for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+
+
+@dataclass
+class Request:
+    """What a label needs: texts (preferred first), sizes (pt, largest first), angles (degrees, preferred
+    first), convex regions ((K, 2) polygons, home first), `prefer` (centre wanted in the home region) and
+    `anchor` (what the label names: a leader points there when it moved out of home)."""
+
+    texts: tuple[str, ...]
+    sizes: tuple[float, ...]
+    angles: tuple[float, ...]
+    regions: list[np.ndarray]
+    prefer: np.ndarray
+    anchor: np.ndarray
+    bold: bool = False
+    extra_angles: tuple[float, ...] = field(default_factory=tuple)  # also tried outside home
+
+
+def _inward(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge start points and inward unit normals of a convex polygon (either winding)."""
+    nxt = np.roll(poly, -1, axis=0)
+    d = nxt - poly
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 1e-9
+    d, p = d[keep] / length[keep, None], poly[keep]
+    area = float(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
+    n = np.column_stack([-d[:, 1], d[:, 0]]) * (1.0 if area > 0 else -1.0)
+    return p, n
+
+
+def _clip(poly: list, px: float, py: float, nx: float, ny: float, off: float) -> list:
+    """The part of convex `poly` (list of (x, y)) with n . (x - p) >= off."""
+    s = [(x - px) * nx + (y - py) * ny - off for x, y in poly]
+    out = []
+    for i in range(len(poly)):
+        j = (i + 1) % len(poly)
+        if s[i] >= 0:
+            out.append(poly[i])
+        if (s[i] >= 0) != (s[j] >= 0):
+            t = s[i] / (s[i] - s[j])
+            out.append((poly[i][0] + t * (poly[j][0] - poly[i][0]), poly[i][1] + t * (poly[j][1] - poly[i][1])))
+    return out
+
+
+def feasible_centres(region: np.ndarray, a: float, b: float, angle_deg: float, clear: float,
+                     edges: list | None = None) -> np.ndarray:
+    """(K, 2) convex polygon of the centres where a box (half extents a, b at `angle_deg`) grown by `clear`
+    lies inside the convex `region`; empty when none. `edges`: the region's [(px, py, nx, ny)] edge starts and
+    inward normals, when known."""
+    u, up = frame(angle_deg)
+    poly = [tuple(map(float, q)) for q in np.asarray(region, float)]
+    for px, py, nx, ny in edges or _edge_rows(region):
+        poly = _clip(poly, px, py, nx, ny, clear + a * abs(nx * u[0] + ny * u[1]) + b * abs(nx * up[0] + ny * up[1]))
+        if len(poly) < 3:
+            return np.zeros((0, 2))
+    return np.array(poly)
+
+
+def _edge_rows(region: np.ndarray) -> list[tuple[float, float, float, float]]:
+    pts, normals = _inward(np.asarray(region, float))
+    return [(*p, *n) for p, n in zip(pts.tolist(), normals.tolist(), strict=True)]
+
+
+def _nearest_in(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The point of convex `poly` nearest to q."""
+    pts, normals = _inward(poly)
+    if np.all(np.einsum("ij,ij->i", q - pts, normals) >= 0):
+        return q
+    p0, d = poly, np.roll(poly, -1, axis=0) - poly
+    t = np.clip(np.einsum("ij,ij->i", q - p0, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0)
+    c = p0 + t[:, None] * d
+    return c[int(np.argmin(np.hypot(*(c - q).T)))]
+
+
+def _candidates(poly: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(K, 2) centres to try in a feasible polygon: nearest to target, then its centre, edge midpoints and
+    corners, each ordered by distance to target."""
+    mids = 0.5 * (poly + np.roll(poly, -1, axis=0))
+    pts = np.vstack([_nearest_in(poly, target), poly.mean(axis=0), mids, poly])
+    dist = np.round(np.hypot(*(pts - target).T), 6)
+    return pts[np.lexsort((np.arange(len(pts)), dist))]
+
+
+CELL_MM = 8.0  # grid cell of the obstacle index
+
+
+class Placer:
+    """Places label requests one after the other; every placed box and leader is an obstacle for the next.
+
+    Boxes and leaders are kept alike as oriented boxes (centre, unit axes u and v, half extents a and b; a
+    leader is a box with b = 0) in a grid of CELL_MM cells, so one separating-axis test serves both.
+    """
+
+    def __init__(self) -> None:
+        self.items: list[tuple] = []  # (cx, cy, ux, uy, vx, vy, a, b, is_leader)
+        self.active: list[bool] = []
+        self.grid: dict[tuple[int, int], list[int]] = {}
+
+    def _cells(self, cx: float, cy: float, r: float):
+        for i in range(int(np.floor((cx - r) / CELL_MM)), int(np.floor((cx + r) / CELL_MM)) + 1):
+            for j in range(int(np.floor((cy - r) / CELL_MM)), int(np.floor((cy + r) / CELL_MM)) + 1):
+                yield i, j
+
+    def _hits(self, c, u, v, a: float, b: float, leader: bool) -> bool:
+        """Whether an oriented box comes within GAP_MM of a placed box or leader (a leader: of a box)."""
+        cx, cy = float(c[0]), float(c[1])
+        ux, uy, vx, vy = float(u[0]), float(u[1]), float(v[0]), float(v[1])
+        seen = set()
+        for cell in self._cells(cx, cy, a + b + GAP_MM):
+            for k in self.grid.get(cell, ()):
+                if k in seen or not self.active[k]:
+                    continue
+                seen.add(k)
+                ox, oy, oux, ouy, ovx, ovy, oa, ob, other_leader = self.items[k]
+                if leader and other_leader:
+                    continue  # leaders may cross each other, never a label
+                dx, dy = ox - cx, oy - cy
+                if dx * dx + dy * dy >= (a + b + oa + ob + GAP_MM) ** 2:
+                    continue
+                for nx, ny in ((ux, uy), (vx, vy), (oux, ouy), (ovx, ovy)):
+                    reach = (a * abs(nx * ux + ny * uy) + b * abs(nx * vx + ny * vy)
+                             + oa * abs(nx * oux + ny * ouy) + ob * abs(nx * ovx + ny * ovy))
+                    if abs(dx * nx + dy * ny) >= reach + GAP_MM:
+                        break
+                else:
+                    return True
+        return False
+
+    def free(self, c, a: float, b: float, angle_deg: float, leader: np.ndarray | None = None) -> bool:
+        """Whether the box (and its `leader`) keeps GAP_MM from every placed box (and leader)."""
+        u, v = frame(angle_deg)
+        if self._hits(c, u, v, a, b, leader=False):
+            return False
+        if leader is None:
+            return True
+        lc, lu, la = _segment_box(leader)
+        return not self._hits(lc, lu, np.array([-lu[1], lu[0]]), la, 0.0, leader=True)
+
+    def add(self, label: Label) -> list[int]:
+        """Make the label (and its leader) an obstacle; returns their rows (for `remove`)."""
+        x0, y0, x1, y1 = ink_box(label.text, label.size_pt, label.bold)
+        u, v = frame(label.angle_deg)
+        rows = [((label.x, label.y), u, v, 0.5 * (x1 - x0), 0.5 * (y1 - y0), False)]
+        if label.leader is not None:
+            lc, lu, la = _segment_box(np.asarray(label.leader, float))
+            rows.append((lc, lu, np.array([-lu[1], lu[0]]), la, 0.0, True))
+        out = []
+        for c, u, v, a, b, is_leader in rows:
+            k = len(self.items)
+            self.items.append((float(c[0]), float(c[1]), float(u[0]), float(u[1]), float(v[0]), float(v[1]),
+                               float(a), float(b), is_leader))
+            self.active.append(True)
+            for cell in self._cells(float(c[0]), float(c[1]), a + b):
+                self.grid.setdefault(cell, []).append(k)
+            out.append(k)
+        return out
+
+    def remove(self, rows: list[int]) -> None:
+        for k in rows:
+            self.active[k] = False
+
+    def try_region(self, req: Request, region: np.ndarray, target: np.ndarray, angles: tuple[float, ...],
+                   leader: bool, sizes: tuple[float, ...] | None = None,
+                   texts: tuple[str, ...] | None = None) -> Label | None:
+        """The first free label of `req` inside `region` (centres nearest `target` first), or None."""
+        edges = _edge_rows(region)
+        for text in texts or req.texts:
+            for size in sizes or req.sizes:
+                x0, y0, x1, y1 = ink_box(text, size, req.bold)
+                a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+                for angle in angles:
+                    poly = feasible_centres(region, a, b, angle, CLEAR_MM, edges)
+                    if len(poly) == 0:
+                        continue
+                    for c in _candidates(poly, target):
+                        line = _leader(c, a, b, angle, req.anchor) if leader else None
+                        if self.free(c, a, b, angle, line):
+                            return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
+                                         None if line is None else tuple(map(tuple, line.tolist())))
+        return None
+
+
+def _key(region: np.ndarray) -> bytes:
+    return np.round(np.asarray(region, float), 4).tobytes()
+
+
+def _long_side_deg(poly: np.ndarray) -> float:
+    """Readable direction (degrees) of the longest side of a polygon."""
+    d = np.roll(poly, -1, axis=0) - poly
+    x, y = d[int(np.argmax(np.hypot(d[:, 0], d[:, 1])))]
+    a = (float(np.degrees(np.arctan2(-y, x))) + 180.0) % 360.0 - 180.0
+    return a - 180.0 if a > 90.0 else (a + 180.0 if a <= -90.0 else a)
+
+
+def _segment_box(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centre, unit direction and half length of a segment (an oriented box of no width)."""
+    d = seg[1] - seg[0]
+    length = float(np.hypot(*d))
+    return 0.5 * (seg[0] + seg[1]), (d / length if length > 1e-12 else np.array([1.0, 0.0])), 0.5 * length
+
+
+def _leader(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.ndarray) -> np.ndarray:
+    """(2, 2) line from LEADER_GAP_MM outside the box (centre c, half extents a, b) to `anchor`."""
+    d = anchor - c
+    dist = float(np.hypot(*d))
+    if dist < 1e-9:
+        return np.array([anchor, anchor])
+    d = d / dist
+    u, v = frame(angle_deg)
+    du, dv = abs(float(d @ u)), abs(float(d @ v))
+    t = min(a / du if du > 1e-12 else np.inf, b / dv if dv > 1e-12 else np.inf)  # centre to the box boundary
+    return np.array([c + d * min(t + LEADER_GAP_MM, dist), anchor])
+
+
+def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[Label], int, int]:
+    """Labels for `requests` (same order), how many are under the legible floor and how many overlap.
+
+    1. Every label takes the least room it can at home (bare number, smallest legible size), then, in turn,
+       the largest size and the code where they fit in that home (so no label crowds out another's).
+    2. The labels left over try their home at the other angles, then the other regions, at the smallest
+       legible size with a leader.
+    3. Still left over: home, then three times as many faces (with a leader), at sizes under the floor
+       (SMALL_PT), counted as `small`. Steps 2 and 3 keep the homes of the labels left over by step 1 for
+       them.
+    4. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
+    """
+    placer = placer or Placer()
+    out: list[Label | None] = [None] * len(requests)
+    rows = {}
+    for i, req in enumerate(requests):
+        out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles, leader=False,
+                                   sizes=req.sizes[-1:], texts=req.texts[-1:])
+        if out[i] is not None:
+            rows[i] = placer.add(out[i])
+    for i, req in enumerate(requests):
+        if out[i] is not None and (len(req.texts) > 1 or len(req.sizes) > 1):
+            placer.remove(rows[i])
+            out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles, leader=False) or out[i]
+            placer.add(out[i])
+    small = unfit = 0
+    pending = {_key(req.regions[0]) for req, lab in zip(requests, out, strict=True) if lab is None}
+    for i, req in enumerate(requests):
+        if out[i] is not None:
+            continue
+        for k, region in enumerate(req.regions[:1 + NEAR_FACES]):
+            if k > 0 and _key(region) in pending:  # keep the homes of labels still to place for them
+                continue
+            angles = req.angles + (req.extra_angles if k == 0 else (0.0, _long_side_deg(region)))
+            out[i] = placer.try_region(req, region, req.anchor, angles, leader=True, sizes=req.sizes[-1:],
+                                       texts=req.texts[-1:])
+            if out[i] is not None:
+                break
+        if out[i] is None:
+            out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
+                                       leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
+        for region in req.regions[1:1 + 3 * NEAR_FACES] if out[i] is None else ():  # farther, nearest first
+            if _key(region) in pending:
+                continue
+            out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
+                                       sizes=SMALL_PT, texts=req.texts[-1:])
+            if out[i] is not None:
+                break
+        small += out[i] is not None and out[i].size_pt < req.sizes[-1]
+        if out[i] is None:
+            unfit += 1
+            out[i] = Label(req.texts[-1], float(req.prefer[0]), float(req.prefer[1]), float(req.angles[0]),
+                           SMALL_PT[-1], req.bold)
+        placer.add(out[i])
+    return [lab for lab in out if lab is not None], small, unfit
