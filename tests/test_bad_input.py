@@ -312,6 +312,10 @@ ROWS: list[Row] = [
     Row("NaN voxels", _row_nan_voxels, ("nan.nii.gz", "NaN"), flow=True),
     Row("empty selection", _row_empty_selection, ("labels.nii.gz", "no voxel matches"), flow=True),
     Row("voxel_mm too small for memory", _row_tiny_voxel, ("ico.stl", "voxel_mm 0.0001", "GB"), flow=True),
+    Row("intersecting structures", lambda r: _build(r, _sub("{procedural: ellipsoid, radii_mm: [10, 10, 10]}",
+                                                             "{procedural: ellipsoid, radii_mm: [20, 20, 20], "
+                                                             "centre_mm: [35, 0, 0]}")),
+        ("'core'", "'outer'", "outside"), flow=True),  # manifold3d booleans ran: no nanobind leak report may follow
     # catalog entries
     Row("entry not UTF-8", lambda r: _entry(r, GOOD_ENTRY.encode().replace(b"Demo", b"D\xe9mo")),
         ("demo.yaml", "not UTF-8")),
@@ -379,10 +383,11 @@ def _mkdir(path: Path) -> Path:
 
 
 def tree_digest(folder: Path) -> str:
-    """Hash of every file's path and bytes under `folder` (mtimes ignored)."""
+    """Hash of every file's path and bytes under `folder` (mtimes ignored), but for Prefect's result records in
+    `_results/` (a failed step records its exception there; it is never served as a cached result)."""
     h = hashlib.sha256()
     for p in sorted(folder.rglob("*")):
-        if p.is_file():
+        if p.is_file() and "_results" not in p.relative_to(folder).parts:
             h.update(str(p.relative_to(folder)).encode() + b"\0" + p.read_bytes())
     return h.hexdigest()
 
@@ -426,10 +431,11 @@ def run_rows(root: Path, kind: str) -> list[dict]:
 
 
 def _driver_env(root: Path) -> dict:
-    env = dict(os.environ, PREFECT_HOME=str(root / "prefect-home"), NESTCRAFT_RESULTS=str(root / "results"),
+    env = dict(os.environ, PREFECT_HOME=str(root / "prefect-home"),
                PREFECT_SERVER_ANALYTICS_ENABLED="false", DO_NOT_TRACK="1", PREFECT_LOGGING_LEVEL="WARNING",
                PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS="120", PYTHONPATH=str(REPO))
     env.pop("PREFECT_API_URL", None)
+    env.pop("NESTCRAFT_RESULTS", None)  # results go where a user's do: into the store
     return env
 
 
@@ -509,7 +515,8 @@ def test_the_installed_command_gives_one_line_and_exit_2(row, tmp_path):
     proc = subprocess.run([str(NESTCRAFT), *args], capture_output=True, text=True, cwd=tmp_path,
                           env=_driver_env(tmp_path), timeout=300)
     check({"code": proc.returncode, "stderr": proc.stderr, "stdout": proc.stdout, "exception": None,
-           "store_same": not [p for p in store.rglob("*") if p.is_file() and p != store / "zarr.json"]}, row)
+           "store_same": not [p for p in store.rglob("*") if p.is_file() and p != store / "zarr.json"
+                              and "_results" not in p.relative_to(store).parts]}, row)
 
 
 if __name__ == "__main__":  # the driver: python tests/test_bad_input.py ROOT fast|flow
