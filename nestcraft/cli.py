@@ -145,7 +145,7 @@ def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None
 
 def _one_line(text: str, limit: int = 2000) -> str:
     """One console line: newlines folded to spaces, cut to `limit` characters (a 100 KB title stays quick)."""
-    text = " ".join(str(text).split())
+    text = " ".join(str(text).splitlines())
     return text if len(text) <= limit else f"{text[:limit - 20]} ... ({len(text)} chars)"
 
 
