@@ -16,16 +16,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from prefect import flow, get_run_logger
 
-from nestcraft.caching import Journal, StepRecord, result_refs
+from nestcraft.caching import Journal, result_refs
 from nestcraft.catalog import Entry, load_entry
 from nestcraft.errors import NestingError
+from nestcraft.flows.reuse import output_dir, override_suffix, reuse_record, with_overrides
 from nestcraft.reports import publish_build, publish_failure, run_name
+from nestcraft.results import BuildResult
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint, resolve_sources
 from nestcraft.store import Store
@@ -46,47 +47,29 @@ from nestcraft.tasks.viewpoint.entropy import rank_level_views
 from nestcraft.workers import step_workers
 
 
-@dataclass
-class BuildResult:
-    """What a build produced: output files, step records (cached or run) and per-group figures."""
-
-    entry: str
-    out_dir: Path
-    store_url: str
-    records: list[StepRecord]
-    files: list[Path] = field(default_factory=list)
-    groups: dict[str, dict] = field(default_factory=dict)
-    parents: dict[str, str | None] = field(default_factory=dict)
-    seconds: float = 0.0  # inside the flow: everything but Prefect's start-up
-    pages: int = 0  # PDF pages (instructions + fronts and backs)
-    size_mm: float = 0.0
-    pieces: dict[str, dict] = field(default_factory=dict)  # per unfolded piece: faces, cut edges, patches
-    levels: dict[str, dict] = field(default_factory=dict)  # per cut level: view, attempts, stability, timings
-    textures: dict[str, dict] = field(default_factory=dict)  # per textured group: textures, inks, pixels, timings
-
-    @property
-    def executed(self) -> list[StepRecord]:
-        return [r for r in self.records if not r.cached]
-
-
 @flow(name="build-model", log_prints=False, flow_run_name=run_name, on_failure=[publish_failure])
 def build_model(entry_path: str, out_dir: str | None = None, store_url: str | None = None,
-                workers: int | None = None) -> BuildResult:
+                workers: int | None = None, overrides: dict | None = None) -> BuildResult:
     """Build one catalog entry: structures -> papermeshes -> nets -> a duplex PDF, SVG sheets and previews
-    (`workers` processes for the steps' numerics, default one per core; 1 runs everything here, serially)."""
+    (`workers` processes for the steps' numerics, default one per core; 1 runs everything here, serially).
+
+    `overrides` replaces catalog options for this build only (e.g. `{"paper": "A4", "size_mm": 120}`; any
+    field of the entry's `options`, validated as in the YAML): the cache re-runs only the steps they reach."""
     store = Store(store_url or default_store())
     with step_workers(workers), store.lease(Path(entry_path).stem):  # gc elsewhere removes nothing meanwhile
-        result = _build(entry_path, out_dir, store.url)
-    publish_build(result)  # build.log and the dashboard's artifacts (nestcraft/reports.py)
+        result = _build(entry_path, out_dir, store.url, overrides)
+        publish_build(result)  # build.log and the dashboard's artifacts (nestcraft/reports.py)
+        record_build(store, entry_path, overrides, result)  # the manifest, which also serves a reused build
     return result
 
 
-def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> BuildResult:
+def _build(entry_path: str, out_dir: str | None, store_url: str | None, overrides: dict | None = None
+           ) -> BuildResult:
     t0 = time.perf_counter()
     logger = get_run_logger()
-    entry = load_entry(entry_path)
+    entry = with_overrides(load_entry(entry_path), overrides, entry_path)
     catalog_dir = Path(entry_path).resolve().parent
-    out = Path(out_dir or Path("build") / entry.name)
+    out = output_dir(entry.name, out_dir)
     store = Store(store_url or default_store())
     paths = resolve_sources(entry, catalog_dir)
     journal = Journal(store)
@@ -175,9 +158,6 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
                              depths(tree["parents"]), mm_per_unit, out)
     files += export_filter_previews(store, net["ref"], tex_refs, out, colours=piece_colours,
                                     inks={s.name: s.ink for ss in textured.values() for s in ss})
-    store.write_manifest(entry.name, [r for rec in journal.records for r in result_refs(rec.result)],
-                         {"out_dir": str(out), "files": [str(f) for f in files],
-                          "fingerprint": entry_fingerprint(Path(entry_path))})
     groups_info = {g: {**papermeshes[g]["stats"], **fitted["moves"].get(g, {}), "parent": tree["parents"][g]}
                    for g in groups}
     pieces_info = {p: {"faces": u["stats"]["n_faces"], "cut_edges": u["stats"]["n_cut_edges"],
@@ -194,7 +174,18 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None) -> Build
     logger.info("built %s: %d papermeshes in %s", entry.name, len(groups), out)
     return BuildResult(entry.name, out, store.url, journal.records, files, groups_info, tree["parents"],
                        time.perf_counter() - t0, pages=pdf["pages"], size_mm=net["size_mm"], pieces=pieces_info,
-                       levels=levels_info, textures=textures_info)
+                       levels=levels_info, textures=textures_info, started=t0)
+
+
+def record_build(store: Store, entry_path: str, overrides: dict | None, result: BuildResult) -> None:
+    """Write the entry's build manifest: the refs its steps read or wrote (gc keeps them), where its outputs
+    went, the fingerprint the catalog flow compares (with the overrides, if any: an overridden build is not
+    the catalog's), and what `reuse_build` checks before serving the next build of the same inputs whole."""
+    refs = [r for rec in result.records for r in result_refs(rec.result)]
+    store.write_manifest(result.entry, refs, {
+        "out_dir": str(result.out_dir), "files": [str(f) for f in result.files],
+        "fingerprint": entry_fingerprint(Path(entry_path)) + override_suffix(overrides),
+        **reuse_record(entry_path, overrides, result)})
 
 
 def _subtree(level: str, children: dict[str, list[str]]) -> list[str]:

@@ -7,7 +7,10 @@ A step's cache key is the hash of (its input artifacts' content, its parameters,
   nestcraft modules it imports (the orchestration modules excepted: they decide when a step runs, not what
   it computes).
 Prefect's default policy includes the run id (nothing cached across runs), so it is replaced by
-`cache_key_fn`. Results are persisted as JSON (small dicts of refs and figures), never pickled.
+`cache_key_fn`. Results are persisted as JSON (small dicts of refs and figures), never pickled, with the store
+(`<store>/_results`, or `$NESTCRAFT_RESULTS`): any process that sees the store sees its cache. Where the store
+lies is no part of a key (a ref names content, wherever it is kept); a cached result whose artifacts are missing
+from the build's store is run again.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import functools
 import hashlib
 import importlib.util
 import inspect
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -27,8 +31,12 @@ from prefect import task
 
 from nestcraft.hashing import canonical_json, file_digest
 from nestcraft.progress import report
+from nestcraft.results import StepRecord
 from nestcraft.settings import results_dir
 from nestcraft.workers import parallel, pop_seconds, run_step
+
+__all__ = ["Journal", "StepRecord", "call_cached", "code_version", "result_refs", "result_storage", "step_key",
+           "step_task"]
 
 if TYPE_CHECKING:
     from nestcraft.store import Store
@@ -38,6 +46,13 @@ if TYPE_CHECKING:
 ORCHESTRATION = frozenset({"nestcraft.caching", "nestcraft.progress", "nestcraft.settings", "nestcraft.workers"})
 
 
+# CPython 3.11's `ast.parse` is not thread-safe ("SystemError: AST constructor recursion depth mismatch"):
+# the first keys of a mapped step are computed in several threads at once, and Prefect treats a key function
+# that raises as "no cache" (the result is never persisted, so that item re-ran on every build: Colin27's
+# `load[temporal-lobe]`). Code versions are therefore computed under one lock, once per step.
+_CODE_LOCK = threading.Lock()
+
+
 def code_version(fn: Callable, version: str) -> str:
     """`version` plus a short hash of the source of the module defining `fn` and of every nestcraft module it
     imports, directly or not (imports inside functions included): a change to the cut geometry or to the
@@ -45,9 +60,11 @@ def code_version(fn: Callable, version: str) -> str:
     viewpoint ranking."""
     module = inspect.getmodule(fn)
     h = hashlib.sha256()
-    for name in _nestcraft_imports(module.__name__) if module else []:
-        h.update(name.encode())
-        h.update(_module_source(name).encode())
+    with _CODE_LOCK:
+        names = _nestcraft_imports(module.__name__) if module else ()
+        for name in names:
+            h.update(name.encode())
+            h.update(_module_source(name).encode())
     return f"{version}:{h.hexdigest()[:12]}"
 
 
@@ -89,9 +106,13 @@ def _nestcraft_imports(root: str) -> tuple[str, ...]:
     return tuple(sorted(seen))
 
 
+NOT_KEYED = ("store_url",)  # where the artifacts are kept, not what they are: the refs name the content
+
+
 def step_key(step: str, code: str, params: dict, file_params: Iterable[str] = ()) -> str:
-    """The cache key of one step call: step name, code version, parameters, and file contents."""
-    plain = dict(params)
+    """The cache key of one step call: step name, code version, parameters (but `NOT_KEYED`), and file
+    contents."""
+    plain = {k: v for k, v in params.items() if k not in NOT_KEYED}
     for name in file_params:  # by content only: moving or renaming a file is not a change
         value = plain.get(name)
         if isinstance(value, str | Path):
@@ -117,8 +138,9 @@ def step_task(step: str, version: str, file_params: Iterable[str] = (), **task_o
         signature = inspect.signature(fn)
 
         def key_fn(context, parameters: dict) -> str:
-            if not code:
-                code.append(code_version(fn, version))
+            if not code:  # several threads may get here at once: each computes the same version
+                version_now = code_version(fn, version)
+                code[:] = [version_now]
             return step_key(step, code[0], parameters, file_params)
 
         @functools.wraps(fn)
@@ -135,17 +157,28 @@ def step_task(step: str, version: str, file_params: Iterable[str] = (), **task_o
             cache_key_fn=key_fn,
             persist_result=True,
             result_serializer="json",
-            result_storage=results_dir(),
+            result_storage=result_storage(results_dir()),  # a build sets its store's (`Journal`)
             **task_options,
         )
 
     return decorate
 
 
-def call_cached(step_fn, kwargs: dict, refresh: bool = False) -> tuple[dict, bool]:
+def result_storage(location: str | Path):
+    """Prefect result storage at a local folder (a Path) or any fsspec URL (a `RemoteFileSystem` block)."""
+    text = str(location)
+    if "://" in text and not text.startswith("file://"):
+        from prefect.filesystems import RemoteFileSystem
+
+        return RemoteFileSystem(basepath=text)
+    return Path(text.removeprefix("file://"))
+
+
+def call_cached(step_fn, kwargs: dict, refresh: bool = False, storage=None) -> tuple[dict, bool]:
     """Call a step task's function through Prefect's result store alone: the key the task run would
     compute, the record it would read or write (so task runs and direct calls share one cache), but no
-    task run, hence no API and no server. Returns (result, cached). The step's run logger is silent."""
+    task run, hence no API and no server (`storage`: the result storage, default the task's). Returns
+    (result, cached). The step's run logger is silent."""
     from prefect.filesystems import LocalFileSystem
     from prefect.logging import disable_run_logger
     from prefect.results import ResultStore, resolve_serializer
@@ -155,8 +188,10 @@ def call_cached(step_fn, kwargs: dict, refresh: bool = False) -> tuple[dict, boo
     inputs = dict(params.arguments)
     key = step_fn.cache_policy.compute_key(task_ctx=None, inputs=inputs, flow_parameters={})
     # As `ResultStore.update_for_task` builds it, minus the API client it opens to resolve storage blocks.
-    records = ResultStore(result_storage=LocalFileSystem(basepath=str(step_fn.result_storage)),
-                          serializer=resolve_serializer(step_fn.result_serializer))
+    storage = storage if storage is not None else step_fn.result_storage
+    if isinstance(storage, str | Path):
+        storage = LocalFileSystem(basepath=str(storage))
+    records = ResultStore(result_storage=storage, serializer=resolve_serializer(step_fn.result_serializer))
     if not refresh and records.exists(key):
         return records.read(key).result, True
     with disable_run_logger():
@@ -178,17 +213,6 @@ def result_refs(result: dict) -> list[str]:
 
 
 @dataclass
-class StepRecord:
-    """What happened to one step call in a build: for the summary table and cache tests."""
-
-    step: str
-    label: str
-    cached: bool
-    seconds: float
-    result: dict = field(default_factory=dict)
-
-
-@dataclass
 class Journal:
     """Steps run in one build, and the refs they created (removed again if the build fails)."""
 
@@ -196,6 +220,14 @@ class Journal:
     records: list[StepRecord] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
     direct: bool = False  # steps through `call_cached` (no Prefect run, no server), one after the other
+    _storage: list = field(default_factory=list, repr=False)
+
+    @property
+    def storage(self):
+        """The result storage of this build's steps: with its store (`nestcraft.settings.results_dir`)."""
+        if not self._storage:
+            self._storage.append(result_storage(results_dir(self.store.url)))
+        return self._storage[0]
 
     def run(self, step_fn, label: str, **kwargs) -> dict:
         """Call a step task, note whether Prefect served it from cache, and re-run it if its cached
@@ -204,14 +236,14 @@ class Journal:
         t0 = time.perf_counter()
         if self.direct:
             return self._direct(step_fn, label, kwargs, t0)
-        state = _named(step_fn, label)(**kwargs, return_state=True)
+        state = self._task(step_fn, label)(**kwargs, return_state=True)
         return self._finish(step_fn, label, kwargs, state, t0)
 
     def _direct(self, step_fn, label: str, kwargs: dict, t0: float) -> dict:
         """The step through Prefect's result store only: same key, same record, no task run."""
-        result, cached = call_cached(step_fn, kwargs)
+        result, cached = call_cached(step_fn, kwargs, storage=self.storage)
         if cached and not all(self.store.exists(r) for r in result_refs(result)):
-            result, cached = call_cached(step_fn, kwargs, refresh=True)
+            result, cached = call_cached(step_fn, kwargs, refresh=True, storage=self.storage)
         if not cached:
             self.created.extend(result.get("created", []))
         self.records.append(StepRecord(step_fn.name, label, cached, time.perf_counter() - t0, result))
@@ -231,7 +263,7 @@ class Journal:
         futures = {}
         for label, kwargs in calls.items():
             report("start", step_fn.name, label)
-            futures[label] = _named(step_fn, label).submit(**kwargs)
+            futures[label] = self._task(step_fn, label).submit(**kwargs)
         for future in futures.values():
             future.wait()
         out, error = {}, None
@@ -248,7 +280,7 @@ class Journal:
         result = state.result()
         cached = state.name == "Cached"
         if cached and not all(self.store.exists(r) for r in result_refs(result)):
-            state = _named(step_fn, label).with_options(refresh_cache=True)(**kwargs, return_state=True)
+            state = self._task(step_fn, label).with_options(refresh_cache=True)(**kwargs, return_state=True)
             result = state.result()
             cached = False
         if not cached:  # a cached result's "created" lists what an earlier run wrote: not ours to roll back
@@ -258,6 +290,10 @@ class Journal:
         self.records.append(StepRecord(step_fn.name, label, cached, seconds, result))
         report("done:" + ("cached" if cached else "ran"), step_fn.name, label)
         return result
+
+    def _task(self, step_fn, label: str):
+        """The step's task for this item: its run named after the item, its result kept with the store."""
+        return _named(step_fn, label).with_options(result_storage=self.storage)
 
     def rollback(self) -> None:
         for ref in self.created:

@@ -32,9 +32,18 @@ def prefect_home() -> Path:
     return Path(os.environ.get("PREFECT_HOME", Path.home() / ".prefect")).expanduser()
 
 
-def results_dir() -> Path:
-    """Where Prefect keeps the JSON cache records of nestcraft tasks (tiny; they point into the store)."""
-    return Path(os.environ.get("NESTCRAFT_RESULTS", prefect_home() / "nestcraft-results")).expanduser()
+def results_dir(store_url: str | None = None) -> str:
+    """Where Prefect keeps the JSON cache records of nestcraft's steps (tiny; they point into the store):
+    `$NESTCRAFT_RESULTS` if set (a location every machine sees), else inside the store (`<store>/_results`),
+    so that a warm store is a warm cache for any process on any machine; without a store,
+    `$PREFECT_HOME/nestcraft-results`."""
+    configured = os.environ.get("NESTCRAFT_RESULTS")
+    if configured:
+        return str(Path(configured).expanduser()) if "://" not in configured else configured
+    if store_url:
+        text = str(store_url).rstrip("/")
+        return f"{text}/_results" if "://" in text else os.path.join(os.path.abspath(text), "_results")
+    return str(prefect_home() / "nestcraft-results")
 
 
 def default_store() -> str:

@@ -31,14 +31,16 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import fsspec
 import numpy as np
-import xarray as xr
-import zarr
 
 from nestcraft.errors import InputError
 from nestcraft.hashing import canonical_json
+
+if TYPE_CHECKING:  # xarray and zarr load at first use: reading a manifest (nestcraft.flows.reuse) needs neither
+    import xarray as xr
 
 HASH_CHARS = 24  # hex characters of sha256 kept in artifact names (96 bits)
 TMP_PREFIX = ".tmp-"
@@ -111,7 +113,7 @@ class Store:
     """
 
     def __init__(self, url: str | Path):
-        self.url = str(url)
+        self.url = absolute_url(url)  # the same store from any working directory (a Dask worker's, a CLI's)
         self.fs, root = fsspec.core.url_to_fs(self.url)
         self.root = root.rstrip("/")
         self._lock = threading.Lock()
@@ -126,6 +128,8 @@ class Store:
             if self.fs.exists(meta):
                 return
             try:
+                import zarr
+
                 zarr.open_group(self._zstore(key), mode="a", zarr_format=3, attributes=attributes or {})
                 return
             except Exception:  # noqa: BLE001 - ContainsGroupError, or a half-written zarr.json of the other one
@@ -138,6 +142,8 @@ class Store:
         return f"{self.root}/{key}" if key else self.root
 
     def _zstore(self, key: str):
+        import zarr.storage
+
         if _is_local(self.fs):
             return zarr.storage.LocalStore(self._path(key))
         protocol = self.fs.protocol if isinstance(self.fs.protocol, str) else self.fs.protocol[0]
@@ -244,6 +250,8 @@ class Store:
         return self._read(ref)
 
     def _read(self, ref: str) -> xr.Dataset:
+        import xarray as xr
+
         with xr.open_dataset(self._zstore(ref), engine="zarr", consolidated=False, chunks=None) as ds:
             return ds.load()
 
@@ -260,6 +268,8 @@ class Store:
         (ref, created) as `put` does. Dtypes are kept: the same arrays give the same ref as before."""
         data = {"vertices": (("vertex", "xyz"), vertices), "faces": (("face", "corner"), faces)}
         data.update({name: (("face",), values) for name, values in per_face.items()})
+        import xarray as xr
+
         return self.put(step, xr.Dataset(data, attrs=attrs or {}))
 
     def delete(self, ref: str) -> None:
@@ -506,6 +516,29 @@ class Store:
 
 def _grace_default() -> float:
     return grace_minutes()
+
+
+def absolute_url(url: str | Path) -> str:
+    """A store URL as every process sees it: a local path made absolute, any other fsspec URL as given."""
+    text = str(url)
+    return text if "://" in text else os.path.abspath(os.path.expanduser(text))
+
+
+def read_manifest(url: str | Path, entry: str) -> dict | None:
+    """The latest build manifest of `entry` in the store at `url` (None if there is none), read with fsspec
+    alone: no zarr, no xarray, nothing created."""
+    fs, root = fsspec.core.url_to_fs(absolute_url(url))
+    path = f"{root.rstrip('/')}/{MANIFESTS}/{_safe(entry)}.json"
+    try:
+        return json.loads(fs.cat_file(path))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def complete(url: str | Path, refs: list[str]) -> bool:
+    """Whether every artifact `refs` is complete in the store at `url` (no use is recorded)."""
+    fs, root = fsspec.core.url_to_fs(absolute_url(url))
+    return all(fs.exists(f"{root.rstrip('/')}/{ref}/zarr.json") for ref in refs)
 
 
 def _is_local(fs) -> bool:

@@ -77,3 +77,52 @@ def test_file_parameters_count_by_content(tmp_path):
     other.write_bytes(b"other bytes")
     key = lambda p: step_key("load", "1:x", {"path": str(p), "name": "skin"}, ("path",))  # noqa: E731
     assert key(one) == key(two) != key(other)
+
+
+def test_code_versions_are_never_parsed_in_two_threads_at_once(monkeypatch):
+    """A mapped step computes its first keys in several threads at once; CPython 3.11's `ast.parse` is not
+    thread-safe ("AST constructor recursion depth mismatch"), and a key function that raises makes Prefect
+    skip the cache for that item on every build (Colin27's `load[temporal-lobe]` re-ran each time)."""
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    real_parse, active, most = ast.parse, [0], [0]
+    guard = threading.Lock()
+
+    def parse(*args, **kwargs):
+        with guard:
+            active[0] += 1
+            most[0] = max(most[0], active[0])
+        time.sleep(0.002)  # wide enough for another thread to enter, were it allowed to
+        try:
+            return real_parse(*args, **kwargs)
+        finally:
+            with guard:
+                active[0] -= 1
+
+    monkeypatch.setattr(caching.ast, "parse", parse)
+    _nestcraft_imports.cache_clear()
+    try:
+        with ThreadPoolExecutor(8) as pool:
+            versions = list(pool.map(lambda _: code_version(print_pdf.fn, "1"), range(8)))
+    finally:
+        _nestcraft_imports.cache_clear()
+    assert most[0] == 1 and len(set(versions)) == 1
+
+
+def test_where_the_store_lies_is_no_part_of_a_key():
+    a = step_key("fit", "1:abc", {"mesh_ref": "surface/1", "store_url": "/a/store.zarr"})
+    assert a == step_key("fit", "1:abc", {"mesh_ref": "surface/1", "store_url": "s3://b/store.zarr"})
+    assert a != step_key("fit", "1:abc", {"mesh_ref": "surface/2", "store_url": "/a/store.zarr"})
+
+
+def test_results_live_with_the_store_unless_configured(monkeypatch, tmp_path):
+    from nestcraft.settings import results_dir
+
+    monkeypatch.delenv("NESTCRAFT_RESULTS", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert results_dir("s.zarr") == str(tmp_path / "s.zarr" / "_results")  # absolute: any working directory
+    assert results_dir("s3://bucket/s.zarr") == "s3://bucket/s.zarr/_results"
+    monkeypatch.setenv("NESTCRAFT_RESULTS", str(tmp_path / "shared"))
+    assert results_dir("s.zarr") == str(tmp_path / "shared")
