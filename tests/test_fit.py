@@ -137,7 +137,8 @@ def test_a_group_with_shorter_edges_may_shorten_them_to_fit():
     e = edge_lengths(V1, F1).min()
     inner, outer = (V1 * (4.5 / e), F1), (V1 * (4.5 / e) * 1.05, F1)
     parents, order = {"outer": None, "inner": "outer"}, ["outer", "inner"]
-    with pytest.raises(NestingError, match="cannot fit the inner papermesh"):
+    with pytest.raises(NestingError, match=r"'inner' comes within 0\.\d+ mm of its parent 'outer'.*edges >= 5 mm"
+                                           r".*min_edge_mm"):
         fit_hierarchy({"outer": outer, "inner": inner}, parents, order, 1.0, 5.0)
     fitted, moves = fit_hierarchy({"outer": outer, "inner": inner}, parents, order, 1.0, {"outer": 5.0, "inner": 3.0})
     X, F = fitted["inner"]

@@ -1,4 +1,5 @@
-"""Hierarchy detection: exact containment gives the right tree; intersecting structures are refused."""
+"""Hierarchy detection: exact containment gives the right tree; a touching nest (a shared wall, a little
+overlap) still nests; intersecting structures are refused with who pokes out of whom and by how much."""
 
 from __future__ import annotations
 
@@ -35,9 +36,32 @@ def test_disjoint_roots():
     assert parent == {"l": None, "r": None}
 
 
-def test_intersecting_structures_name_both():
-    with pytest.raises(NestingError, match="'left' and 'right' intersect"):
+def test_overlapping_structures_name_both_with_share_and_depth():
+    with pytest.raises(NestingError, match=r"structures 'left' and 'right' overlap: 31\.\d% of 'left' lies inside "
+                                           r"'right', up to 19\.\d mm deep.*move them apart"):
         build_tree({"left": _ball(20, (-10, 0, 0)), "right": _ball(20, (10, 0, 0))})
+
+
+def test_a_structure_poking_out_of_a_larger_one_names_the_inner_first():
+    """The smaller one pokes out (a quarter of it outside): the message says so, the right way round."""
+    with pytest.raises(NestingError) as info:
+        build_tree({"outer": _ball(30, (0, 0, 0)), "inner": _ball(10, (26, 0, 0))})
+    problem = info.value.problem
+    assert problem.startswith("structure 'inner' pokes out of 'outer': ")
+    share = float(problem.split(": ")[1].split("%")[0])
+    assert 20.0 < share < 50.0
+    depth = float(problem.split("up to ")[1].split(" mm")[0])
+    assert depth == pytest.approx(26 + 10 - 30, abs=0.3)  # the ball's far pole lies 6 mm outside
+    assert "grow_mm: -7" in problem
+
+
+def test_touching_nest_with_a_little_overlap_nests():
+    """An inner ball whose side crosses its parent's wall by 1.5 mm: about 5 % outside, so it nests."""
+    touching: dict[str, float] = {}
+    parent = build_tree({"outer": _ball(30, (0, 0, 0)), "inner": _ball(12, (19.5, 0, 0))}, touching)
+    assert parent == {"outer": None, "inner": "outer"}
+    assert 0.005 < touching["inner"] < 0.2
+    assert touching["inner"] == pytest.approx(relate(_ball(12, (19.5, 0, 0)), _ball(30, (0, 0, 0))).residual)
 
 
 def test_relation_residuals():

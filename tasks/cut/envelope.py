@@ -1,7 +1,9 @@
 """Cutting step (paper step e): a plane through the inner level's centre cuts the envelope into pieces.
 
 The envelope is the outer papermesh minus its children. Each cavity is the child grown by a small gap
-(CAVITY_GAP_FRAC of the clearance) so that the child lies strictly inside it and comes out freely; the
+(at least the paper's gap, `min_gap_mm` from tasks/nesting/paper.py: two sheets and a glue film; without a
+paper thickness CAVITY_GAP_FRAC of the clearance) so that the child lies strictly inside it and comes out
+freely; the
 children are strictly inside the outer, so the envelope's surface is the outer surface plus the inverted
 cavity surfaces and the cut can be done surface by surface (`cut_section`): each gets the plane section
 as a sharp rim and a quality repair that keeps the rim on the plane. The cap, the section of the
@@ -57,7 +59,7 @@ from nestcraft.tasks.papermesh.refine import closest_faces
 from nestcraft.tasks.papermesh.shrinkwrap import sample_surface
 from nestcraft.tolerances import TOL
 
-CAVITY_GAP_FRAC = 0.35  # a cavity is its child grown by at least this share of the clearance
+CAVITY_GAP_FRAC = 0.35  # a cavity is its child grown by at least this share of the clearance (no paper given)
 GAP_SHARE = 0.4  # ... and up to this share of the child's distance to the outer and its siblings
 MAX_GAP_MM = 1.0  # ... but at most this (paper and glue take ~0.5 mm; more lets the child rattle)
 THIN_SHARE = 0.1  # ... and this share of the child's thinnest extent: a thin child (a lens) standing in a
@@ -149,12 +151,14 @@ def grow(vertices: np.ndarray, faces: np.ndarray, gap: float, iterations: int = 
     return V + x
 
 
-def cavity_gaps(outer_V, outer_F, kids, mm_per_unit: float, tol=TOL) -> list[float]:
+def cavity_gaps(outer_V, outer_F, kids, mm_per_unit: float, tol=TOL, min_gap_mm: float | None = None
+                ) -> list[float]:
     """Per child, the gap (model units) between it and its cavity: GAP_SHARE of its distance to the outer
-    and to its siblings, at most THIN_SHARE of its thinnest extent, within [CAVITY_GAP_FRAC x clearance,
-    MAX_GAP_MM]. A wider gap lets the rim's chords (>= the minimum edge) cross a small, curved child's cavity
-    without reaching the child."""
-    lo, hi = CAVITY_GAP_FRAC * tol.clearance_mm / mm_per_unit, MAX_GAP_MM / mm_per_unit
+    and to its siblings, at most THIN_SHARE of its thinnest extent, within [min_gap_mm (the paper's gap;
+    CAVITY_GAP_FRAC x clearance when None), max(MAX_GAP_MM, min_gap_mm)]. A wider gap lets the rim's chords
+    (>= the minimum edge) cross a small, curved child's cavity without reaching the child."""
+    lo_mm = CAVITY_GAP_FRAC * tol.clearance_mm if min_gap_mm is None else min_gap_mm
+    lo, hi = lo_mm / mm_per_unit, max(MAX_GAP_MM, lo_mm) / mm_per_unit
     out = []
     for k, (V, F) in enumerate(kids):
         d = min([min_distance(V, F, outer_V, outer_F)] + [min_distance(V, F, *o) for j, o in enumerate(kids) if j != k])
@@ -284,6 +288,7 @@ def cut_level(
     face_budget: int,
     tol=TOL,
     hull_cavities: bool = False,
+    min_gap_mm: float | None = None,
 ) -> CutResult:
     """Cut a nested level by the plane through `point` with `normal` into valid papermesh pieces.
 
@@ -297,6 +302,8 @@ def cut_level(
     hull_cavities : make each cavity the grown convex hull of its child where that is a valid piece surface
         clear of the outer and the other cavities (the fallback's second try of a plane whose cavities,
         coarse and close to their children, could not be cut)
+    min_gap_mm : smallest gap between a child and its cavity at print scale (`paper.cavity_gap_mm`; None: a
+        share of the clearance, see `cavity_gaps`)
     tol : tolerances (angle, edge, clearance, mean error as the outer's repair fidelity, cavity fidelity)
 
     Returns
@@ -330,7 +337,7 @@ def cut_level(
             side = "top" if (d >= 0).all() else "bottom"
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
-    gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities)
+    gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities, min_gap_mm)
     _check_cavities(OV, OF, kids, cavities)
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
@@ -385,16 +392,16 @@ def cut_level(
 _CAVITIES: dict[str, tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]] = {}
 
 
-def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False
+def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False, min_gap_mm: float | None = None
                    ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
     """Gaps and cavities of a level's children (grown, or convex where valid with `hull`). They do not depend
     on the plane, so the fallback's attempts share them: memoised per process by a digest of the inputs."""
-    h = hashlib.sha256(repr((mm_per_unit, tol, hull)).encode())
+    h = hashlib.sha256(repr((mm_per_unit, tol, hull) + ((min_gap_mm,) if min_gap_mm is not None else ())).encode())
     for a in (OV, OF, *(x for kid in kids for x in kid)):
         h.update(np.ascontiguousarray(a).tobytes())
     key = h.hexdigest()
     if key not in _CAVITIES:
-        gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol))
+        gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol, min_gap_mm))
         if hull:
             cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
         if len(_CAVITIES) >= CAVITY_MEMO:
@@ -620,6 +627,7 @@ def cut_with_fallback(
     precheck: Callable[[np.ndarray], str | None] | None = None,
     accept: Callable[[CutResult], str | None] | None = None,
     time_budget_s: float | None = None,
+    min_gap_mm: float | None = None,
 ) -> tuple[CutResult, list[CutAttempt]]:
     """Cut along the best-ranked view whose plane gives a valid (and accepted) cut.
 
@@ -628,7 +636,8 @@ def cut_with_fallback(
     (`start=1` forces the second-best view). `point` is the planes' point, or a function of the normal
     giving it (see `plane_point`). `precheck(normal)` may reject a plane before cutting, and
     `accept(result)` after (e.g. the stability test); each returns None or the reason. At most
-    `max_attempts` cuts are attempted, and none is started once `time_budget_s` has passed.
+    `max_attempts` cuts are attempted, and none is started once `time_budget_s` has passed. `min_gap_mm` is
+    the cavities' smallest gap (see `cut_level`).
 
     Returns
     -------
@@ -672,13 +681,14 @@ def cut_with_fallback(
         t0 = time.perf_counter()
         p0 = point(d) if callable(point) else point
         try:
-            result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol)
+            result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, min_gap_mm=min_gap_mm)
         except (NestingError, BudgetError, MeshError) as exc:
             if getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's own cut
                 attempts.append(CutAttempt(i, str(exc), time.perf_counter() - t0))
                 continue
             try:  # the same plane with convex cavities, which part cleanly
-                result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, hull_cavities=True)
+                result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, hull_cavities=True,
+                                   min_gap_mm=min_gap_mm)
             except (NestingError, BudgetError, MeshError) as hull_exc:
                 attempts.append(CutAttempt(i, f"{exc}; with convex cavities: {hull_exc}", time.perf_counter() - t0))
                 continue

@@ -29,6 +29,7 @@ from nestcraft.geometry.measure import face_areas
 from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
 from nestcraft.tasks.cut.envelope import CutAttempt, CutResult, cut_with_fallback, plane_point
+from nestcraft.tasks.nesting.paper import cavity_gap_mm
 from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
 from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
@@ -93,15 +94,18 @@ def open_level(
     time_budget_s: float | None = None,
     support: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
     tol=TOL,
+    paper_mm: float | None = None,
 ) -> LevelCut:
     """Cut `outer` around `children` along the best view (from `start`) that cuts validly and stands.
 
     Geometry is in model units; `mm_per_unit` gives print size, at which the stability test runs (z up,
     the model in its display pose). `densities` are the children's areal densities (`subtree_density`).
     `support` holds the fixed pieces an inner level rests in (its opened parent's bottom pieces, model units):
-    the level is tested standing in them rather than on the table. Raises NestingError listing every attempt
-    when no plane in `max_attempts` cuts works. `time_budget_s` is off by default: a wall-clock limit would make
-    the chosen plane depend on how busy the machine is, and a build must not (same inputs, same PDF).
+    the level is tested standing in them rather than on the table. `paper_mm` (paper thickness) sets the
+    cavities' smallest gap (`paper.cavity_gap_mm`; None: a share of the clearance). Raises NestingError
+    listing every attempt when no plane in `max_attempts` cuts works. `time_budget_s` is off by default: a
+    wall-clock limit would make the chosen plane depend on how busy the machine is, and a build must not (same
+    inputs, same PDF).
     """
     t0 = time.perf_counter()
     OV, OF = (np.asarray(a) for a in outer)
@@ -142,7 +146,8 @@ def open_level(
     try:
         result, attempts = cut_with_fallback((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
                                              start=start, precheck=precheck, accept=accept,
-                                             time_budget_s=time_budget_s)
+                                             time_budget_s=time_budget_s,
+                                             min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
     except NestingError as exc:
         raise NestingError(f"cannot open level {name!r}: {exc.args[0]}. To go on: try more planes "
                            f"(options.cut_attempts, now {max_attempts}), start at another view "
@@ -158,9 +163,10 @@ def open_level(
 def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtree_refs: dict[str, str],
                    children: dict[str, list[str]], view_ref: str, start: int, max_attempts: int, stability: bool,
                    grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str,
-                   support_refs: dict[str, str] | None = None) -> dict:
+                   support_refs: dict[str, str] | None = None, paper_mm: float | None = None) -> dict:
     """Cut one level along the best view that stands (an inner level standing in `support_refs`, its opened
-    parent's bottom pieces); store each piece as a papermesh."""
+    parent's bottom pieces), its cavities at least the paper's gap (`paper_mm`, None: as before); store each
+    piece as a papermesh."""
     logger = get_run_logger()
     store = Store(store_url)
 
@@ -172,7 +178,8 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     directions = store.get(view_ref)["direction"].values
     support = {g: mesh(r) for g, r in (support_refs or {}).items()}
     level = open_level(outer, kids, densities, directions, mm_per_unit, face_budget, name=name, start=start,
-                       max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support)
+                       max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support,
+                       paper_mm=paper_mm)
     refs, created = {}, []
     for p in level.cut.pieces:
         refs[p.name], new = store.put_mesh("piece", p.vertices, p.faces, source=p.source,

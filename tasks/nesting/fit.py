@@ -4,8 +4,11 @@ and sibling papermeshes must not touch.
 The fix is local first: vertices that come too close are pushed (inward for an inner mesh, apart for
 siblings) to the clearance, and faces that an outer vertex comes too close to are pushed by
 barycentric share; any step that would break the papermesh (a flipped face, an angle under the
-minimum, a self-intersection) is damped, then undone. If that does not converge, a uniform shrink
-about the centroid (angles and embedding unchanged) is the fallback.
+minimum, a self-intersection) is damped, then undone. An inner papermesh that touches or crosses its
+parent along a wall (layered surfaces with zero thickness there) is then pushed in smoothly where it is
+too close (`local_push.smooth_push`: the wall moves in, its surroundings follow, the rest stays). If that
+does not converge either, a uniform shrink about the centroid (angles and embedding unchanged) is the
+fallback.
 """
 
 from __future__ import annotations
@@ -23,11 +26,16 @@ from nestcraft.geometry.solids import to_manifold
 from nestcraft.meshcheck import self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.nesting.hierarchy import depths
+from nestcraft.tasks.nesting.local_push import outside_figures, smooth_push
+from nestcraft.tasks.nesting.paper import nesting_clearance_mm
 from nestcraft.tasks.nesting.proximity import point_mesh_distance, surface_gap, winding_number
 from nestcraft.tolerances import TOL
 
 MARGIN = 1.05  # pushes aim at this multiple of the clearance, so rounding never leaves it short
 MAX_ITERATIONS = 40
+MOSTLY_OUTSIDE = 0.5  # an inner papermesh with more of its vertices outside its parent is not pushed in
+# (the structures' own nesting allows at most hierarchy.MAX_OUTSIDE_SHARE of the inner's volume outside;
+# a coarse papermesh may stick out further than its structure)
 
 
 @dataclass(frozen=True)
@@ -36,12 +44,18 @@ class FitResult:
 
     vertices: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64
-    method: str  # "none" | "push" | "shrink"
+    method: str  # "none" | "push" | "smooth" (smooth local push, a touching nest) | "shrink"
     clearance: float  # achieved minimum distance to the other surface
     max_displacement: float
     n_moved: int
     scale: float  # uniform shrink factor (1.0 unless method == "shrink")
     iterations: int
+    mean_displacement: float = 0.0  # over the vertices that moved
+
+    @property
+    def moved_share(self) -> float:
+        """Share of the vertices that moved."""
+        return self.n_moved / max(len(self.vertices), 1)
 
 
 @dataclass(frozen=True)
@@ -93,6 +107,9 @@ def fit_inside(
     clearance_units : required minimum gap, model units
     min_angle_deg, min_edge_units : papermesh limits the moved mesh must keep
 
+    Order of fixes: the vertex push (`_push_loop`), then the smooth local push of a touching wall
+    (`local_push.smooth_push`), then a uniform shrink; the first that reaches the clearance is kept.
+
     Raises
     ------
     NestingError
@@ -102,7 +119,7 @@ def fit_inside(
     F = np.asarray(inner_F, np.int64)
     OV, OF = np.asarray(outer_V, np.float64), np.asarray(outer_F, np.int64)
     w = winding_number(V, OV, OF)
-    if (w > 0.5).mean() < 0.5:
+    if (w > 0.5).mean() < MOSTLY_OUTSIDE:
         raise NestingError(f"inner papermesh is mostly outside its parent ({(w <= 0.5).mean():.0%} of its vertices)")
     gap = min_distance(V, F, OV, OF)
     if gap >= clearance_units and inside(V, F, OV, OF):
@@ -119,6 +136,11 @@ def fit_inside(
     if result is not None:
         X, g, it = result
         return _result(V, X, F, "push", g, 1.0, it)
+    min_angle = np.radians(min_angle_deg)
+    smooth = smooth_push(V, F, OV, OF, clearance_units * MARGIN, ok,
+                         lambda new, old: _valid(new, F, old, min_angle, min_edge_units))
+    if smooth is not None:
+        return _result(V, smooth.vertices, F, "smooth", smooth.gap, 1.0, smooth.iterations)
     X, s, g = _shrink(V, F, lambda X: ok(X), min_edge_units)
     if X is None:
         raise NestingError(
@@ -190,7 +212,9 @@ def separate(
 
 def _result(V0, X, F, method, gap, scale, it):
     disp = np.linalg.norm(X - V0, axis=1)
-    return FitResult(X, F, method, float(gap), float(disp.max()), int((disp > 0).sum()), float(scale), it)
+    moved = disp > 0
+    return FitResult(X, F, method, float(gap), float(disp.max()), int(moved.sum()), float(scale), it,
+                     float(disp[moved].mean()) if moved.any() else 0.0)
 
 
 def _inner_pushes(X, F, OV, OF, target):
@@ -343,18 +367,20 @@ def _shrink(V, F, ok, min_edge, scaler=None):
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
 def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dict[str, str | None],
-                  order: list[str], clearance: float, min_edge: float | dict[str, float]
+                  order: list[str], clearance: float, min_edge: float | dict[str, float], mm_per_unit: float = 1.0
                   ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], dict[str, dict]]:
     """Fit every papermesh inside its parent and apart from its siblings, top-down (lengths in model units).
 
     Level by level: each child is pushed (or shrunk) inside its already-fitted parent, then siblings that
     come closer than the clearance are moved apart. `min_edge` is one shortest edge for every group or one
     per group (a group approximated with shorter edges may keep them); two siblings moved together keep the
-    shorter of theirs. Returns the fitted meshes and per-group moves.
+    shorter of theirs. Returns the fitted meshes and per-group moves (max and mean over the moved vertices,
+    share of vertices moved); `mm_per_unit` only sets the units of error messages.
     """
     edge = min_edge if isinstance(min_edge, dict) else dict.fromkeys(meshes, min_edge)
     fitted = dict(meshes)
-    moves: dict[str, dict] = {g: {"method": "none", "max_move": 0.0, "moved_vertices": 0} for g in order}
+    moves: dict[str, dict] = {g: {"method": "none", "max_move": 0.0, "moved_vertices": 0, "mean_move": 0.0,
+                                  "moved_share": 0.0} for g in order}
 
     def note(g: str, r: FitResult, what: str) -> None:
         fitted[g] = (r.vertices, r.faces)
@@ -363,6 +389,8 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
             m["method"] = f"{m['method']}+{what}:{r.method}" if m["method"] != "none" else f"{what}:{r.method}"
             m["max_move"] = max(m["max_move"], r.max_displacement)
             m["moved_vertices"] = max(m["moved_vertices"], r.n_moved)
+            m["mean_move"] = max(m["mean_move"], r.mean_displacement)
+            m["moved_share"] = max(m["moved_share"], r.moved_share)
 
     depth = depths(parents)
     for d in sorted(set(depth.values())):
@@ -373,7 +401,8 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
                 try:
                     note(g, fit_inside(*fitted[g], *fitted[p], clearance, min_edge_units=edge[g]), "inside")
                 except NestingError as exc:
-                    raise NestingError(exc.problem, f"{g!r} in {p!r}") from None
+                    problem = fit_problem(g, p, fitted[g], fitted[p], exc.problem, clearance, edge[g], mm_per_unit)
+                    raise NestingError(problem, f"{g!r} in {p!r}") from None
         for i, a in enumerate(level):
             for b in level[i + 1:]:
                 if parents[a] != parents[b]:
@@ -392,17 +421,39 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
     return fitted, moves
 
 
-@step_task("fit", version="1")
+def fit_problem(g: str, p: str, inner: tuple[np.ndarray, np.ndarray], outer: tuple[np.ndarray, np.ndarray],
+                why: str, clearance: float, min_edge: float, mm_per_unit: float) -> str:
+    """One line for an inner papermesh that cannot be fitted: which pokes out of which, how far (mm) and how
+    much of it (share of its volume), why it failed, and the options to try."""
+    depth, share = outside_figures(*inner, *outer)
+    gap = min_distance(*inner, *outer) * mm_per_unit
+    where = (f"{g!r} pokes out of its parent {p!r} by up to {depth * mm_per_unit:.1f} mm ({share:.1%} of its "
+             f"papermesh's volume outside)" if depth > 0 else
+             f"{g!r} comes within {gap:.2f} mm of its parent {p!r}")
+    if why.startswith("inner papermesh is mostly outside"):
+        reason = "it lies mostly outside (" + why.split("(", 1)[1]
+    else:
+        reason = (f"no local push or uniform shrink reaches the {clearance * mm_per_unit:.3g} mm clearance with "
+                  f"valid faces (edges >= {min_edge * mm_per_unit:.3g} mm, angles >= {TOL.min_angle_deg:g} deg)")
+    grow = np.ceil(depth * mm_per_unit + clearance * mm_per_unit)
+    return (f"{where}: {reason}; try `grow_mm: -{grow:.0f}` on the source of {g!r}, a lower "
+            f"`groups.{g}.min_edge_mm` or more `groups.{g}.faces`, or a lower `options.clearance_mm`")
+
+
+@step_task("fit", version="2")
 def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], order: list[str],
                 clearance_mm: float, mm_per_unit: float, store_url: str,
-                min_edge_mm: dict[str, float] | None = None) -> dict:
+                min_edge_mm: dict[str, float] | None = None, paper_mm: float | None = None) -> dict:
     """Fit the papermeshes of a model inside each other with the print clearance; store the fitted ones.
-    `min_edge_mm` gives a group's shortest edge where it is not the default (`groups.<g>.min_edge_mm`)."""
+    `min_edge_mm` gives a group's shortest edge where it is not the default (`groups.<g>.min_edge_mm`);
+    `paper_mm` (paper thickness) raises the clearance to what the paper needs (`paper.nesting_clearance_mm`,
+    the catalog's `clearance_mm` a floor; None: `clearance_mm` alone)."""
     logger = get_run_logger()
     store = Store(store_url)
     meshes = {g: store.get_mesh(ref) for g, ref in papermesh_refs.items()}
     edges = {g: (min_edge_mm or {}).get(g, TOL.min_edge_mm) / mm_per_unit for g in meshes}
-    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges)
+    clearance_mm = nesting_clearance_mm(clearance_mm, paper_mm)
+    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges, mm_per_unit)
     refs, created = {}, []
     for g in order:
         # geometry and provenance only: an unchanged mesh keeps its ref, so nothing after re-runs
@@ -410,8 +461,10 @@ def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], 
                                                                   "input": papermesh_refs[g]})
         created += [refs[g]] if new else []
         if moves[g]["method"] != "none":
-            logger.info("%s: %s, max move %.2f mm, %d vertices", g, moves[g]["method"],
-                        moves[g]["max_move"] * mm_per_unit, moves[g]["moved_vertices"])
+            logger.info("%s: %s, max move %.2f mm, mean %.2f mm, %d vertices (%.0f %%)", g, moves[g]["method"],
+                        moves[g]["max_move"] * mm_per_unit, moves[g]["mean_move"] * mm_per_unit,
+                        moves[g]["moved_vertices"], 100 * moves[g]["moved_share"])
     out_moves = {g: {"fit": m["method"], "max_move_mm": m["max_move"] * mm_per_unit,
-                     "moved_vertices": m["moved_vertices"]} for g, m in moves.items()}
-    return {"refs": refs, "created": created, "moves": out_moves}
+                     "mean_move_mm": m["mean_move"] * mm_per_unit, "moved_vertices": m["moved_vertices"],
+                     "moved_share": m["moved_share"]} for g, m in moves.items()}
+    return {"refs": refs, "created": created, "moves": out_moves, "clearance_mm": clearance_mm}

@@ -2,7 +2,16 @@
 
 Containment is decided exactly on the dense structure surfaces with manifold3d booleans: A lies inside B
 when the volume of A minus B is (numerically) zero; A and B are disjoint when A minus B keeps A's volume.
-Anything in between means the two surfaces intersect, which a nested papercraft cannot represent.
+
+Layered anatomical surfaces often touch: an inner structure shares part of its parent's wall (zero thickness
+there) or overlaps it by a few voxels of segmentation. The smaller of two solids still nests in the larger
+when at most MAX_OUTSIDE_SHARE of its volume lies outside it; the fit step then pushes its papermesh in
+where it is too close (tasks/nesting/local_push.py). The share: a wall shared by half of a ball of radius r
+and crossed by an overlap of depth h puts about 1.5 h / r of the ball's volume outside, so 20 % allows a
+2 mm (two-voxel) overlap on a 15 mm structure and a 4 mm one on a 30 mm brain region; two structures that
+really cross (a sibling placed across its neighbour's wall, a misregistered label) leave 30-70 % outside.
+More than that, short of disjoint, is an intersection a nested papercraft cannot represent: the error says
+which structure pokes out of which (or that two overlap), by how much, and what to change.
 """
 
 from __future__ import annotations
@@ -17,9 +26,12 @@ from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
 from nestcraft.geometry.solids import to_manifold
 from nestcraft.store import Store
+from nestcraft.tasks.nesting.proximity import point_mesh_distance
 
 INSIDE_FRAC = 1e-4  # residual volume fraction below which A counts as inside B
 DISJOINT_FRAC = 1e-4  # A minus B may lose at most this fraction of A for A and B to count as disjoint
+MAX_OUTSIDE_SHARE = 0.2  # the smaller solid nests in the larger (touching) with at most this share outside
+DEPTH_POINTS = 20_000  # vertices of the overlap measured for an error message's depth (a fixed stride)
 
 
 @dataclass(frozen=True)
@@ -44,12 +56,15 @@ def _bbox_overlap(lo_a, hi_a, lo_b, hi_b) -> bool:
     return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
 
 
-def build_tree(solids: dict[str, m3d.Manifold]) -> dict[str, str | None]:
+def build_tree(solids: dict[str, m3d.Manifold], touching: dict[str, float] | None = None
+               ) -> dict[str, str | None]:
     """Parent of each solid: the smallest solid that encloses it (None for roots).
 
     Inserting each solid under the deepest enclosing node is the same as picking its smallest-volume
-    encloser, since enclosers of one solid are nested in one another. Raises NestingError naming both
-    solids when two intersect.
+    encloser, since enclosers of one solid are nested in one another. A smaller solid with at most
+    MAX_OUTSIDE_SHARE of its volume outside a larger one is enclosed by it too (a touching nest; its share
+    outside its parent goes into `touching` when given). Raises NestingError naming both solids when two
+    intersect more than that.
     """
     names = list(solids)
     volume = {n: solids[n].volume() for n in names}
@@ -58,6 +73,7 @@ def build_tree(solids: dict[str, m3d.Manifold]) -> dict[str, str | None]:
         box = solids[n].bounding_box()
         boxes[n] = (np.array(box[:3]), np.array(box[3:]))
     parent: dict[str, str | None] = {}
+    shares: dict[str, dict[str, float]] = {n: {} for n in names}
     for a in names:
         enclosers = []
         for b in names:
@@ -66,13 +82,44 @@ def build_tree(solids: dict[str, m3d.Manifold]) -> dict[str, str | None]:
             rel = relate(solids[a], solids[b])
             if rel.inside and volume[a] < volume[b]:
                 enclosers.append(b)
-            elif not rel.disjoint and not rel.inside:
-                back = relate(solids[b], solids[a])
-                if not back.inside:
-                    raise NestingError(f"structures {a!r} and {b!r} intersect ({rel.residual:.1%} of {a!r} "
-                                       f"lies outside {b!r}); nest them or separate them", a)
+            elif rel.disjoint or rel.inside or volume[a] > volume[b]:
+                continue  # a larger solid's pair is judged from the smaller one's side
+            elif rel.residual <= MAX_OUTSIDE_SHARE:
+                enclosers.append(b)
+                shares[a][b] = rel.residual
+            else:
+                raise NestingError(intersection_problem(a, b, solids[a], solids[b], rel.residual), a)
         parent[a] = min(enclosers, key=lambda n: volume[n]) if enclosers else None
+        if touching is not None and parent[a] in shares[a]:
+            touching[a] = shares[a][parent[a]]
     return parent
+
+
+def intersection_problem(a: str, b: str, solid_a: m3d.Manifold, solid_b: m3d.Manifold, residual: float) -> str:
+    """One line for smaller solid A crossing larger B: A pokes out of B (under half of A outside) or the two
+    overlap (more than half outside), with the share of A's volume and the depth in mm, and what to try."""
+    pokes = residual < 0.5
+    region = (solid_a - solid_b) if pokes else (solid_a ^ solid_b)
+    depth = _depth(region, solid_b)
+    grow = f"`grow_mm: -{np.ceil(depth) + 1:.0f}`"
+    if pokes:
+        return (f"structure {a!r} pokes out of {b!r}: {residual:.1%} of its volume lies outside {b!r}, up to "
+                f"{depth:.1f} mm (a nested structure may stick out by at most {MAX_OUTSIDE_SHARE:.0%}, as a shared "
+                f"wall does): shrink {a!r} ({grow} on its source) or correct the surfaces")
+    return (f"structures {a!r} and {b!r} overlap: {1 - residual:.1%} of {a!r} lies inside {b!r}, up to {depth:.1f} "
+            f"mm deep; they are neither nested (at most {MAX_OUTSIDE_SHARE:.0%} outside) nor apart: shrink one of "
+            f"them ({grow} on its source) or move them apart")
+
+
+def _depth(region: m3d.Manifold, solid_b: m3d.Manifold) -> float:
+    """Largest distance from a vertex of `region` to the surface of B (how far A pokes out of or into B)."""
+    points = np.asarray(region.to_mesh64().vert_properties, float)[:, :3]
+    if not len(points):
+        return 0.0
+    mb = solid_b.to_mesh64()
+    VB, FB = np.asarray(mb.vert_properties, float)[:, :3], np.asarray(mb.tri_verts, np.int64)
+    points = points[:: max(1, len(points) // DEPTH_POINTS)]
+    return float(point_mesh_distance(points, VB, FB)[0].max())
 
 
 def depths(parent: dict[str, str | None]) -> dict[str, int]:
@@ -110,9 +157,16 @@ def detect_hierarchy(group_refs: dict[str, list[str]], store_url: str) -> dict:
             lo.append(v.min(axis=0))
             hi.append(v.max(axis=0))
         solids[group] = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
-    parent = build_tree(solids)
+    touching: dict[str, float] = {}
+    try:
+        parent = build_tree(solids, touching)
+    except NestingError as exc:
+        problem, source = exc.problem, exc.source
+        del exc, solids, parts  # no Manifold may outlive the build in a traceback (nanobind reports leaks)
+        raise NestingError(problem, source) from None
     extent = float(np.max(np.max(hi, axis=0) - np.min(lo, axis=0)))
     for g in depth_order(parent):
-        logger.info("%s inside %s", g, parent[g] or "(root)")
+        logger.info("%s inside %s%s", g, parent[g] or "(root)",
+                    f" (touching: {touching[g]:.1%} of its volume outside)" if g in touching else "")
     return {"parents": parent, "order": depth_order(parent), "extent": extent,
-            "volumes": {g: float(s.volume()) for g, s in solids.items()}}
+            "volumes": {g: float(s.volume()) for g, s in solids.items()}, "touching": touching}

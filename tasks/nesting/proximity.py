@@ -100,8 +100,9 @@ def winding_number(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarr
     return out
 
 
-def _segment_distance(p1, q1, p2, q2):
-    """(N,) float64: distance between segments p1q1 and p2q2 (Ericson 5.1.9, clamped)."""
+def _segment_closest(p1, q1, p2, q2):
+    """Closest points of segments p1q1 and p2q2 ((N, 3) each; Ericson 5.1.9, clamped): (N,) distance and the
+    (N, 3) points on the first and on the second segment."""
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
     a = np.einsum("ij,ij->i", d1, d1)
     e = np.einsum("ij,ij->i", d2, d2)
@@ -117,7 +118,61 @@ def _segment_distance(p1, q1, p2, q2):
         s_hi = np.clip((b - c) / np.maximum(a, tiny), 0, 1)
         s = np.where(t < 0, s_lo, np.where(t > 1, s_hi, s))
         t = np.clip(t, 0, 1)
-    return np.linalg.norm(p1 + d1 * s[:, None] - (p2 + d2 * t[:, None]), axis=1)
+    c1, c2 = p1 + d1 * s[:, None], p2 + d2 * t[:, None]
+    return np.linalg.norm(c1 - c2, axis=1), c1, c2
+
+
+def _segment_distance(p1, q1, p2, q2):
+    """(N,) float64: distance between segments p1q1 and p2q2."""
+    return _segment_closest(p1, q1, p2, q2)[0]
+
+
+def triangle_pair_closest(ta: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points of triangles ta[i] and tb[i] ((N, 3, 3) each).
+
+    Returns
+    -------
+    distance : (N,) float64, 0 where the triangles meet
+    on_a, on_b : (N, 3) float64, a closest pair of points (for meeting triangles, the closest vertex-triangle
+        or edge-edge pair, which is not a point they share)
+    """
+    best = np.full(len(ta), np.inf)
+    on_a, on_b = np.zeros((len(ta), 3)), np.zeros((len(ta), 3))
+
+    def keep(d, pa, pb):
+        better = d < best
+        best[better], on_a[better], on_b[better] = d[better], pa[better], pb[better]
+
+    for k in range(3):
+        q = closest_on_triangles(ta[:, k], tb[:, 0], tb[:, 1], tb[:, 2])
+        keep(np.linalg.norm(ta[:, k] - q, axis=1), ta[:, k], q)
+        q = closest_on_triangles(tb[:, k], ta[:, 0], ta[:, 1], ta[:, 2])
+        keep(np.linalg.norm(tb[:, k] - q, axis=1), q, tb[:, k])
+        for j in range(3):
+            keep(*_segment_closest(ta[:, k], ta[:, (k + 1) % 3], tb[:, j], tb[:, (j + 1) % 3]))
+    return np.where(triangles_intersect(ta, tb), 0.0, best), on_a, on_b
+
+
+def close_face_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, reach: float):
+    """Every face pair of surfaces A and B closer than `reach`, with its closest points.
+
+    Returns
+    -------
+    face_a, face_b : (P,) int64
+    distance : (P,) float64
+    on_a, on_b : (P, 3) float64
+    """
+    ca, ra = _face_spheres(VA, FA)
+    cb, rb = _face_spheres(VB, FB)
+    lists = cKDTree(cb).query_ball_point(ca, reach + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
+    counts = np.fromiter((len(x) for x in lists), np.int64, len(FA))
+    ia = np.repeat(np.arange(len(FA)), counts)
+    ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= reach * (1 + TOL.search_slack)
+    ia, ib = ia[keep], ib[keep]
+    d, pa, pb = triangle_pair_closest(VA[FA[ia]], VB[FB[ib]])
+    near = d < reach
+    return ia[near], ib[near], d[near], pa[near], pb[near]
 
 
 def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
