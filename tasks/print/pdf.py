@@ -232,8 +232,9 @@ def _frame(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool)
     pdf.set_text_color(0)
     pdf.set_font("DejaVu", style="B", size=9)
     pdf.text(left, frame.margin + 4.5, _clip(pdf, f"sheet {plan.page + 1} {side} · {title}", room))
-    pdf.set_font("DejaVu", size=7)
-    pdf.text(left, frame.margin + 8.5, _clip(pdf, "pieces: " + ", ".join(plan.piece_names), room))
+    pdf.set_font("DejaVu", size=8)  # 8 pt: caps over 2 mm, as every text on a sheet
+    tags = [f"{plan.codes[n].tag} {n}" if plan.codes else n for n in plan.piece_names]
+    pdf.text(left, frame.margin + 9.0, _clip(pdf, "pieces: " + ", ".join(tags), room))
     y = frame.height - frame.margin - FOOTER_MM + 8.0
     if back:
         pdf.text(left, y, _clip(pdf, "back (inside): score and fold here · dashed = valley (towards you), "

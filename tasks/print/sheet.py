@@ -76,6 +76,7 @@ class SheetPlan:
     numbers: tuple[Label, ...]
     small: int = 0
     unfit: int = 0
+    codes: dict[str, PieceCode] | None = None  # net piece name -> printed code, for the whole net
 
     @property
     def leaders(self) -> np.ndarray:
@@ -322,4 +323,5 @@ def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
         numbers=tuple(numbers),
         small=small,
         unfit=unfit + sum(not ok for _, ok in names),
+        codes=codes,
     )

@@ -1,0 +1,159 @@
+"""Labels checked from the written PDF itself: no text box over another or over a line or tab outline, caps
+at least 2 mm, every planned label where the plan put it; short piece codes; split pieces numbered on both
+patches; the placement on its own (a crowded corner, a face too small)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from bench.unfold import DATA, read_off
+from nestcraft.netcheck import check_net, split_groups
+from nestcraft.tasks.print.codes import level_codes, piece_codes
+from nestcraft.tasks.print.labels import MIN_CAP_MM, Request, cap_mm, place
+from nestcraft.tasks.print.layout import layout
+from nestcraft.tasks.print.pdf import write_pdf
+from nestcraft.tasks.print.sheet import mark_number, mirrored, sheet_plan
+from nestcraft.tasks.unfold.unfolder import unfold
+from tests.pdf_boxes import overlaps, read_pages
+
+TAKAHASHI = ("bunny-128", "tiger-112", "kitten-122", "moneybox-128")
+CATALOG = Path(__file__).resolve().parents[1] / "catalog"
+
+
+@pytest.fixture(scope="module")
+def unfolded() -> dict:
+    out = {}
+    for name in TAKAHASHI:
+        v, f = read_off(DATA / f"{name}.off")
+        out[name] = unfold(v, f, name, seed=0, workers=1).pieces
+    return out
+
+
+def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
+    """Overlaps read from the PDF's sheet pages, the smallest cap height of their labels and how many
+    planned labels were found at their planned place (a check of the reader itself)."""
+    pages = [p for p in read_pages(pdf_path) if p.header().startswith("sheet ")]
+    assert len(pages) == 2 * len(plans)
+    problems, caps, found = [], [], 0
+    for k, plan in enumerate(plans):
+        for page, back in ((pages[2 * k], False), (pages[2 * k + 1], True)):
+            assert page.header().startswith(f"sheet {k + 1} {'back' if back else 'front'}")
+            problems += overlaps(page)
+            caps += [t.cap_mm for t in page.texts if np.isfinite(t.cap_mm)]
+            drawn = {}
+            for t in page.texts:
+                drawn.setdefault(t.text, []).append(t.polygon)
+            for lab in (plan.numbers if back else plan.names):
+                lab = mirrored(lab, plan.width) if back else lab
+                want = shapely.Polygon(lab.corners())
+                if any(shapely.Polygon(p).symmetric_difference(want).area < 0.05 * want.area
+                       for p in drawn.get(lab.text, [])):
+                    found += 1
+    return problems, min(caps), found
+
+
+def test_takahashi_labels_from_the_pdf(unfolded, tmp_path):
+    for name, pieces in unfolded.items():
+        net = layout(pieces, "A4", size_mm=None, model_extent=175.0)
+        plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+        assert all(p.small == p.unfit == 0 for p in plans), name
+        write_pdf(net, tmp_path / f"{name}.pdf", name)
+        problems, smallest, found = sheet_problems(tmp_path / f"{name}.pdf", plans)
+        assert problems == [], (name, problems[:5])
+        assert smallest >= MIN_CAP_MM - 1e-3, (name, smallest)
+        assert found == sum(len(p.numbers) + len(p.names) for p in plans), name
+        numbers = [lab for p in plans for lab in p.numbers]
+        assert min(cap_mm(lab.size_pt) for lab in numbers) >= MIN_CAP_MM
+        assert sum(" " in lab.text for lab in numbers) > len(numbers) / 2  # most carry the piece code
+
+
+def test_split_pieces_number_both_sides(unfolded, tmp_path):
+    net = layout(unfolded["bunny-128"], "A4", size_mm=160.0, model_extent=175.0)
+    groups = [g for g in split_groups(net.pieces) if len(g) > 1]
+    assert groups and check_net(net) == []
+    plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+    bare = [lab.text.split(" ")[-1] for p in plans for lab in p.numbers]
+    for group in groups:
+        labels = {t.label for p in group for t in p.tabs}
+        assert len(labels) == sum(len(p.tabs) for p in group)  # unique over the patches
+        cut_in = [{tuple(sorted(e)) for e in p.cuts.tolist()} for p in group]
+        between = {t.label for p in group for t in p.tabs if sum(tuple(sorted(t.edge)) in c for c in cut_in) == 2}
+        assert between  # some cut edges run between patches
+        for label in labels:  # once on the tab, once along the edge, whichever patches they are in
+            assert bare.count(mark_number(label)) == 2, label
+    codes = piece_codes(net.pieces)
+    assert {codes[p.name].tag for p in groups[0]} == {f"B.{k}" for k in range(1, len(groups[0]) + 1)}
+    write_pdf(net, tmp_path / "split.pdf", "split")
+    problems, smallest, found = sheet_problems(tmp_path / "split.pdf", plans)
+    assert problems == [] and found == sum(len(p.numbers) + len(p.names) for p in plans)
+    small = sum(p.small + p.unfit for p in plans)
+    assert small == 0 and smallest >= MIN_CAP_MM - 1e-3
+
+
+def test_codes_short_unique_and_deterministic():
+    from nestcraft.net import Piece
+
+    names = ["head/top", "head/bottom", "brain/top", "brain/bottom", "thalamus", "striatum-left",
+             "striatum-right", "hippocampus-left", "hippocampus-right"]
+    pieces = [Piece(n, 0, np.zeros((3, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3, 2)), np.zeros((0, 2)))
+              for n in names]
+    codes = piece_codes(pieces)
+    assert [codes[n].code for n in names] == ["H1", "H2", "B1", "B2", "T", "SL", "SR", "HL", "HR"]
+    assert codes["head/bottom"].level == "head" and codes["thalamus"].piece == "thalamus"
+    clash = level_codes(["head", "heart", "hand", "brain", "brainstem", "x-ray"])
+    assert len(set(clash.values())) == 6 and clash["x-ray"] == "XR"
+    assert (clash["head"], clash["heart"], clash["hand"], clash["brain"]) == ("HEAD", "HEAR", "HA", "BRAIN")
+    assert clash == level_codes(["head", "heart", "hand", "brain", "brainstem", "x-ray"])
+
+
+def _req(tri: np.ndarray, k: int, texts, near=()) -> Request:
+    p, q = tri[k], tri[(k + 1) % 3]
+    d = q - p
+    angle = float(np.degrees(np.arctan2(-d[1], d[0])))
+    angle = angle - 180 if angle > 90 else angle + 180 if angle <= -90 else angle
+    return Request(tuple(texts), (10.0, 7.8), (angle,), [tri, *near], 0.5 * (p + q), 0.5 * (p + q))
+
+
+def test_two_numbers_at_one_corner_do_not_overlap():
+    tri = np.array([[0.0, 0.0], [14.0, 0.0], [1.0, 9.0]])  # two cut edges meet at the sharp corner (14, 0)
+    labels, small, unfit = place([_req(tri, 0, ("H1 88", "88")), _req(tri, 1, ("H1 89", "89"))])
+    assert small == unfit == 0
+    a, b = (shapely.Polygon(lab.corners()) for lab in labels)
+    assert not a.intersects(b) and a.distance(b) >= 0.3
+    room = shapely.Polygon(tri).buffer(-0.25)
+    assert room.contains(a) and room.contains(b)
+
+
+def test_a_face_too_small_sends_its_number_to_a_neighbour_with_a_leader():
+    tiny = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 2.5]])
+    big = np.array([[-1.0, 0.0], [-19.0, 0.0], [-10.0, 12.0]])  # a roomy face nearby
+    (label,), small, unfit = place([_req(tiny, 0, ("H1 100", "100"), near=(big,))])
+    assert small == unfit == 0 and label.text == "100" and cap_mm(label.size_pt) >= MIN_CAP_MM
+    assert shapely.Polygon(big).buffer(-0.25).contains(shapely.Polygon(label.corners()))
+    start, end = np.array(label.leader)
+    assert np.allclose(end, [2.0, 0.0]) and not shapely.Polygon(label.corners()).intersects(
+        shapely.LineString([start, end]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", sorted(CATALOG.glob("*.yaml")), ids=lambda p: p.stem)
+def test_shipped_models_labels_from_the_pdf(path, tmp_path, prefect_harness):
+    from nestcraft.catalog import load_entry
+    from nestcraft.flows.build import build_model
+    from nestcraft.net import Net
+
+    entry = load_entry(path)
+    build_model(str(path), str(tmp_path / "out"), str(tmp_path / "store.zarr"))
+    net = Net.load(tmp_path / "out" / f"{entry.name}.net.json")
+    plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+    problems, smallest, found = sheet_problems(tmp_path / "out" / f"{entry.name}.pdf", plans)
+    assert problems == [], problems[:5]
+    assert found == sum(len(p.numbers) + len(p.names) for p in plans)
+    assert all(p.unfit == 0 for p in plans)
+    legible = [cap_mm(lab.size_pt) for p in plans for lab in p.numbers if cap_mm(lab.size_pt) >= MIN_CAP_MM]
+    assert len(legible) == sum(len(p.numbers) - p.small for p in plans)  # only the counted ones are smaller
+    assert smallest > 0
