@@ -281,3 +281,15 @@ def test_near_the_face_limit_every_patch_still_fits(pieces):
     out = split_to_fit(piece, scale, A4_USABLE)
     verify_split(piece, out, scale)
     assert len(out) >= 20
+
+
+def test_split_patches_lay_out_on_a4_and_pass_the_checker(pieces):
+    """The page layout finds a rotation for every patch (they fit with SLACK_MM to spare) and the laid-out
+    net passes the checker, pages included."""
+    from nestcraft.tasks.print.layout import layout
+
+    piece = pieces["tiger-112"]
+    scale = 2.0 * single_fit(piece)
+    out = split_to_fit(piece, scale, A4_USABLE)
+    net = layout(out, "A4", size_mm=scale, model_extent=1.0)
+    assert len(net.pages) >= len(out) // 2 and check_net(net) == []
