@@ -31,6 +31,7 @@ from nestcraft.errors import InputError, UnfoldError
 from nestcraft.net import Net, net_from_dataset
 from nestcraft.store import Store
 from nestcraft.tasks.print.codes import PieceCode, piece_codes
+from nestcraft.tasks.print.guide import draw_guide
 from nestcraft.tasks.print.labels import BOLD_PATH, FONT_PATH
 from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
 from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plan
@@ -58,12 +59,14 @@ class PdfInfo:
     page_sizes: tuple[tuple[float, float], ...]
     sheets: int
     instruction_pages: int
+    guide_pages: int = 0
 
 
 def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.ndarray] | None = None,
               legend: bool = True, margin_mm: float | None = None,
               images: Mapping[str, PieceImage] | None = None,
-              ink_legend: Mapping[str, Sequence[Sequence[str]]] | None = None) -> PdfInfo:
+              ink_legend: Mapping[str, Sequence[Sequence[str]]] | None = None,
+              parents: Mapping[str, str | None] | None = None, guide: bool = False) -> PdfInfo:
     """Write the duplex PDF of `net` to `path`.
 
     textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
@@ -74,6 +77,10 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
         to the patch plus its bleed, over the face fills and under the tabs, cut lines and names.
     ink_legend : optional group -> [(texture structure, ink "C" | "M" | "Y")]: the legend page lists each
         structure with its ink swatch, group and revealing filter (with `legend` only).
+    parents : optional level -> enclosing level (None for the outermost) for the guide; without it the
+        nesting is read from the pieces' bounding boxes.
+    guide : add the assembly guide (tasks/print/guide.py: build order, piece previews, patch joins, opened
+        levels) after the instruction sheet, an even number of pages (with `legend` only).
     """
     if not net.pages:
         raise UnfoldError("the net has no pages: lay it out first", source=str(path))
@@ -85,16 +92,17 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     if legend:
         _instructions(pdf, net, plans, title, filters=bool(inks))
         _legend(pdf, plans, inks, piece_codes(net.pieces))
+    guide_pages = draw_guide(pdf, net, parents, *net.pages[0]) if legend and guide else 0
     for plan in plans:
         frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
         _page(pdf, plan, frame, title, back=False, colours=colours, images=images)
         _page(pdf, plan, frame, title, back=True, colours=colours)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     pdf.output(str(path))
-    sizes = ([tuple(map(float, net.pages[0]))] * 2 if legend else []) + [
+    sizes = ([tuple(map(float, net.pages[0]))] * (2 + guide_pages) if legend else []) + [
         tuple(map(float, pg)) for pg in net.pages for _ in range(2)]
     return PdfInfo(pages=pdf.pages_count, page_sizes=tuple(sizes), sheets=len(plans),
-                   instruction_pages=2 if legend else 0)
+                   instruction_pages=2 if legend else 0, guide_pages=guide_pages)
 
 
 def _ink_rows(ink_legend: Mapping[str, Sequence[Sequence[str]]] | None) -> list[tuple[str, str, str]]:
@@ -457,13 +465,15 @@ def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] 
 @step_task("pdf", version="1")
 def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None,
               texture_refs: dict[str, str] | None = None,
-              ink_legend: dict[str, list[tuple[str, str]]] | None = None) -> dict:
+              ink_legend: dict[str, list[tuple[str, str]]] | None = None,
+              parents: dict[str, str | None] | None = None, guide: bool = False) -> dict:
     """Write the duplex PDF of a laid-out net and store its bytes (same net, same bytes).
 
     `colours` maps piece names to '#rrggbb' fills of their faces: recolouring re-runs only this step.
     `texture_refs` maps piece names to projected texture images (`colour_textures` refs) for the fronts.
     `ink_legend` maps groups to their [(texture structure, ink)] for the legend page's filter table (only
-    with `texture_refs`).
+    with `texture_refs`). `parents` (level -> enclosing level) and `guide`: the assembly guide pages (see
+    `write_pdf`).
     """
     logger = get_run_logger()
     store = Store(store_url)
@@ -477,10 +487,11 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "net.pdf"
         info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs),
-                         ink_legend=ink_legend if texture_refs else None)
+                         ink_legend=ink_legend if texture_refs else None, parents=parents, guide=guide)
         data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
     ds = xr.Dataset({"pdf": (("byte",), data)},
                     attrs={"name": title, "net": net_ref, "pages": info.pages, "sheets": info.sheets,
+                           "guide_pages": info.guide_pages,
                            "page_sizes": [list(s) for s in info.page_sizes]})
     ref, created = store.put("pdf", ds)
     logger.info("%s: %d pages (%d sheets, duplex), %.0f kB", title, info.pages, info.sheets, len(data) / 1024)
