@@ -360,8 +360,8 @@ class _EntryLoader(yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.Sa
             except TypeError:  # an unhashable key (a list or mapping): the constructor explains it
                 break
             if first is not None:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {_shown(key)} (first on line {first})", key_node.start_mark)
+                raise ValueError(f"duplicate key {_shown(key)} on line {key_node.start_mark.line + 1} "
+                                 f"(first on line {first})")
             seen[key] = key_node.start_mark.line + 1
         return super().construct_mapping(node, deep=deep)
 

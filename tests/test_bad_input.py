@@ -282,7 +282,7 @@ ROWS: list[Row] = [
     Row("directory as mesh (inspect)", lambda r: ["inspect", str(_mkdir(r / "adir.stl"))], ("adir.stl", "folder")),
     Row("empty file", lambda r: _unfold(_bytes_file(r, "empty.stl", b"")), ("empty.stl", "empty")),
     Row("PNG named .stl", lambda r: _unfold(_bytes_file(r, "photo.stl", b"\x89PNG\r\n\x1a\n" + bytes(300))),
-        ("photo.stl", "PNG image")),
+        ("photo.stl", "named .stl but the file is a PNG image")),
     Row("unsupported suffix", lambda r: _unfold(_bytes_file(r, "m.xyz", b"1 2 3\n")), ("m.xyz", "unsupported")),
     Row("truncated binary STL", lambda r: _unfold(_half(_mesh_file(r, "half.stl"))), ("half.stl", "truncated STL")),
     Row("garbage STL", lambda r: _unfold(_bytes_file(r, "garbage.stl", bytes(range(256)) * 8)),

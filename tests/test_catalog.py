@@ -135,7 +135,7 @@ def test_paper_thickness_derives_from_the_grammage_unless_given(tmp_path):
 
 
 @pytest.mark.parametrize("text, expected", [
-    (GOOD + "title: Twice\n", "duplicate key 'title' (first on line 3)"),
+    (GOOD + "title: Twice\n", "duplicate key 'title' on line 13 (first on line 3)"),
     (GOOD.replace("core: {faces: 60}", "core: {faces: 60, faces: 70}"), "duplicate key 'faces'"),
     (GOOD.replace("name: demo", "name: other"), "name: 'other' differs from the file name 'demo.yaml'"),
     (GOOD + "x: " + "[" * 40 + "]" * 40 + "\n", "nested deeper than 32 levels"),

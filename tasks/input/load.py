@@ -98,7 +98,7 @@ def _check_not_other_format(path: Path, suffix: str) -> None:
     for magic, what in _OTHER_FORMATS.items():
         if head.startswith(magic) and not (magic == b"\x1f\x8b" and suffix.endswith(".gz")) \
                 and not (magic == b"PK\x03\x04" and suffix in (".glb", ".gltf")):
-            raise InputError(f"not a {suffix[1:].upper()} mesh: the file is {what}", str(path))
+            raise InputError(f"named {suffix} but the file is {what}, not a mesh", str(path))
 
 
 def _check_off_counts(path: Path) -> None:
