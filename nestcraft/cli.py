@@ -143,10 +143,14 @@ def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None
             set_reporter(None)
 
 
-def _one_line(text: str, limit: int = 2000) -> str:
-    """One console line: newlines folded to spaces, cut to `limit` characters (a 100 KB title stays quick)."""
+def _one_line(text: str, limit: int = 6000) -> str:
+    """One console line: newlines folded to spaces, at most `limit` characters (a 100 KB title stays quick);
+    a longer text keeps its start (the file and the problem) and its end (what to try), cut in the middle."""
     text = " ".join(str(text).splitlines())
-    return text if len(text) <= limit else f"{text[:limit - 20]} ... ({len(text)} chars)"
+    if len(text) <= limit:
+        return text
+    half = (limit - 40) // 2
+    return f"{text[:half]} ... ({len(text) - 2 * half:,} characters left out) ... {text[-half:]}"
 
 
 def _print_error(exc: NestcraftError, label: str = "error:") -> None:
