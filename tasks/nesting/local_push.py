@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from nestcraft.geometry.distance import barycentric
 from nestcraft.geometry.measure import face_normals
 from nestcraft.geometry.solids import to_manifold
 from nestcraft.tasks.nesting.proximity import close_face_pairs, point_mesh_distance, winding_number
@@ -50,7 +51,8 @@ def deficits(X: np.ndarray, F: np.ndarray, OV: np.ndarray, OF: np.ndarray, targe
 
     An inner vertex closer than `target` to the outer (or outside it) moves along the line to its closest
     outer point until `target` inside; every inner face that an outer feature comes closer than `target` to
-    moves all its corners along its inward normal by what is missing. The larger ask wins.
+    moves its corners along its inward normal so that its closest point moves by what is missing (barycentric
+    share: a corner far from that point barely moves). The larger ask wins.
 
     Returns
     -------
@@ -70,12 +72,15 @@ def deficits(X: np.ndarray, F: np.ndarray, OV: np.ndarray, OF: np.ndarray, targe
         inward_outer = -face_normals(OV, OF)[f[ask]]
         direction[ask] = np.where(n > 1e-12 * max(target, 1e-300), diff / np.maximum(n, 1e-300), inward_outer)
         need[ask] = short[ask]
-    ia, _, dp, _, _ = close_face_pairs(X, F, OV, OF, target)
+    ia, _, dp, pa, _ = close_face_pairs(X, F, OV, OF, target)
     if len(ia):
         inward = -face_normals(X, F)[ia]
-        miss = target - dp
+        tri = X[F[ia]]
+        b = barycentric(pa, tri[:, 0], tri[:, 1], tri[:, 2])
+        share = b / np.maximum((b**2).sum(axis=1, keepdims=True), 1e-300)  # sum_k b_k share_k = 1
         for k in range(3):
             v = F[ia, k]
+            miss = (target - dp) * share[:, k]
             order = np.argsort(miss)  # larger asks last, so they win the assignment below
             v, m, u = v[order], miss[order], inward[order]
             bigger = m > need[v]
