@@ -41,9 +41,9 @@ def face_samples(V: np.ndarray, F: np.ndarray, per_face: int = 12, seed: int = 0
     r = rng.random((len(F), per_face - 1, 2))
     flip = r.sum(axis=2) > 1
     r[flip] = 1 - r[flip]
-    tri = V[F]
-    pts = tri[:, None, 0] + r[..., :1] * (tri[:, None, 1] - tri[:, None, 0]) + r[..., 1:] * (tri[:, None, 2] - tri[:, None, 0])
-    return np.concatenate([pts.reshape(-1, 3), tri.mean(axis=1)])
+    a, b, c = (V[F][:, None, k] for k in range(3))
+    pts = a + r[..., :1] * (b - a) + r[..., 1:] * (c - a)
+    return np.concatenate([pts.reshape(-1, 3), V[F].mean(axis=1)])
 
 
 def assert_inside_with_clearance(V, F, OV, OF, clearance: float) -> None:
