@@ -20,7 +20,7 @@ import numpy as np
 
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net, signed_areas_2d
-from nestcraft.tasks.unfold.pagefit import area_lower_bound, piece_points, split_to_fit
+from nestcraft.tasks.unfold.pagefit import FaceTooBigError, area_lower_bound, piece_points, split_to_fit
 from nestcraft.tasks.unfold.rectfit import convex_hull, fits_page, poly_area
 from nestcraft.tasks.unfold.unfolder import unfold
 
@@ -51,11 +51,14 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", default="")
     ap.add_argument("--ratios", default="1.5,3,6")
+    ap.add_argument("--after", default="", help="start after this mesh (resume a run)")
     args = ap.parse_args(argv)
     ratios = [float(r) for r in args.ratios.split(",")]
     names = sorted(p.stem for p in DATA.glob("*.off"))
     if args.only:
         names = [n for n in names if n in args.only.split(",")]
+    if args.after:
+        names = [n for n in names if n > args.after]
     page = A4_USABLE[0] * A4_USABLE[1]
     say(f"{'mesh':16s} {'faces':>5s} {'ratio':>5s} {'patches':>7s} {'bound':>5s} {'x bound':>7s} "
         f"{'hull/page':>9s} {'ok':>3s} {'seconds':>7s}")
@@ -71,9 +74,14 @@ def main(argv: list[str]) -> int:
         for r in ratios:
             scale = float(np.sqrt(r * page / area))
             t = time.perf_counter()
-            out = split_to_fit(piece, scale, A4_USABLE, seed=args.seed)
-            dt = time.perf_counter() - t
             bound = area_lower_bound(piece, scale, A4_USABLE)
+            try:
+                out = split_to_fit(piece, scale, A4_USABLE, seed=args.seed)
+            except FaceTooBigError as err:
+                say(f"{name:16s} {len(f):5d} {r:5.1f} a face does not fit: up to {err.max_scale / scale:.0%} "
+                    "of this size")
+                continue
+            dt = time.perf_counter() - t
             fit = all(fits_page(piece_points(p) * scale, A4_USABLE) for p in out)
             ok = fit and (len(out) == 1 or not check_net(Net([], out)))
             hull = np.mean([poly_area(convex_hull(piece_points(p) * scale)) / page for p in out])
