@@ -24,6 +24,9 @@ from nestcraft.tolerances import TOL
 
 HULL_POINTS = 1000  # the wrap starts on the hull of this many sample points (hull cost grows with it)
 TANGENTIAL_PULL = 0.2  # share of the tangential part of the closest-point pull (more bunches vertices)
+SAMPLE_LEAF = 32  # k-d tree leaf size of a surface sample: queries from off the surface (a coarse papermesh's
+# points) visit fewer nodes than with scipy's 16 (hippocampus: 0.073 -> 0.044 CPU s per 2000 queries); the
+# nearest neighbours, and so every result, are the same
 
 
 @dataclass(frozen=True)
@@ -75,7 +78,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     t = tri[fi]
     pts = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
     normals = cross[fi] / np.maximum(dbl[fi], np.finfo(float).tiny)[:, None]
-    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts))
+    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, leafsize=SAMPLE_LEAF))
 
 
 def hull_wrap(points: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
