@@ -14,7 +14,6 @@ from collections import Counter
 from pathlib import Path
 from typing import Annotated, Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -28,6 +27,7 @@ from pydantic import (
     model_validator,
 )
 
+from nestcraft.entry_yaml import MAX_DEPTH, read_entry_yaml, shown
 from nestcraft.errors import CatalogError
 from nestcraft.tolerances import TOL
 
@@ -35,11 +35,7 @@ NAME = r"^[a-z0-9][a-z0-9_-]*$"
 COLOUR = re.compile(r"^#[0-9a-fA-F]{6}$")
 DEFAULT_MODE = "inflation"  # smooth and seamless on any papermesh (see catalog/README.md, "Textures")
 MAX_TEXTURES = 3  # one per process ink: C, M, Y
-MAX_ENTRY_BYTES = 1_000_000  # an entry file is read only below this size: a model takes a few kB
-MAX_DEPTH = 32  # nesting of mappings and lists; the deepest legitimate one (`inside` selections) is ~10
-MAX_NODES = 200_000  # scalars, mappings and lists after aliases are expanded (a YAML "billion laughs")
 MAX_TEXT = 2_000  # characters of a title, provenance or licence
-SHOWN = 60  # characters of a bad value quoted in an error message
 MAX_FACES = 10_000  # per papermesh: a net is cut by hand, and the unfolder's overlap test grows with faces^2
 DENSITY_KG_M3 = 800.0  # paper and card: thickness = grammage / density (160 g/m2 -> 0.2 mm)
 
@@ -348,96 +344,15 @@ class Entry(_Strict):
         return list(dict.fromkeys(s.group_name for s in self.structures if s.role == "shell"))
 
 
-class _EntryLoader(yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader):
-    """Safe YAML that refuses a key given twice in one mapping (plain YAML keeps the last silently)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen: dict = {}
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            try:
-                first = seen.get(key)
-            except TypeError:  # an unhashable key (a list or mapping): the constructor explains it
-                break
-            if first is not None:
-                raise ValueError(f"duplicate key {_shown(key)} on line {key_node.start_mark.line + 1} "
-                                 f"(first on line {first})")
-            seen[key] = key_node.start_mark.line + 1
-        return super().construct_mapping(node, deep=deep)
-
-
-def _check_shape(root: yaml.Node) -> None:
-    """Refuse a document nested deeper than MAX_DEPTH or larger than MAX_NODES once aliases are expanded,
-    walking the composed nodes iteratively (no recursion, no construction yet)."""
-    stack, count = [(root, 1)], 0
-    while stack:
-        node, depth = stack.pop()
-        count += 1
-        if depth > MAX_DEPTH:
-            raise ValueError(f"nested deeper than {MAX_DEPTH} levels (line {node.start_mark.line + 1})")
-        if count > MAX_NODES:
-            raise ValueError(f"more than {MAX_NODES} values once aliases are expanded")
-        if isinstance(node, yaml.SequenceNode):
-            stack.extend((child, depth + 1) for child in node.value)
-        elif isinstance(node, yaml.MappingNode):
-            stack.extend((part, depth + 1) for pair in node.value for part in pair)
-
-
-def _parse(text: str, source: str):
-    """The YAML document of an entry, or CatalogError with its first line of explanation."""
-    loader = _EntryLoader(text)
-    try:
-        root = loader.get_single_node()
-        if root is None:
-            return None
-        _check_shape(root)
-        return loader.construct_document(root)
-    except yaml.YAMLError as exc:
-        raise CatalogError(f"not valid YAML: {_first_line(exc)}", source) from None
-    except ValueError as exc:
-        raise CatalogError(f"not valid YAML: {exc}", source) from None
-    except RecursionError:  # a composer nested beyond Python's stack (only before _check_shape could run)
-        raise CatalogError(f"not valid YAML: nested deeper than {MAX_DEPTH} levels", source) from None
-    finally:
-        loader.dispose()
-
-
-def _first_line(exc: yaml.YAMLError) -> str:
-    problem = getattr(exc, "problem", None)
-    mark = getattr(exc, "problem_mark", None)
-    if problem and mark is not None:
-        return _shown(f"{problem} (line {mark.line + 1}, column {mark.column + 1})", 200, quote=False)
-    return _shown(str(exc).splitlines()[0], 200, quote=False)
-
-
-def _shown(value, limit: int = SHOWN, quote: bool = True) -> str:
-    """A value for an error message: its repr (or text), cut to `limit` characters."""
-    text = repr(value) if quote else str(value)
-    return text if len(text) <= limit else f"{text[:limit - 12]}... ({len(text)} chars)"
-
-
 def load_entry(path: str | Path) -> Entry:
     """Read and validate one catalog YAML; every mistake is reported with the file and the field.
 
-    The file is size-checked before it is read (MAX_ENTRY_BYTES), must be UTF-8, may not repeat a key, nest
-    deeper than MAX_DEPTH or expand past MAX_NODES values, and its `name` must be its file name.
+    The file is read by `nestcraft.entry_yaml.read_entry_yaml` (size-checked before reading, UTF-8, no repeated
+    key, bounded nesting and aliases), and the entry's `name` must be its file name.
     """
     path = Path(path)
     source = str(path)
-    if not path.exists():
-        raise CatalogError("catalog entry not found", source)
-    if not path.is_file():
-        raise CatalogError("is a folder, not a catalog entry file (.yaml)", source)
-    size = path.stat().st_size
-    if size > MAX_ENTRY_BYTES:
-        raise CatalogError(f"entry file is {size:,} bytes; at most {MAX_ENTRY_BYTES:,} (an entry takes a few kB)",
-                           source)
-    raw = path.read_bytes()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise CatalogError(f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}", source) from None
-    doc = _parse(text, source)
+    doc = read_entry_yaml(path)
     if not isinstance(doc, dict):
         raise CatalogError("expected a mapping of fields at the top level", source)
     try:
@@ -466,13 +381,13 @@ def _describe(err: dict) -> str:
     loc = re.sub(r"(source)\.(mesh|volume|procedural)(?=\.|$)", r"\1", loc)
     kind = err["type"]
     if kind == "extra_forbidden":
-        return f"{_shown(loc, 120, quote=False)}: unknown field"
+        return f"{shown(loc, 120, quote=False)}: unknown field"
     if kind == "missing":
         return f"{loc}: required field missing"
-    msg = _shown(err["msg"].removeprefix("Value error, "), 300, quote=False)
+    msg = shown(err["msg"].removeprefix("Value error, "), 300, quote=False)
     got = err.get("input")
     if kind == "finite_number" or (isinstance(got, float) and not math.isfinite(got)):
         msg = "expected a finite number"
     if kind not in ("value_error",) and not isinstance(got, dict | list):
-        msg = f"{msg} (got {_shown(got)})"
+        msg = f"{msg} (got {shown(got)})"
     return f"{loc}: {msg}" if loc else msg

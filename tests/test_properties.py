@@ -209,8 +209,8 @@ def mutated_nets(draw) -> Net:
         if kind == "move":
             piece.faces_2d[draw(st.integers(0, n_faces - 1)), draw(st.integers(0, 2))] += draw(
                 st.tuples(st.floats(-50, 50), st.floats(-50, 50)))
-        elif kind == "nan":  # NaN itself crashes check_net (test_a_nan_corner_... below): infinities here
-            piece.faces_2d[draw(st.integers(0, n_faces - 1)), 0, 0] = draw(st.sampled_from([math.inf, -math.inf]))
+        elif kind == "nan":
+            piece.faces_2d[draw(st.integers(0, n_faces - 1)), 0, 0] = draw(st.sampled_from([math.nan, math.inf]))
         elif kind == "cut":
             e = sorted(draw(st.tuples(st.integers(0, n_vertices), st.integers(0, n_vertices))))
             piece.cuts = np.vstack([piece.cuts, [e]]).astype(np.int64)
@@ -258,16 +258,14 @@ def test_an_honest_net_has_no_problems_and_a_defect_is_found():
     assert check_net(Net(pages=[], pieces=[broken]))
 
 
-@pytest.mark.xfail(strict=True, reason="netcheck builds shapely rings from NaN corners: GEOSException "
-                   "'Points of LinearRing do not form a closed linestring' instead of a problem (reported to the "
-                   "owner of nestcraft/netcheck.py; remove this mark once it lists the NaN as a problem)")
 @pytest.mark.parametrize("where", ["face", "tab"])
 def test_a_nan_corner_is_a_problem_not_a_crash(where):
-    """The minimal net hypothesis found: the honest tetrahedron net with one NaN 2D coordinate."""
+    """The minimal net hypothesis found crashing check_net in shapely (fixed in d971b2d): the honest tetrahedron
+    net with one NaN 2D coordinate."""
     piece = tetra_net()
     if where == "face":
         piece.faces_2d[0, 0, 0] = math.nan
     else:
         piece.tabs[0].polygon[0, 0] = math.nan
     problems = check_net(Net(pages=[], pieces=[piece]))
-    assert problems and any("nan" in p.lower() or "finite" in p for p in problems)
+    assert any("not finite (NaN or infinite)" in p for p in problems), problems
