@@ -17,50 +17,21 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
-from typer._click import exceptions as click_errors  # typer parses with its own copy of click
-from typer.core import TyperGroup
 
+from nestcraft.cli_checks import (
+    OneLineErrors,
+    check_faces,
+    check_paper,
+    check_size,
+    err_console,
+    fail,
+    one_line,
+    print_error,
+)
 from nestcraft.errors import NestcraftError
 
-
-class _OneLineErrors(TyperGroup):
-    """The command group with click's usage errors (a bad option value, a missing argument) as one line
-    `error: <command>: <problem>` and exit code 2, instead of a usage box."""
-
-    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
-        if not standalone_mode:
-            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        try:
-            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        except click_errors.NoArgsIsHelpError as exc:  # the help was printed
-            sys.exit(exc.exit_code)
-        except click_errors.ClickException as exc:
-            ctx = getattr(exc, "ctx", None)
-            where = f"{ctx.command_path}: " if ctx is not None else ""
-            got = _given(exc, sys.argv[1:] if args is None else list(args))
-            err_console.print(f"[bold red]error:[/] {escape(_one_line(where + exc.format_message() + got))} "
-                              f"(see --help)", highlight=False, soft_wrap=True)
-            sys.exit(2)
-        except typer.Abort:
-            err_console.print("aborted", highlight=False)
-            sys.exit(1)
-        sys.exit(code if isinstance(code, int) else 0)
-
-
-def _given(exc: Exception, args: list[str]) -> str:
-    """` (got 'abc')`: the value the user gave a badly-typed option (typer's message leaves it out)."""
-    opts = getattr(getattr(exc, "param", None), "opts", None) or []
-    for i, arg in enumerate(args):
-        for opt in opts:
-            if arg == opt and i + 1 < len(args):
-                return f" (got {args[i + 1]!r})"
-            if opt.startswith("--") and arg.startswith(opt + "="):
-                return f" (got {arg[len(opt) + 1:]!r})"
-    return ""
-
-
 app = typer.Typer(
-    cls=_OneLineErrors,
+    cls=OneLineErrors,
     help="nestcraft: turn anatomical 3D models into nested papercrafts (cut, fold, glue; C/M/Y layers).",
     no_args_is_help=True,
     add_completion=False,
@@ -74,7 +45,6 @@ app.add_typer(store_app, name="store")
 app.add_typer(bench_app, name="bench")
 
 console = Console(width=None if sys.stdout.isatty() else 130)  # pipes and CI logs get full tables
-err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 200)
 
 WORKERS_HELP = ("Worker processes for the independent items of a step (default: $NESTCRAFT_WORKERS, else one per "
                 "core); "
@@ -138,63 +108,9 @@ def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None
             display_stop = getattr(display, "stop", None)
             if display_stop is not None:
                 display_stop()
-            _fail(exc)
+            fail(exc)
         finally:
             set_reporter(None)
-
-
-def _one_line(text: str, limit: int = 6000) -> str:
-    """One console line: newlines folded to spaces, at most `limit` characters (a 100 KB title stays quick);
-    a longer text keeps its start (the file and the problem) and its end (what to try), cut in the middle."""
-    text = " ".join(str(text).splitlines())
-    if len(text) <= limit:
-        return text
-    half = (limit - 40) // 2
-    return f"{text[:half]} ... ({len(text) - 2 * half:,} characters left out) ... {text[-half:]}"
-
-
-def _print_error(exc: NestcraftError, label: str = "error:") -> None:
-    """`error: <file>: <problem>` on stderr, the file name and problem shown verbatim (no console markup)."""
-    err_console.print(f"[bold red]{label}[/] {escape(_one_line(exc))}", highlight=False, soft_wrap=True)
-
-
-def _fail(exc: NestcraftError) -> None:
-    _print_error(exc)
-    raise typer.Exit(code=2)
-
-
-def _check_size(option: str, value: float | None, where: str | None = None) -> None:
-    """A length option must be a finite number > 0 (NaN, inf, 0 and negatives exit 2 with one line)."""
-    import math
-
-    if value is not None and not (math.isfinite(value) and value > 0):
-        _fail(NestcraftError(f"{option} must be a finite number of mm > 0, got {value:g}", where))
-
-
-def _check_faces(faces: int | None, where: str) -> None:
-    """A face budget between 4 and MAX_FACES (a larger one cannot be unfolded or cut by hand)."""
-    from nestcraft.catalog import MAX_FACES
-
-    if faces is None:
-        return
-    if faces < 4:
-        _fail(NestcraftError(f"face budget {faces} is below 4, the smallest closed triangle mesh", where))
-    if faces > MAX_FACES:
-        _fail(NestcraftError(f"face budget {faces} is above {MAX_FACES:,}, the most a papermesh may have (its net "
-                             "is cut by hand; the unfolder's overlap test grows with the square of the faces)",
-                             where))
-
-
-def _check_paper(paper: str | None) -> None:
-    """`--paper`: A4, A3, Letter, Legal, Tabloid or WxH in mm."""
-    if paper is None:
-        return
-    from nestcraft.tasks.print.paper import parse_paper
-
-    try:
-        parse_paper(paper)
-    except ValueError as exc:
-        _fail(NestcraftError(f"--paper: {exc}"))
 
 
 def _version(value: bool) -> None:
@@ -221,7 +137,7 @@ def _open_store(store: str | None):
     url = store or default_store()
     fs, root = fsspec.core.url_to_fs(url)
     if not fs.isdir(root):
-        _fail(NestcraftError("store not found (a build creates it; --store or $NESTCRAFT_STORE names it)", url))
+        fail(NestcraftError("store not found (a build creates it; --store or $NESTCRAFT_STORE names it)", url))
     return Store(url)
 
 
@@ -245,9 +161,9 @@ def build(
     version: a second build of an unchanged entry runs nothing, and changing an option re-runs only the
     steps that depend on it (--paper, --size-mm and --margin-mm change this build only, not the entry).
     """
-    _check_paper(paper)
-    _check_size("--size-mm", size_mm)
-    _check_size("--margin-mm", margin_mm)
+    check_paper(paper)
+    check_size("--size-mm", size_mm)
+    check_size("--margin-mm", margin_mm)
     overrides = {k: v for k, v in (("paper", paper), ("size_mm", size_mm), ("margin_mm", margin_mm))
                  if v is not None}
     _quiet_prefect(verbose)
@@ -282,7 +198,7 @@ def _preflight(entry: Path, overrides: dict) -> None:
                     from None
         check_sources(parsed, entry.resolve().parent)
     except NestcraftError as exc:
-        _fail(exc)
+        fail(exc)
 
 
 def _print_build(result, seconds: float) -> None:
@@ -357,21 +273,21 @@ def unfold(
     Cut lines are solid, valley folds dashed, mountain folds dash-dot; every cut edge has exactly one tab and
     carries the same number as its tab. Steps are cached: a rerun with the same inputs is instant.
     """
-    _check_paper(paper)
-    _check_size("--size-mm", size_mm)
-    _check_size("--margin-mm", margin_mm)
+    check_paper(paper)
+    check_size("--size-mm", size_mm)
+    check_size("--margin-mm", margin_mm)
     if margin_mm is not None:
         from nestcraft.tasks.print.paper import parse_paper
 
         sheet = parse_paper(paper)
         if 2 * margin_mm >= min(sheet.width_mm, sheet.height_mm):
-            _fail(NestcraftError(f"--margin-mm {margin_mm:g} leaves no printable area on {sheet.name} "
+            fail(NestcraftError(f"--margin-mm {margin_mm:g} leaves no printable area on {sheet.name} "
                                  f"({sheet.width_mm:g} x {sheet.height_mm:g} mm)"))
-    _check_faces(faces, str(mesh))
+    check_faces(faces, str(mesh))
     if not mesh.exists():
-        _fail(NestcraftError("file not found", str(mesh)))
+        fail(NestcraftError("file not found", str(mesh)))
     if mesh.is_dir():
-        _fail(NestcraftError("is a folder, not a mesh file", str(mesh)))
+        fail(NestcraftError("is a folder, not a mesh file", str(mesh)))
     _quiet_prefect(verbose)
     from nestcraft.flows.unfold import unfold_direct, unfold_mesh
     from nestcraft.progress import UNFOLD_STEPS
@@ -382,7 +298,7 @@ def unfold(
     t0 = time.perf_counter()
     extra = {"margin_mm": margin_mm} if margin_mm is not None else {}
     if extra and "margin_mm" not in signature(getattr(unfold_direct, "fn", unfold_direct)).parameters:
-        _fail(NestcraftError("--margin-mm: this version's unfold flow takes no margin yet (flows/unfold.py); "
+        fail(NestcraftError("--margin-mm: this version's unfold flow takes no margin yet (flows/unfold.py); "
                              "leave it out for the 10 mm default"))
     run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
@@ -414,8 +330,8 @@ def approximate(
     Prints the fidelity figures: symmetric mean and Hausdorff distance (in % of the bounding-box diagonal),
     the smallest angle and edge at print scale, and the time taken.
     """
-    _check_size("--size-mm", size_mm)
-    _check_faces(faces, str(mesh))
+    check_size("--size-mm", size_mm)
+    check_faces(faces, str(mesh))
     from nestcraft.tasks.input.load import prepare_surface, read_mesh
     from nestcraft.tasks.papermesh.approximate import approximate as run_approximate
     from nestcraft.tasks.print.export import write_ply
@@ -430,7 +346,7 @@ def approximate(
         extent = float((surface.vertices.max(0) - surface.vertices.min(0)).max())
         result = run_approximate(surface.vertices, surface.faces, faces, size_mm / extent, seed=seed)
     except NestcraftError as exc:
-        _fail(exc)
+        fail(exc)
     if out.suffix.lower() == ".ply":
         write_ply(out, result.vertices, result.faces)
     else:
@@ -460,7 +376,7 @@ def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> Non
     try:
         v, f = read_mesh(mesh)
     except NestcraftError as exc:
-        _fail(exc)
+        fail(exc)
     import numpy as np
 
     v, f = weld(v, f, 1e-8 * float(np.linalg.norm(np.ptp(v, axis=0))))
@@ -478,21 +394,21 @@ def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalo
     from nestcraft.sources import check_sources
 
     if not folder.is_dir():  # as flows/catalog.py:catalog_entries, without importing Prefect
-        _fail(NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder)))
+        fail(NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder)))
     paths = sorted(folder.glob("*.yaml"))
     if not paths:
-        _fail(NestcraftError("no catalog entries (*.yaml) in this folder", str(folder)))
+        fail(NestcraftError("no catalog entries (*.yaml) in this folder", str(folder)))
     bad = 0
     for path in paths:
         try:
             entry = load_entry(path)
             check_sources(entry, path.resolve().parent)
-            console.print(_one_line(f"ok     {path}: {entry.title} ({len(entry.structures)} structures, "
+            console.print(one_line(f"ok     {path}: {entry.title} ({len(entry.structures)} structures, "
                                     f"{len(entry.group_names())} papermeshes)"),
                           markup=False, highlight=False, soft_wrap=True)
         except NestcraftError as exc:
             bad += 1
-            _print_error(exc)
+            print_error(exc)
     if bad:
         raise typer.Exit(code=2)
 
@@ -516,7 +432,7 @@ def catalog_build(
     try:
         catalog_entries(folder, list(only) or None)  # before Prefect starts: a bad folder or name fails fast
     except NestcraftError as exc:
-        _fail(exc)
+        fail(exc)
 
     flow_fn = build_catalog
     if dask:
@@ -575,7 +491,7 @@ def store_verify(store: str | None = typer.Option(None, "--store", help=STORE_HE
     s = _open_store(store)
     problems = s.verify()
     for ref, problem in problems:
-        err_console.print(f"[bold red]bad:[/] {escape(_one_line(f'{ref}: {problem}'))}", highlight=False,
+        err_console.print(f"[bold red]bad:[/] {escape(one_line(f'{ref}: {problem}'))}", highlight=False,
                           soft_wrap=True)
     console.print(f"{len(s.refs())} artifacts, {len(problems)} bad; {len(s.temporaries())} temporary groups "
                   "(ignored; gc removes those of ended writers)")
@@ -594,7 +510,7 @@ def bench_approximate(
     try:
         rows = approximate_bench(entry, faces)
     except NestcraftError as exc:
-        _fail(exc)
+        fail(exc)
     table = Table(title=f"approximation benchmark: {entry}", title_justify="left")
     for col in ("group", "input faces", "faces", "seconds", "mean err", "Hausdorff", "min angle", "min edge"):
         table.add_column(col, justify="left" if col == "group" else "right")
