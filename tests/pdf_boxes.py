@@ -2,9 +2,9 @@
 
 Nothing here uses nestcraft's label code: text boxes come from the text matrix, the current transformation
 (rotations included) and the glyph boxes of the font embedded in the PDF (CID -> glyph through its
-CIDToGIDMap); lines are the stroked path segments (grown by half their line width) and the outlines of
-filled polygons (glue tabs). Face fills (`B`: filled and stroked with the fill colour, so the seams between
-triangles do not show) are not lines a label must avoid and are left out.
+CIDToGIDMap); lines are the stroked path segments (grown by half their line width, from `w` or an
+ExtGState's `/LW`) and the outlines of filled polygons (glue tabs). Face fills (`B`: filled and stroked
+with the fill colour, so the seams between triangles do not show) are not lines a label must avoid.
 """
 
 from __future__ import annotations
@@ -107,6 +107,9 @@ def read_pages(path) -> list[PageDrawing]:
                 ctm = _mat(*map(float, operands)) @ ctm
             elif op == b"w":
                 width = float(operands[0])
+            elif op == b"gs":  # fpdf2's drawing API sets the line width in a graphics state dictionary
+                state = resources["/ExtGState"][operands[0]].get_object()
+                width = float(state["/LW"]) if "/LW" in state else width
             elif op == b"m":
                 path.append([to_mm(np.array(operands, float), ctm)])
             elif op == b"l":

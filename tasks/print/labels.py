@@ -336,9 +336,9 @@ def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[L
        the largest size and the code where they fit in that home (so no label crowds out another's).
     2. The labels left over try their home at the other angles, then the other regions, at the smallest
        legible size with a leader.
-    3. Still left over: home, then three times as many faces (with a leader), at sizes under the floor
-       (SMALL_PT), counted as `small`. Steps 2 and 3 keep the homes of the labels left over by step 1 for
-       them.
+    3. Still left over: home, then the nearby faces with a leader, then without (a leader would cross a
+       label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 and 3 keep the homes of
+       the labels left over by step 1 for them.
     4. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
     """
     placer = placer or Placer()
@@ -370,13 +370,14 @@ def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[L
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
-        for region in req.regions[1:1 + 3 * NEAR_FACES] if out[i] is None else ():  # farther, nearest first
-            if _key(region) in pending:
-                continue
-            out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
-                                       sizes=SMALL_PT, texts=req.texts[-1:])
-            if out[i] is not None:
-                break
+        for leader in (True, False):  # nearby faces under the floor, with a leader, else right beside the edge
+            for region in req.regions[1:1 + NEAR_FACES] if out[i] is None else ():
+                if _key(region) in pending:
+                    continue
+                out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=leader,
+                                           sizes=SMALL_PT, texts=req.texts[-1:])
+                if out[i] is not None:
+                    break
         small += out[i] is not None and out[i].size_pt < req.sizes[-1]
         if out[i] is None:
             unfit += 1
