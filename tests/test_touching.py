@@ -203,10 +203,10 @@ name: {name}
 title: {title}
 provenance: {provenance}
 licence: {licence}
-options: {{faces: {faces}, size_mm: {size}, clearance_mm: 1.0, seed: 0}}
+options: {{faces: {faces}, size_mm: {size}, clearance_mm: {clearance}, seed: 0, cut_attempts: {attempts}}}
 structures:
   - {{name: {outer}, source: {{mesh: "{outer_src}"}}, colour: "#e0b090"}}
-  - {{name: {inner}, source: {{mesh: "{inner_src}"}}, colour: "#a04040"}}
+  - {{name: {inner}, source: {{mesh: "{inner_src}"{inner_extra}}}, colour: "#a04040"}}
 groups:
   {inner}: {{faces: {inner_faces}}}
 """
@@ -222,7 +222,7 @@ def _write_wall_pair(folder: Path, overlap: float) -> None:
         folder / "inner.stl")
 
 
-def _build_and_check(entry: Path, out: Path, store_url: str):
+def _build_and_check(entry: Path, out: Path, store_url: str, clearance_mm: float):
     from nestcraft.flows.build import build_model
     from nestcraft.net import Net
     from nestcraft.netcheck import check_net
@@ -240,7 +240,7 @@ def _build_and_check(entry: Path, out: Path, store_url: str):
         V, F = store.get_mesh(refs[g])
         assert is_closed_genus0(mesh_report(V, F))
         if p is not None:
-            assert_inside_with_clearance(V, F, *store.get_mesh(refs[p]), 1.0 / mm)
+            assert_inside_with_clearance(V, F, *store.get_mesh(refs[p]), clearance_mm / mm)
             gaps[g] = min_distance(V, F, *store.get_mesh(refs[p])) * mm
     return result, fit_rec, gaps
 
@@ -253,8 +253,8 @@ def test_shell_and_inner_sharing_a_flat_wall_build_end_to_end(tmp_path, prefect_
     entry = tmp_path / "touch.yaml"
     entry.write_text(ENTRY.format(name="touch", title="Shared wall", provenance="synthetic", licence="CC0", faces=120,
                                   size=100, outer="shell", inner="inner", outer_src="shell.stl",
-                                  inner_src="inner.stl", inner_faces=60))
-    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", str(tmp_path / "store.zarr"))
+                                  inner_src="inner.stl", inner_extra="", inner_faces=60, clearance=1.0, attempts=6))
+    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", str(tmp_path / "store.zarr"), 1.0)
     assert result.parents == {"shell": None, "inner": "shell"}
     moves = fit_rec.result["moves"]["inner"]
     assert moves["fit"] != "none" and moves["max_move_mm"] > 2.0 and 0 < moves["moved_share"] <= 1
@@ -262,16 +262,19 @@ def test_shell_and_inner_sharing_a_flat_wall_build_end_to_end(tmp_path, prefect_
 
 
 @pytest.mark.slow
-def test_fsaverage_inner_skull_holds_the_raw_left_pial(tmp_path, prefect_harness):
-    """Real nested surfaces that nearly touch: fsaverage's inner skull (MNE) and the raw left pial (nilearn),
-    0.45 mm apart at the closest; their papermeshes cross, and the fit pushes the pial in."""
+def test_fsaverage_inner_skull_holds_the_left_pial(tmp_path, prefect_harness):
+    """Real nested surfaces that nearly touch: fsaverage's inner skull (MNE) and the left pial (nilearn), 0.45 mm
+    apart at the closest, the pial's sulci closed by 6 mm but not eroded (the shipped fsaverage entry erodes it
+    by 5 mm so that the fit passes): their papermeshes cross where the coarse inner skull cuts across the
+    temporal fossa, and the fit pushes the pial's papermesh in there."""
     entry = tmp_path / "skull-pial.yaml"
     entry.write_text(ENTRY.format(
         name="skull-pial", title="Inner skull and left pial", provenance="fsaverage (mne, nilearn wheels)",
         licence="FreeSurfer licence (fsaverage)", faces=150, size=95, outer="inner-skull", inner="cortex-left",
         outer_src="pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif",
-        inner_src="pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz", inner_faces=80))
-    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", str(tmp_path / "store.zarr"))
+        inner_src="pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz", inner_extra=", closing_mm: 6",
+        inner_faces=80, clearance=2.0, attempts=16))
+    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", str(tmp_path / "store.zarr"), 2.0)
     assert result.parents == {"inner-skull": None, "cortex-left": "inner-skull"}
     assert fit_rec.result["moves"]["cortex-left"]["fit"] != "none"
-    assert gaps["cortex-left"] >= 1.0 * (1 - 1e-9)
+    assert gaps["cortex-left"] >= 2.0 * (1 - 1e-9)
