@@ -16,6 +16,7 @@ import gzip
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -459,7 +460,8 @@ def flow_outcomes(tmp_path_factory):
 
 
 def check(outcome: dict, row: Row) -> None:
-    """Exit 2, one stderr line `error: ...` with the row's words, nothing on stdout, store unchanged."""
+    """Exit 2, one stderr line `error: ...` with the row's words, on stdout at most the progress lines of the steps
+    done before the failure, store unchanged."""
     lines = [ln for ln in outcome["stderr"].splitlines() if ln.strip()]
     assert outcome["exception"] is None, outcome
     assert outcome["code"] == 2, outcome
@@ -467,7 +469,8 @@ def check(outcome: dict, row: Row) -> None:
     assert "Traceback" not in outcome["stderr"] + outcome["stdout"]
     for word in row.words:
         assert word in lines[0], (word, lines[0])
-    assert not outcome["stdout"].strip(), outcome["stdout"]
+    progress = [ln for ln in outcome["stdout"].splitlines() if ln.strip()]  # steps done before the failure
+    assert all(re.match(r"\[\d+/\d+\] \w+: \d+ items?, ", ln) for ln in progress), outcome["stdout"]
     assert outcome["store_same"], "the store changed"
 
 
