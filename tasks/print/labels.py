@@ -76,8 +76,9 @@ def ink_box(text: str, size_pt: float, bold: bool = False) -> tuple[float, float
     return lo_x * k, lo_y * k, hi_x * k, hi_y * k
 
 
+@lru_cache(maxsize=65536)
 def frame(angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """(u, up): unit vectors of the text direction and of 'up' in the y-down page frame."""
+    """(u, up): unit vectors of the text direction and of 'up' in the y-down page frame (do not modify)."""
     a = np.radians(angle_deg)
     return np.array([np.cos(a), -np.sin(a)]), np.array([-np.sin(a), -np.cos(a)])
 
@@ -178,24 +179,38 @@ def _edge_rows(region: np.ndarray) -> list[tuple[float, float, float, float]]:
     return [(*p, *n) for p, n in zip(pts.tolist(), normals.tolist(), strict=True)]
 
 
-def _nearest_in(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """The point of convex `poly` nearest to q."""
-    pts, normals = _inward(poly)
-    if np.all(np.einsum("ij,ij->i", q - pts, normals) >= 0):
-        return q
-    p0, d = poly, np.roll(poly, -1, axis=0) - poly
-    t = np.clip(np.einsum("ij,ij->i", q - p0, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0)
-    c = p0 + t[:, None] * d
-    return c[int(np.argmin(np.hypot(*(c - q).T)))]
+def _nearest_in(poly: list[tuple[float, float]], qx: float, qy: float) -> tuple[float, float]:
+    """The point of convex `poly` nearest to (qx, qy)."""
+    n = len(poly)
+    best, best_d, inside, sign = (qx, qy), np.inf, True, 0.0
+    for i in range(n):
+        (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % n]
+        dx, dy = x1 - x0, y1 - y0
+        cross = dx * (qy - y0) - dy * (qx - x0)
+        if cross != 0.0:
+            if sign == 0.0:
+                sign = cross
+            elif (cross > 0) != (sign > 0):
+                inside = False
+        t = min(max(((qx - x0) * dx + (qy - y0) * dy) / max(dx * dx + dy * dy, 1e-18), 0.0), 1.0)
+        cx, cy = x0 + t * dx, y0 + t * dy
+        d = (cx - qx) ** 2 + (cy - qy) ** 2
+        if d < best_d:
+            best, best_d = (cx, cy), d
+    return (qx, qy) if inside else best
 
 
-def _candidates(poly: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(K, 2) centres to try in a feasible polygon: nearest to target, then its centre, edge midpoints and
-    corners, each ordered by distance to target."""
-    mids = 0.5 * (poly + np.roll(poly, -1, axis=0))
-    pts = np.vstack([_nearest_in(poly, target), poly.mean(axis=0), mids, poly])
-    dist = np.round(np.hypot(*(pts - target).T), 6)
-    return pts[np.lexsort((np.arange(len(pts)), dist))]
+def _candidates(poly: np.ndarray, target: np.ndarray) -> list[tuple[float, float]]:
+    """Centres to try in a feasible polygon: nearest to target, then its centre, edge midpoints and corners,
+    each ordered by distance to target."""
+    pts = [tuple(map(float, p)) for p in poly]
+    n = len(pts)
+    tx, ty = float(target[0]), float(target[1])
+    mids = [(0.5 * (pts[i][0] + pts[(i + 1) % n][0]), 0.5 * (pts[i][1] + pts[(i + 1) % n][1])) for i in range(n)]
+    centre = (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n)
+    cands = [_nearest_in(pts, tx, ty), centre, *mids, *pts]
+    order = sorted(range(len(cands)), key=lambda i: (round(float(np.hypot(cands[i][0] - tx, cands[i][1] - ty)), 6), i))
+    return [cands[i] for i in order]
 
 
 CELL_MM = 8.0  # grid cell of the obstacle index
@@ -290,6 +305,7 @@ class Placer:
                     if len(poly) == 0:
                         continue
                     for c in _candidates(poly, target):
+                        c = np.array(c)
                         line = _leader(c, a, b, angle, req.anchor) if leader else None
                         if self.free(c, a, b, angle, line):
                             return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
@@ -318,15 +334,17 @@ def _segment_box(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 def _leader(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.ndarray) -> np.ndarray:
     """(2, 2) line from LEADER_GAP_MM outside the box (centre c, half extents a, b) to `anchor`."""
-    d = anchor - c
-    dist = float(np.hypot(*d))
+    cx, cy, ax, ay = float(c[0]), float(c[1]), float(anchor[0]), float(anchor[1])
+    dx, dy = ax - cx, ay - cy
+    dist = (dx * dx + dy * dy) ** 0.5
     if dist < 1e-9:
-        return np.array([anchor, anchor])
-    d = d / dist
+        return np.array([[ax, ay], [ax, ay]])
+    dx, dy = dx / dist, dy / dist
     u, v = frame(angle_deg)
-    du, dv = abs(float(d @ u)), abs(float(d @ v))
+    du, dv = abs(dx * u[0] + dy * u[1]), abs(dx * v[0] + dy * v[1])
     t = min(a / du if du > 1e-12 else np.inf, b / dv if dv > 1e-12 else np.inf)  # centre to the box boundary
-    return np.array([c + d * min(t + LEADER_GAP_MM, dist), anchor])
+    s = min(t + LEADER_GAP_MM, dist)
+    return np.array([[cx + dx * s, cy + dy * s], [ax, ay]])
 
 
 def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[Label], int, int]:
