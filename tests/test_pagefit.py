@@ -150,6 +150,7 @@ def test_split_patches_fit_and_pass_the_checker(pieces, name, factor, expect):
     assert expect[0] <= len(out) <= expect[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["tiger-112", "sphere-150"])
 def test_many_patches(pieces, name):
     piece = pieces[name]
