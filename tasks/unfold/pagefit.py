@@ -151,7 +151,6 @@ def _read_labels(p: TreeState) -> None:
     p.prefix = max(set(prefixes), key=lambda x: (prefixes.count(x), x)) if prefixes else ""
 
 
-# -- partitioning the fold tree -------------------------------------------------------------------------------
 # -- tabs, labels and the output pieces -----------------------------------------------------------------------
 def _grow(p: TreeState, shaper: TabShaper, caps: tuple, e: int, s0: int, patch_of: np.ndarray, polys: list[dict],
           box: tuple[float, float]) -> None:
