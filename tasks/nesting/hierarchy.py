@@ -158,12 +158,14 @@ def detect_hierarchy(group_refs: dict[str, list[str]], store_url: str) -> dict:
             hi.append(v.max(axis=0))
         solids[group] = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
     touching: dict[str, float] = {}
+    failure: tuple[str, str | None] | None = None
     try:
         parent = build_tree(solids, touching)
     except NestingError as exc:
-        problem, source = exc.problem, exc.source
-        del exc, solids, parts  # no Manifold may outlive the build in a traceback (nanobind reports leaks)
-        raise NestingError(problem, source) from None
+        failure = (exc.problem, exc.source)
+    if failure is not None:  # raised afresh, outside the handler: no traceback keeps a Manifold alive past the
+        del solids, parts  # build (nanobind reports each such instance as leaked at exit)
+        raise NestingError(*failure)
     extent = float(np.max(np.max(hi, axis=0) - np.min(lo, axis=0)))
     for g in depth_order(parent):
         logger.info("%s inside %s%s", g, parent[g] or "(root)",
