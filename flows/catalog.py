@@ -7,6 +7,11 @@ so a Dask task runner spreads whole models over the worker processes of a cluste
 the default thread runner the entries are built one after the other, sharing one pool of `workers` processes
 for their steps' numerics: a build also runs native code in its own thread (the texture check's ray casts, the
 EGL previews), and native libraries never run in two threads of one process.
+
+Across machines: entries, the output root and the store go to the tasks as absolute paths or URLs (a Dask
+worker runs in its own working directory), every build writes its outputs under `out_root` (a folder every
+machine sees, or the store's URL), and the step cache lives with the store (`nestcraft.settings.results_dir`),
+so a worker on another host with an empty `PREFECT_HOME` finds a warm store's steps cached.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from nestcraft.catalog import load_entry
 from nestcraft.errors import NestcraftError
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint
-from nestcraft.store import Store
+from nestcraft.store import Store, absolute_url
 from nestcraft.workers import step_workers
 
 
@@ -32,9 +37,9 @@ def build_entry(entry_path: str, out_root: str, store_url: str, workers: int | N
     from nestcraft.flows.build import build_model
 
     entry = load_entry(entry_path)
-    result = build_model(entry_path, str(Path(out_root) / entry.name), store_url, workers)
+    result = build_model(entry_path, f"{out_root.rstrip('/')}/{entry.name}", store_url, workers)
     return {"entry": entry.name, "steps": len(result.records), "ran": len(result.executed),
-            "out_dir": str(result.out_dir)}
+            "out_dir": str(result.out_dir), "ran_steps": [f"{r.step}[{r.label}]" for r in result.executed]}
 
 
 def catalog_entries(catalog_dir: str | Path, names: list[str] | None = None) -> list[Path]:
@@ -81,7 +86,8 @@ def build_catalog(catalog_dir: str = "catalog", out_root: str = "build", store_u
                   names: list[str] | None = None, force: bool = False, workers: int | None = None) -> list[dict]:
     """Rebuild the entries of a catalog folder that changed; summary as a table artifact in the dashboard."""
     logger = get_run_logger()
-    store = Store(store_url or default_store())
+    store = Store(store_url or default_store())  # its URL is absolute
+    out_root = absolute_url(out_root)
     if force:
         todo, fresh = catalog_entries(catalog_dir, names), []
     else:
@@ -91,9 +97,27 @@ def build_catalog(catalog_dir: str = "catalog", out_root: str = "build", store_u
     with step_workers(workers):
         context = FlowRunContext.get()
         if not isinstance(context.task_runner if context else None, ThreadPoolTaskRunner):  # processes
-            rows = [f.result() for f in build_entry.map([str(p) for p in todo], out_root, store.url, workers)]
+            rows = [f.result() for f in build_entry.map([str(p.resolve()) for p in todo], out_root, store.url,
+                                                         workers)]
         else:
-            rows = [build_entry(str(p), out_root, store.url, workers) for p in todo]
+            rows = [build_entry(str(p.resolve()), out_root, store.url, workers) for p in todo]
     rows += [{"entry": n, "steps": 0, "ran": 0, "out_dir": "(up to date)"} for n in fresh]
     create_table_artifact(key="catalog-build", table=rows, description="nestcraft catalog build")
     return rows
+
+
+@flow(name="catalog-on-change")
+def rebuild_changed(catalog_dir: str = "catalog", out_root: str = "build", store_url: str | None = None,
+                    workers: int | None = None) -> list[dict]:
+    """The short-interval check of the rebuild-on-change deployments: compare every entry's fingerprint (YAML
+    and source bytes) with its last build manifest, and build only the entries that changed (or whose outputs
+    are gone); when nothing changed, nothing is built and the run ends in about a second."""
+    logger = get_run_logger()
+    store = Store(store_url or default_store())
+    todo, fresh = stale_entries(Path(catalog_dir), store, None, absolute_url(out_root))
+    if not todo:
+        logger.info("no catalog entry changed (%d up to date)", len(fresh))
+        return []
+    names = [load_entry(p).name for p in todo]
+    logger.info("changed: %s; rebuilding only those", ", ".join(names))
+    return build_catalog(catalog_dir, out_root, store.url, names=names, workers=workers)

@@ -1,19 +1,32 @@
-"""Deployment entry points: the catalog flow on a Dask cluster, and `serve()` for scheduled rebuilds.
+"""Deployment entry points: the catalog flow on Dask, the rebuild-on-change check, and `serve()`.
 
-`infra/prefect.yaml` names these as `flows/deploy.py:<flow>` for `prefect deploy`; `python flows/deploy.py`
-serves the scheduled catalog rebuild from this process (no work pool needed), as in Prefect's examples.
+`infra/prefect.yaml` names these as `flows/<file>.py:<flow>` for `prefect deploy` (deployments `catalog-hourly`,
+`catalog-on-change`, `catalog-nightly-dask`, `model`); `python flows/deploy.py` serves the same schedules from
+this process without a work pool, under other names (`served-...`), so both can be used against one server.
+
+The Dask scheduler's address is read when a run starts, never when deploying: the flow's `dask_address`
+parameter, else the Prefect Variable `nestcraft-dask-address`, else `$NESTCRAFT_DASK_ADDRESS` in the run's
+environment, else a local cluster of single-threaded processes.
 """
 
 from __future__ import annotations
 
 import os
+from datetime import timedelta
+
+from prefect import flow, get_run_logger
 
 from nestcraft.flows.build import build_model
-from nestcraft.flows.catalog import build_catalog
+from nestcraft.flows.catalog import build_catalog, rebuild_changed
+from nestcraft.settings import default_store
+from nestcraft.store import absolute_url
+
+DASK_VARIABLE = "nestcraft-dask-address"
+CHANGE_INTERVAL_S = 120  # the rebuild-on-change check: a changed source is rebuilt within about 2 minutes
 
 
 def dask_runner(address: str | None = None, n_workers: int = 2):
-    """Prefect's Dask task runner: an existing scheduler (`address`, or $NESTCRAFT_DASK_ADDRESS) or a local
+    """Prefect's Dask task runner: an existing scheduler (`address`, else `$NESTCRAFT_DASK_ADDRESS`), or a local
     cluster of `n_workers` single-threaded processes."""
     from prefect_dask import DaskTaskRunner
 
@@ -26,19 +39,56 @@ def dask_runner(address: str | None = None, n_workers: int = 2):
 
 def catalog_on_dask(address: str | None = None, n_workers: int = 2):
     """The catalog flow with whole models spread over Dask workers."""
-    return build_catalog.with_options(name="build-catalog-dask", task_runner=dask_runner(address, n_workers))
+    return build_catalog.with_options(name="build-catalog-on-dask", task_runner=dask_runner(address, n_workers))
 
 
-build_catalog_dask = catalog_on_dask() if os.environ.get("NESTCRAFT_DASK_ADDRESS") else build_catalog
+def resolve_dask_address(explicit: str | None = None) -> str | None:
+    """The scheduler to use, looked up now (at run time): `explicit`, the Prefect Variable, the environment."""
+    if explicit:
+        return explicit
+    try:
+        from prefect.variables import Variable
 
-__all__ = ["build_model", "build_catalog", "build_catalog_dask", "catalog_on_dask", "dask_runner"]
+        value = Variable.get(DASK_VARIABLE, default=None)
+    except Exception:  # noqa: BLE001 - no API or no such variable: the environment decides
+        value = None
+    return str(value) if value else os.environ.get("NESTCRAFT_DASK_ADDRESS") or None
 
 
-if __name__ == "__main__":  # serve the scheduled rebuild: only entries whose inputs changed are rebuilt
+@flow(name="build-catalog-dask")
+def build_catalog_dask(catalog_dir: str = "catalog", out_root: str = "build", store_url: str | None = None,
+                       names: list[str] | None = None, force: bool = False, dask_address: str | None = None,
+                       n_workers: int = 2) -> list[dict]:
+    """The catalog flow on Dask, its scheduler resolved when this run starts (`resolve_dask_address`)."""
+    address = resolve_dask_address(dask_address)
+    get_run_logger().info("Dask: %s", address or f"a local cluster of {n_workers} processes")
+    return catalog_on_dask(address, n_workers)(catalog_dir, out_root, store_url, names, force)
+
+
+def served_deployments() -> list:
+    """What `python flows/deploy.py` serves: the catalog in `$NESTCRAFT_CATALOG` (default `catalog`) built
+    into `$NESTCRAFT_OUT` (default `build`) and the default store, hourly (`$NESTCRAFT_CRON`), on change
+    (every `$NESTCRAFT_CHANGE_INTERVAL_S` seconds, default 120) and nightly on Dask; plus one model on demand."""
+    params = {"catalog_dir": os.path.abspath(os.environ.get("NESTCRAFT_CATALOG", "catalog")),
+              "out_root": absolute_url(os.environ.get("NESTCRAFT_OUT", "build")),
+              "store_url": absolute_url(default_store())}
+    interval = float(os.environ.get("NESTCRAFT_CHANGE_INTERVAL_S") or CHANGE_INTERVAL_S)
+    return [
+        build_catalog.to_deployment(name="served-catalog-hourly", cron=os.environ.get("NESTCRAFT_CRON", "0 * * * *"),
+                                    parameters=params),
+        rebuild_changed.to_deployment(name="served-catalog-on-change", interval=timedelta(seconds=interval),
+                                      parameters=params),
+        build_catalog_dask.to_deployment(name="served-catalog-nightly-dask", cron="30 2 * * *",
+                                         parameters={**params, "force": True}),
+        build_model.to_deployment(name="served-model"),
+    ]
+
+
+__all__ = ["build_model", "build_catalog", "build_catalog_dask", "rebuild_changed", "catalog_on_dask",
+           "dask_runner", "resolve_dask_address", "served_deployments"]
+
+
+if __name__ == "__main__":  # serve the schedules: only entries whose inputs changed are rebuilt
     from prefect import serve
 
-    serve(
-        build_catalog.to_deployment(name="catalog-rebuild", cron=os.environ.get("NESTCRAFT_CRON", "0 * * * *"),
-                                    parameters={"catalog_dir": "catalog", "out_root": "build"}),
-        build_model.to_deployment(name="model"),
-    )
+    serve(*served_deployments())

@@ -2,6 +2,9 @@
 #   prefect work-pool create nestcraft-local --type process
 #   prefect deploy --prefect-file infra/prefect.yaml --all
 #   prefect worker start --pool nestcraft-local
+# `python flows/deploy.py` serves the same schedules without a work pool under other names (served-...).
+# The Dask scheduler is looked up when a run starts (the Prefect Variable `nestcraft-dask-address`, else
+# $NESTCRAFT_DASK_ADDRESS in the worker's environment, else a local cluster): nothing is baked in here.
 name: nestcraft
 prefect-version: 3.9.4
 
@@ -10,12 +13,6 @@ definitions:
     local: &local
       name: nestcraft-local
       work_queue_name: default
-    dask: &dask
-      name: nestcraft-local
-      work_queue_name: dask
-      job_variables:
-        env:
-          NESTCRAFT_DASK_ADDRESS: "{{ $NESTCRAFT_DASK_ADDRESS }}"
   schedules:
     hourly: &hourly
       cron: "0 * * * *"
@@ -23,6 +20,8 @@ definitions:
     nightly: &nightly
       cron: "30 2 * * *"
       timezone: UTC
+    on_change: &on_change
+      interval: 120  # seconds: a changed mesh, volume or YAML is rebuilt within about two minutes
   parameters:
     catalog: &catalog
       catalog_dir: catalog
@@ -34,7 +33,7 @@ pull:
       directory: "{{ $PWD }}"
 
 deployments:
-  - name: catalog-rebuild
+  - name: catalog-hourly
     description: Rebuild catalog entries whose meshes, volumes or YAML changed (fingerprint); others are skipped.
     entrypoint: flows/catalog.py:build_catalog
     parameters: *catalog
@@ -42,15 +41,23 @@ deployments:
       - *hourly
     work_pool: *local
 
-  - name: catalog-rebuild-dask
-    description: Nightly forced rebuild of the whole catalog with models spread over a Dask cluster.
+  - name: catalog-on-change
+    description: Every two minutes, compare each entry's fingerprint with its last build and rebuild only those that changed.
+    entrypoint: flows/catalog.py:rebuild_changed
+    parameters: *catalog
+    schedules:
+      - *on_change
+    work_pool: *local
+
+  - name: catalog-nightly-dask
+    description: Nightly forced rebuild of the whole catalog with models spread over a Dask cluster (address read at run time).
     entrypoint: flows/deploy.py:build_catalog_dask
     parameters:
       <<: *catalog
       force: true
     schedules:
       - *nightly
-    work_pool: *dask
+    work_pool: *local
 
   - name: model
     description: Build one catalog entry on demand (pass entry_path).

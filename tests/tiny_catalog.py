@@ -23,7 +23,7 @@ groups:
 """
 
 PEBBLE = """
-name: pebble
+name: {name}
 title: One pebble
 provenance: procedural test entry
 licence: CC0
@@ -44,9 +44,9 @@ def write_tiny(folder: Path) -> Path:
     return path
 
 
-def write_pebble(folder: Path, rx: float = 20.0) -> Path:
-    """The one-level entry `pebble` (no cut): `rx` changes its shape, hence its fingerprint."""
+def write_pebble(folder: Path, rx: float = 20.0, name: str = "pebble") -> Path:
+    """The one-level entry `name` (no cut): `rx` changes its shape, hence its fingerprint."""
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "pebble.yaml"
-    path.write_text(PEBBLE.format(rx=rx))
+    path = folder / f"{name}.yaml"
+    path.write_text(PEBBLE.format(rx=rx, name=name))
     return path
