@@ -120,4 +120,6 @@ def rebuild_changed(catalog_dir: str = "catalog", out_root: str = "build", store
         return []
     names = [load_entry(p).name for p in todo]
     logger.info("changed: %s; rebuilding only those", ", ".join(names))
-    return build_catalog(catalog_dir, out_root, store.url, names=names, workers=workers)
+    rows = build_catalog(catalog_dir, out_root, store.url, names=names, workers=workers)
+    create_table_artifact(key="catalog-changes", table=rows, description="entries rebuilt because they changed")
+    return rows

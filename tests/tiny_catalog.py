@@ -50,3 +50,31 @@ def write_pebble(folder: Path, rx: float = 20.0, name: str = "pebble") -> Path:
     path = folder / f"{name}.yaml"
     path.write_text(PEBBLE.format(rx=rx, name=name))
     return path
+
+
+MESH_PEBBLE = """
+name: {name}
+title: A pebble from a mesh file
+provenance: procedural test mesh (an icosphere)
+licence: CC0
+options: {{faces: 32, size_mm: 60, seed: 0}}
+structures:
+  - name: pebble
+    source: {{mesh: {name}.stl}}
+    colour: "#a0b0c0"
+"""
+
+
+def write_mesh_pebble(folder: Path, name: str, scale: tuple[float, float, float] = (20.0, 16.0, 12.0)) -> Path:
+    """An entry whose source is a small STL file next to it: rewriting the file with another `scale` is an
+    edit of the source (its bytes change, the YAML does not)."""
+    import numpy as np
+    import trimesh
+
+    folder.mkdir(parents=True, exist_ok=True)
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    mesh.vertices = np.asarray(mesh.vertices) * np.asarray(scale)
+    mesh.export(folder / f"{name}.stl")
+    path = folder / f"{name}.yaml"
+    path.write_text(MESH_PEBBLE.format(name=name))
+    return path

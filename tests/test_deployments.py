@@ -1,0 +1,142 @@
+"""Deployments against a real Prefect server on 127.0.0.1: the served schedules (`python flows/deploy.py`) build
+the catalog, and after one source file is edited the rebuild-on-change deployment rebuilds that entry alone; a
+`prefect deploy` from infra/prefect.yaml run by a process work pool's worker completes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .prefect_server import BIN, ENV, prefect_server, stop
+from .tiny_catalog import write_mesh_pebble
+
+pytestmark = pytest.mark.slow  # a server, a served process, a worker and five small builds (~4 min)
+
+ROOT = Path(__file__).resolve().parents[1]
+INTERVAL_S = 15  # the on-change check in this test (the deployments' default is 120 s)
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory):
+    with prefect_server(tmp_path_factory.mktemp("prefect")) as url:
+        yield url
+
+
+def _env(api: str, home: Path, **extra: str) -> dict[str, str]:
+    env = dict(ENV, PREFECT_API_URL=api, PREFECT_HOME=str(home), **extra)
+    env.pop("NESTCRAFT_RESULTS", None)
+    return env
+
+
+def _client(api: str):
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    return temporary_settings({PREFECT_API_URL: api})
+
+
+def _runs(api: str, flow_name: str) -> list:
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowFilter, FlowFilterName
+
+    with _client(api), get_client(sync_client=True) as client:
+        return client.read_flow_runs(flow_filter=FlowFilter(name=FlowFilterName(any_=[flow_name])), limit=200)
+
+
+def _rows(api: str, flow_run_id) -> list[dict]:
+    """The on-change run's table artifact (the entries it rebuilt; none when nothing changed)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterFlowRunId
+
+    with _client(api), get_client(sync_client=True) as client:
+        found = client.read_artifacts(artifact_filter=ArtifactFilter(flow_run_id=ArtifactFilterFlowRunId(
+            any_=[flow_run_id])))
+    return [row for a in found if a.key == "catalog-changes" for row in
+            (json.loads(a.data) if isinstance(a.data, str) else a.data)]
+
+
+def _run_deployment(api: str, name: str, **parameters):
+    from prefect.deployments import run_deployment
+
+    with _client(api):
+        return run_deployment(name, parameters=parameters or None, timeout=900)
+
+
+def _wait_for_deployment(api: str, name: str, proc: subprocess.Popen) -> None:
+    from prefect.client.orchestration import get_client
+
+    for _ in range(240):
+        assert proc.poll() is None, "the serving process ended"
+        try:
+            with _client(api), get_client(sync_client=True) as client:
+                client.read_deployment_by_name(name)
+            return
+        except Exception:  # noqa: BLE001 - not registered yet
+            time.sleep(1)
+    raise AssertionError(f"{name} was never registered")
+
+
+def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_path):
+    catalog = tmp_path / "catalog"
+    write_mesh_pebble(catalog, "alpha")
+    write_mesh_pebble(catalog, "beta")
+    store, out = tmp_path / "store.zarr", tmp_path / "build"
+    env = _env(api, tmp_path / "home", NESTCRAFT_CATALOG=str(catalog), NESTCRAFT_OUT=str(out),
+               NESTCRAFT_STORE=str(store), NESTCRAFT_CHANGE_INTERVAL_S=str(INTERVAL_S), NESTCRAFT_WORKERS="1")
+    log = open(tmp_path / "serve.log", "w")  # noqa: SIM115 - closed below
+    served = subprocess.Popen([sys.executable, str(ROOT / "flows" / "deploy.py")], env=env, cwd=tmp_path,
+                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        _wait_for_deployment(api, "catalog-on-change/served-catalog-on-change", served)
+        run = _run_deployment(api, "build-catalog/served-catalog-hourly")
+        assert run.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
+        for name in ("alpha", "beta"):
+            assert (out / name / f"{name}.pdf").exists()
+        edited = time.time()
+        time.sleep(1)
+        write_mesh_pebble(catalog, "beta", scale=(22.0, 15.0, 12.0))  # one source file's bytes change
+        built = None
+        for _ in range(60 * 6):  # the on-change check runs every INTERVAL_S; give it a few minutes
+            for r in _runs(api, "catalog-on-change"):
+                if (r.start_time and r.start_time.timestamp() > edited and r.state and r.state.is_completed()
+                        and _rows(api, r.id)):
+                    built = r
+            if built:
+                break
+            time.sleep(2)
+        assert built is not None, (tmp_path / "serve.log").read_text()[-3000:]
+        rows = _rows(api, built.id)
+        assert [r["entry"] for r in rows] == ["beta"] and rows[0]["ran"] > 0
+        assert "load[pebble]" in rows[0]["ran_steps"]
+        later = [r.name for r in _runs(api, "build-model") if r.start_time and r.start_time.timestamp() > edited]
+        assert later and all(name.startswith("beta @") for name in later)  # alpha was never rebuilt
+    finally:
+        stop(served)
+        log.close()
+
+
+def test_prefect_deploy_from_infra_yaml_runs_on_a_process_worker(api, tmp_path):
+    entry = write_mesh_pebble(tmp_path / "catalog", "gamma")
+    env = _env(api, tmp_path / "home")
+    prefect = str(BIN / "prefect")
+    subprocess.run([prefect, "work-pool", "create", "nestcraft-local", "--type", "process"], env=env, cwd=ROOT,
+                   check=True, capture_output=True)
+    deployed = subprocess.run([prefect, "--no-prompt", "deploy", "--prefect-file", "infra/prefect.yaml", "--name",
+                               "model"], env=env, cwd=ROOT, capture_output=True, text=True)
+    assert deployed.returncode == 0, deployed.stdout[-2000:] + deployed.stderr[-2000:]
+    log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
+    worker = subprocess.Popen([prefect, "worker", "start", "--pool", "nestcraft-local"], env=env, cwd=ROOT,
+                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        run = _run_deployment(api, "build-model/model", entry_path=str(entry), out_dir=str(tmp_path / "out"),
+                              store_url=str(tmp_path / "store.zarr"), workers=1)
+        assert run.state.is_completed(), (tmp_path / "worker.log").read_text()[-3000:]
+        assert (tmp_path / "out" / "gamma.pdf").read_bytes().startswith(b"%PDF")
+        assert run.name.startswith("gamma @")
+    finally:
+        stop(worker)
+        log.close()
