@@ -16,6 +16,7 @@ import trimesh
 from nestcraft.errors import BudgetError
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.shapes import bean, bumpy_sphere
+from nestcraft.tasks.papermesh import approximate as approximate_module
 from nestcraft.tasks.papermesh.approximate import (
     ATTRACT_EVERY,
     DENSE_SAMPLES,
@@ -186,3 +187,24 @@ def test_surface_distance_of_concentric_spheres():
     assert mean == pytest.approx(0.1, rel=0.02) and haus == pytest.approx(0.1, rel=0.05)
     same = surface_distance(V, F, V, F, n_samples=5000)
     assert same[0] < 1e-12 and same[1] < 1e-12
+
+
+@pytest.mark.parametrize("over", [True, False])
+def test_an_input_over_the_direct_limit_gets_the_wrap_only_and_stays_within_tolerance(monkeypatch, over):
+    """Inputs over DIRECT_MAX_FACES (1 M; a 3 M-face one in bench/approximate_memory.py) skip the direct
+    candidate, whose decimation of the whole input dominates time and memory there; the shrink-wrap's papermesh
+    is still valid and within the error tolerances. Checked at 5 k faces with the limit moved to either side."""
+    V, F = bumpy_sphere(4)
+    mpu = 200.0 / np.ptp(V, axis=0).max()
+    monkeypatch.setattr(approximate_module, "DIRECT_MAX_FACES", len(F) - 1 if over else len(F))
+    a = approximate(V, F, 150, mpu)
+    tried_direct = any(n.startswith("direct:") for n in a.stats.notes)
+    skipped = [n for n in a.stats.notes if n.startswith("direct decimation skipped") and str(len(F)) in n]
+    assert tried_direct is not over and bool(skipped) is over, a.stats.notes
+    if over:
+        assert a.stats.candidate == "shrink-wrap"
+    r = mesh_report(a.vertices, a.faces)
+    assert len(a.faces) == 150 and is_closed_genus0(r) and papermesh_problems(r, mpu) == ()
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    mean, haus = independent_distances(V, F, a.vertices, a.faces)
+    assert mean <= TOL.mean_error_frac * diag and haus <= TOL.hausdorff_frac * diag, (mean / diag, haus / diag)

@@ -47,6 +47,10 @@ POLISH_ITERATIONS = {"shrink-wrap": 4, "direct": 12}  # fitting rounds after the
 # the papermesh limits: 4 for the wrap, as the shipped models' cuts were validated on; the direct candidate
 # starts far from its optimum where the structure is thin (4 left the chamber at 2.6 % Hausdorff, 12 at 1.9 %)
 DIRECT_MARGIN = 0.10  # the direct candidate replaces the wrap's only when its score is lower by more than this
+DIRECT_MAX_FACES = 1_000_000  # larger inputs get the shrink-wrap candidate only: the direct one's quadric
+# decimation of the whole input dominates time and memory there (3 M faces: 73 of 108 CPU s and about 1 GB of
+# the 2.2 GB peak), while the wrap already follows so finely tessellated a surface (0.52 % mean, 2.55 %
+# Hausdorff against the direct one's 0.50 % and 2.57 % on a bumpy 3 M-face ellipsoid)
 
 
 @dataclass(frozen=True)
@@ -89,8 +93,9 @@ def approximate(
     rounds), quadric edge collapse to the budget (pymeshlab, topology kept), a least-squares fit of the
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
-    When the structure is one closed genus-0 surface it is also decimated directly the same way; of the
-    valid candidates the one with the lower `_score` is kept (a tie keeps the shrink-wrap's).
+    When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
+    directly the same way; of the valid candidates the one with the lower `_score` is kept (a tie keeps the
+    shrink-wrap's).
 
     Parameters
     ----------
@@ -137,7 +142,10 @@ def approximate(
     sample = sample_surface(V, F, DENSE_SAMPLES, seed)
     notes: list[str] = []
     sources = [("shrink-wrap", *shrink_wrap(sample, sample.points[::ATTRACT_EVERY]))]
-    if _is_sphere(F, len(V)):
+    if len(F) > DIRECT_MAX_FACES:
+        notes.append(f"direct decimation skipped: {len(F)} faces is over the {DIRECT_MAX_FACES} it is tried for "
+                     "(time and memory); the shrink-wrap decimates its own fine wrap")
+    elif _is_sphere(F, len(V)):
         sources.append(("direct", V, F))
     else:
         notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
