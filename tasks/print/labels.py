@@ -354,9 +354,9 @@ def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[L
        the largest size and the code where they fit in that home (so no label crowds out another's).
     2. The labels left over try their home at the other angles, then the other regions, at the smallest
        legible size with a leader.
-    3. Still left over: home, then the nearby faces with a leader, then without (a leader would cross a
-       label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 and 3 keep the homes of
-       the labels left over by step 1 for them.
+    3. Still left over: home, then the nearby faces with a leader, then any face nearest first without (a
+       leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 and 3
+       keep the homes of the labels left over by step 1 for them.
     4. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
     """
     placer = placer or Placer()
@@ -388,8 +388,8 @@ def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[L
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
-        for leader in (True, False):  # nearby faces under the floor, with a leader, else right beside the edge
-            for region in req.regions[1:1 + NEAR_FACES] if out[i] is None else ():
+        for leader in (True, False):  # faces under the floor, nearby with a leader, else any without
+            for region in (req.regions[1:1 + NEAR_FACES] if leader else req.regions[1:]) if out[i] is None else ():
                 if _key(region) in pending:
                     continue
                 out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=leader,
