@@ -49,9 +49,8 @@ def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
                 drawn.setdefault(t.text, []).append(t.polygon)
             for lab in (plan.numbers if back else plan.names):
                 lab = mirrored(lab, plan.width) if back else lab
-                want = shapely.Polygon(lab.corners())
-                if any(shapely.Polygon(p).symmetric_difference(want).area < 0.05 * want.area
-                       for p in drawn.get(lab.text, [])):
+                want = lab.corners()  # the same corners in the same order, within 0.1 mm
+                if any(np.abs(p - want).max() < 0.1 for p in drawn.get(lab.text, [])):
                     found += 1
     return problems, min(caps), found
 
