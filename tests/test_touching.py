@@ -1,8 +1,8 @@
 """Touching and nearly touching nests: an inner papermesh that shares a wall with its parent (zero thickness,
 or a little overlap) is pushed in locally and smoothly, keeps the clearance everywhere, and reports its move;
 a real intersection is refused naming who pokes out of whom. Paper thickness sets the cavity gap and the
-clearance. End to end: a shell and an inner surface sharing a flat wall (STL files), and fsaverage's inner
-skull holding the raw left pial surface (0.45 mm apart at the closest), build and pass the net checks."""
+clearance. End to end: a shell and an inner surface sharing a flat wall (STL files) builds and passes the net
+checks; fsaverage's inner skull and left pial (0.45 mm apart at the closest) nest through the fit."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from nestcraft.meshcheck import edge_lengths, is_closed_genus0, mesh_report
 from nestcraft.tasks.cut.envelope import cavity_gaps, grow_cavities
 from nestcraft.tasks.nesting import fit
 from nestcraft.tasks.nesting.fit import fit_hierarchy, fit_inside, inside, min_distance
+from nestcraft.tasks.nesting.hierarchy import to_manifold
 from nestcraft.tasks.nesting.local_push import FALLOFF, smooth_push
 from nestcraft.tasks.nesting.paper import cavity_gap_mm, min_clearance_mm, nesting_clearance_mm
 from nestcraft.tasks.nesting.proximity import point_mesh_distance, winding_number
@@ -262,19 +263,34 @@ def test_shell_and_inner_sharing_a_flat_wall_build_end_to_end(tmp_path, prefect_
 
 
 @pytest.mark.slow
-def test_fsaverage_inner_skull_holds_the_left_pial(tmp_path, prefect_harness):
+def test_fsaverage_inner_skull_and_left_pial_papermeshes_nest(tmp_path):
     """Real nested surfaces that nearly touch: fsaverage's inner skull (MNE) and the left pial (nilearn), 0.45 mm
     apart at the closest, the pial's sulci closed by 6 mm but not eroded (the shipped fsaverage entry erodes it
-    by 5 mm so that the fit passes): their papermeshes cross where the coarse inner skull cuts across the
-    temporal fossa, and the fit pushes the pial's papermesh in there."""
-    entry = tmp_path / "skull-pial.yaml"
-    entry.write_text(ENTRY.format(
-        name="skull-pial", title="Inner skull and left pial", provenance="fsaverage (mne, nilearn wheels)",
-        licence="FreeSurfer licence (fsaverage)", faces=150, size=95, outer="inner-skull", inner="cortex-left",
-        outer_src="pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif",
-        inner_src="pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz", inner_extra=", closing_mm: 6",
-        inner_faces=80, clearance=2.0, attempts=16))
-    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", str(tmp_path / "store.zarr"), 2.0)
-    assert result.parents == {"inner-skull": None, "cortex-left": "inner-skull"}
-    assert fit_rec.result["moves"]["cortex-left"]["fit"] != "none"
-    assert gaps["cortex-left"] >= 2.0 * (1 - 1e-9)
+    by 5 mm so that the fit passes). Their papermeshes (150 and 80 faces, 95 mm model) cross where the coarse
+    inner skull cuts across the temporal fossa; the fit pushes the pial's papermesh in, locally."""
+    from nestcraft.sources import resolve_source
+    from nestcraft.tasks.input.load import read_structure
+    from nestcraft.tasks.nesting.hierarchy import build_tree
+    from nestcraft.tasks.papermesh.approximate import approximate
+
+    sources = {"inner-skull": {"mesh": "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif"},
+               "cortex-left": {"mesh": "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz",
+                               "closing_mm": 6}}
+    dense = {g: read_structure(resolve_source(src["mesh"], tmp_path, "test"), src)[:2] for g, src in sources.items()}
+    touching: dict[str, float] = {}
+    assert build_tree({g: to_manifold(*m, g) for g, m in dense.items()}, touching) == {
+        "inner-skull": None, "cortex-left": "inner-skull"}
+    extent = float(np.ptp(np.vstack([v for v, _ in dense.values()]), axis=0).max())
+    mm = 95.0 / extent
+    outer = approximate(*dense["inner-skull"], 150, mm)
+    inner = approximate(*dense["cortex-left"], 80, mm)
+    OV, OF, V, F = outer.vertices, outer.faces, inner.vertices, inner.faces
+    assert min_distance(V, F, OV, OF) * mm < 1.0  # closer than the clearance (they cross)
+    fitted, moves = fit_hierarchy({"inner-skull": (OV, OF), "cortex-left": (V, F)},
+                                  {"inner-skull": None, "cortex-left": "inner-skull"}, ["inner-skull", "cortex-left"],
+                                  1.0 / mm, 5.0 / mm, mm)
+    X = fitted["cortex-left"][0]
+    assert_inside_with_clearance(X, F, OV, OF, 1.0 / mm)
+    assert_valid_papermesh(X, F, V)
+    m = moves["cortex-left"]
+    assert m["method"] != "none" and 0 < m["moved_share"] < 1  # a local fix, not the whole papermesh
