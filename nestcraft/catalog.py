@@ -265,12 +265,13 @@ class Options(_Strict):
 
     @model_validator(mode="after")
     def _margin_fits(self):
-        from nestcraft.tasks.print.paper import parse_paper
+        from nestcraft.errors import UnfoldError
+        from nestcraft.tasks.print.paper import page_frame
 
-        paper = parse_paper(self.paper)
-        if 2 * self.margin_mm >= min(paper.width_mm, paper.height_mm):
-            raise ValueError(f"`margin_mm` {self.margin_mm:g} leaves no printable area on {paper.name} "
-                             f"({paper.width_mm:g} x {paper.height_mm:g} mm)")
+        try:  # the same check as the layout's: margins plus the header and footer bands
+            page_frame(self.paper, self.margin_mm)
+        except UnfoldError as exc:
+            raise ValueError(exc.problem) from None
         return self
 
     @property

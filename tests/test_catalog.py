@@ -111,8 +111,9 @@ def test_every_paper_spec_is_accepted(tmp_path, paper):
     ("paper: 0x300", "options.paper"),
     ("margin_mm: 0", "options.margin_mm: Input should be greater than 0"),
     ("margin_mm: .inf", "options.margin_mm: expected a finite number"),
-    ("margin_mm: 105", "`margin_mm` 105 leaves no printable area on A4 (210 x 297 mm)"),
-    ("paper: 100x100, margin_mm: 50", "leaves no printable area on 100x100"),
+    ("margin_mm: 105", "margin_mm=105 leaves no room on A4 (210 x 297 mm"),
+    ("paper: 300x100, margin_mm: 40", "leaves no room on 300x100"),  # 80 mm of margins + 24 mm of bands > 100
+    ("paper: 100x100, margin_mm: 50", "leaves no room on 100x100"),
     ("paper_mm: -0.1", "options.paper_mm: Input should be greater than 0"),
     ("paper_mm: .nan", "options.paper_mm: expected a finite number"),
 ])

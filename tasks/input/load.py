@@ -351,7 +351,9 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     if mesh.is_watertight and mesh.volume < 0:
         mesh.invert()
         repairs.append("flipped faces outward")
-    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    vertices, faces = np.array(mesh.vertices, float), np.array(mesh.faces, np.int64)
+    mesh._cache.clear()  # trimesh's edge/adjacency caches (0.64 GB at 3 M faces); mesh_report builds its own
+    del mesh
     report = mesh_report(vertices, faces)
     if (report.boundary_edges and not allow_open) or report.non_manifold_edges:
         raise MeshError(f"mesh is not closed and 2-manifold after repair ({report.boundary_edges} boundary, "
