@@ -11,7 +11,7 @@ import trimesh
 from typer.testing import CliRunner
 
 from nestcraft.cli import app
-from nestcraft.net import Net
+from nestcraft.net import FORMAT, Net
 from nestcraft.netcheck import check_net
 
 from .conftest import TAKAHASHI, icosphere
@@ -39,8 +39,8 @@ def test_outputs_are_one_valid_patch(unfolded):
     assert check_net(net) == []
     assert len(net.pieces) == 1 and len(net.pieces[0].faces_3d) == 128
     doc = json.loads((root / "bunny.net.json").read_text())
-    assert doc["format"] == "nestcraft-net/1" and doc["units"] == "mm"
-    assert len(doc["pieces"][0]["tabs"]) == len(doc["pieces"][0]["cuts"])
+    assert doc["format"] == FORMAT and doc["units"] == "mm"
+    assert len(net.pieces[0].tabs) == len(net.pieces[0].cuts)
     assert (root / "bunny.pdf").read_bytes().startswith(b"%PDF")
     svg = (root / "svg" / "sheet-1.svg").read_text()
     assert all(f'id="{layer}"' in svg for layer in ("cut", "mountain", "valley"))
@@ -110,7 +110,7 @@ def test_too_big_names_the_largest_size_that_fits(unfolded, tmp_path):
     root = unfolded[0]
     res = _cli(["unfold", str(BUNNY), "-o", str(tmp_path / "big.pdf"), "--size-mm", "900",
                 "--store", str(root / "store.zarr")])
-    assert res.exit_code == 2 and "it fits A4 up to" in res.output
+    assert res.exit_code == 2 and "the largest size at which every face fits is" in res.output
     assert not (tmp_path / "big.pdf").exists()
 
 
@@ -126,4 +126,4 @@ def test_bad_files(unfolded, tmp_path):
     res = _cli(["unfold", str(fin), "-o", str(tmp_path / "x.pdf"), "--store", str(root / "store.zarr")])
     assert res.exit_code == 2 and "fin.off: non-manifold mesh" in res.output
     res = _cli(["unfold", str(tmp_path / "copy.off"), "-o", str(tmp_path / "x.pdf"), "--paper", "A5"])
-    assert res.exit_code == 2 and "A4 or A3" in res.output
+    assert res.exit_code == 2 and "paper 'A5' is not known" in res.output
