@@ -409,3 +409,16 @@ def test_front_carries_the_texture_clipped_to_the_patch_under_the_lines(tmp_path
     dark = [front[j - 1:j + 2, i - 1:i + 2].max(axis=2).min() for i, j in on_disc]
     assert len(on_disc) > 10 and np.mean(np.array(dark) < 90) > 0.9  # the cut line is drawn over the texture
     assert not ((back[..., 1] < 120) & (back[..., 0] > 180)).any()  # the back is unchanged: no texture
+
+
+def test_rays_start_behind_the_paper_in_proportion_to_the_print_size():
+    """A structure poking out of its papermesh by a share of the model shows at every print size: the rays'
+    start behind the paper scales with the size (3 mm at 85 mm), never below BACK_MM."""
+    from nestcraft.tasks.projection.rays import BACK_MM, back_mm, depth_window
+
+    assert back_mm(85.0) == pytest.approx(3.0)
+    assert back_mm(180.0) == pytest.approx(3.0 * 180.0 / 85.0)
+    assert back_mm(20.0) == BACK_MM and back_mm(None) == BACK_MM
+    assert depth_window("inflation", back=back_mm(180.0)) == (-back_mm(180.0), np.inf)
+    assert depth_window("cube", back=back_mm(180.0))[0] == -back_mm(180.0)
+    assert depth_window("clipping", 1.0, 4.0, back=back_mm(180.0)) == (1.0, 4.0)  # clipping starts at near_mm

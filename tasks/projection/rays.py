@@ -6,7 +6,9 @@ the bounding-box side in cube mode). Modes:
 - **inflation**: d is minus the normalised, barycentrically interpolated, area-weighted vertex normal of the
   piece, as if the papermesh were inflated onto the structure. The field is continuous over the piece
   (across folds and, since both sides of a cut edge share its vertices, across cuts), so the texture is
-  seamless. Rays start `BACK_MM` behind the paper, so a structure poking out of the papermesh still shows.
+  seamless. Rays start `back_mm(size)` behind the paper (3 mm on an 85 mm model, in proportion to the
+  model's print size, so the same structures show at any size), so a structure poking out of the papermesh
+  still shows.
 - **clipping**: the inflation rays, but only the part of the structure between `near_mm` and `far_mm` deep:
   rays start at `near_mm`, where a ray starts inside the structure it shows the cut face (depth `near_mm`);
   hits deeper than `far_mm` are misses.
@@ -25,7 +27,8 @@ import threading
 import numpy as np
 
 MODES = ("inflation", "clipping", "cube")
-BACK_MM = 3.0  # inflation and cube rays start this far outside the paper
+BACK_MM = 3.0  # inflation and cube rays start at least this far outside the paper
+BACK_SHARE = 3.0 / 85.0  # ... and this share of the model's print size: 3 mm at 85 mm, 6.4 mm at 180 mm
 CHUNK = 1 << 20  # rays per Embree call (bounds the float32 copies)
 AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
 _EMBREE = threading.Lock()  # one Embree call at a time per process
@@ -94,15 +97,27 @@ def mode_rays(mode: str, vertices: np.ndarray, faces: np.ndarray, face: np.ndarr
     raise ValueError(f"unknown projection mode {mode!r}; expected one of {', '.join(MODES)}")
 
 
-def depth_window(mode: str, near_mm: float | None = None, far_mm: float | None = None) -> tuple[float, float]:
-    """(start, stop) depths in mm a mode's rays look between."""
+def back_mm(size_mm: float | None) -> float:
+    """How far (print mm) outside the paper inflation and cube rays start for a model printed at `size_mm`.
+
+    A structure pokes out of its papermesh by a share of the model's size, not by a fixed length, so the
+    start scales with the size; never less than `BACK_MM`.
+    """
+    if size_mm is None or not np.isfinite(size_mm):
+        return BACK_MM
+    return max(BACK_MM, BACK_SHARE * float(size_mm))
+
+
+def depth_window(mode: str, near_mm: float | None = None, far_mm: float | None = None,
+                 back: float = BACK_MM) -> tuple[float, float]:
+    """(start, stop) depths in mm a mode's rays look between; `back` is `back_mm` of the print size."""
     if mode == "clipping":
         start = 0.0 if near_mm is None else float(near_mm)
         stop = np.inf if far_mm is None else float(far_mm)
         if not 0 <= start < stop:
             raise ValueError(f"clipping needs 0 <= near_mm < far_mm, got {start:g}..{stop:g}")
         return start, stop
-    return -BACK_MM, np.inf
+    return -float(back), np.inf
 
 
 class Caster:

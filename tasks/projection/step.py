@@ -28,7 +28,7 @@ from nestcraft.net import Piece, net_from_dataset
 from nestcraft.store import Store
 from nestcraft.tasks.projection.colour import depth_range, ink_layer, ink_strength, mix, to_uint8
 from nestcraft.tasks.projection.raster import Raster, rasterize
-from nestcraft.tasks.projection.rays import MODES, Caster, cast, depth_window, mode_rays
+from nestcraft.tasks.projection.rays import BACK_MM, MODES, Caster, back_mm, cast, depth_window, mode_rays
 
 DEFAULT_DPI = 300
 BLEED_MM = 1.0  # texture past the cut lines
@@ -77,8 +77,9 @@ def to_piece_frame(vertices: np.ndarray, mm_per_unit: float, fit: tuple[float, n
 
 
 def project_piece(piece: Piece, textures: Sequence[Texture], dpi: float = DEFAULT_DPI,
-                  bleed_mm: float = BLEED_MM) -> Projection:
-    """Rasterise one piece at `dpi` (with bleed) and cast each texture's rays from its pixels."""
+                  bleed_mm: float = BLEED_MM, back: float = BACK_MM) -> Projection:
+    """Rasterise one piece at `dpi` (with bleed) and cast each texture's rays from its pixels (inflation and
+    cube rays from `back` mm outside the paper)."""
     raster = rasterize(piece.faces_2d, dpi, bleed_mm)
     hits, depths, fields = [], [], {}
     for tex in textures:
@@ -86,7 +87,7 @@ def project_piece(piece: Piece, textures: Sequence[Texture], dpi: float = DEFAUL
         if kind not in fields:
             fields[kind] = mode_rays(kind, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary)
         origins, dirs = fields[kind]
-        start, stop = depth_window(tex.mode, tex.near_mm, tex.far_mm)
+        start, stop = depth_window(tex.mode, tex.near_mm, tex.far_mm, back)
         hit, depth = cast(tex.caster, origins, dirs, start, stop)
         hits.append(hit)
         depths.append(depth)
@@ -127,7 +128,7 @@ def _grid(ds: xr.Dataset, values: np.ndarray, fill) -> np.ndarray:
 
 
 # -- Prefect tasks --------------------------------------------------------------------------------------------
-@step_task("project", version="1")
+@step_task("project", version="2")
 def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit: float, store_url: str,
                      dpi: int = DEFAULT_DPI, bleed_mm: float = BLEED_MM,
                      frames: dict[str, list[str]] | None = None) -> dict:
@@ -160,7 +161,7 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
             texs.append(Texture(spec["name"], Caster(V, surface["faces"].values), spec.get("mode", "inflation"),
                                 spec.get("near_mm"), spec.get("far_mm")))
         for piece in pieces:
-            pr = project_piece(piece, texs, dpi, bleed_mm)
+            pr = project_piece(piece, texs, dpi, bleed_mm, back_mm(net.size_mm))
             rays += pr.hit.size
             covered = pr.raster.image(np.ones(len(pr.raster.rows), np.uint8))
             ds = xr.Dataset(
