@@ -48,7 +48,7 @@ def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
             for t in page.texts:
                 drawn.setdefault(t.text, []).append(t.polygon)
             for lab in (plan.numbers if back else plan.names):
-                lab = mirrored(lab, plan.width) if back else lab
+                lab = mirrored(lab, plan.width, plan.height) if back else lab
                 want = lab.corners()  # the same corners in the same order, within 0.1 mm
                 if any(np.abs(p - want).max() < 0.1 for p in drawn.get(lab.text, [])):
                     found += 1

@@ -92,6 +92,12 @@ def test_text_of_the_pages(pdf):
         assert f"sheet {sheet + 1} back" in text[3 + 2 * sheet]
 
 
+def _held_to_light(back: np.ndarray) -> np.ndarray:
+    """The back page's pixels as seen through the sheet from the front: long-edge duplex mirrors a portrait
+    sheet left to right and a landscape one (turned onto portrait paper by the printer) top to bottom."""
+    return back[:, ::-1] if back.shape[0] >= back.shape[1] else back[::-1, :]
+
+
 def _mark_centres(img: np.ndarray, frame) -> np.ndarray:
     """Centroid (x, y) px of the dark pixels in a 12 mm window around each expected crosshair."""
     dark = img.min(axis=2) < 128
@@ -109,7 +115,7 @@ def test_registration_marks_line_up_through_the_sheet(pngs, net):
         frame = PageFrame("A4", w, h, net.margin_mm)
         expected = frame.registration_marks() * PX - 0.5
         f = _mark_centres(front, frame)
-        b = _mark_centres(back[:, ::-1], frame)  # held to the light: the back seen mirrored
+        b = _mark_centres(_held_to_light(back), frame)
         assert np.abs(f - b).max() < 1.0, (f, b)
         assert np.abs(f - expected).max() < 1.5, (f, expected)
 
@@ -136,10 +142,11 @@ def test_back_is_the_front_mirrored(pngs):
     for front, back in zip(pngs[2::2], pngs[3::2], strict=True):
         tabs_front, tabs_back = _grey(front, TAB_FRONT), _grey(back, TAB_BACK)
         assert tabs_front.sum() > 1000 and tabs_back.sum() > 1000
-        assert _within(tabs_back[:, ::-1], tabs_front) > 0.9 and _within(tabs_front, tabs_back[:, ::-1]) > 0.9
+        seen = _held_to_light(tabs_back)
+        assert _within(seen, tabs_front) > 0.9 and _within(tabs_front, seen) > 0.9
         assert _within(tabs_back, tabs_front) < 0.5  # the layout is not symmetric: mirroring matters
         paper = front.min(axis=2) < 245  # faces and tabs of the front
-        blue = (back[:, :, 2] - back[:, :, 0] > 60)[:, ::-1]  # valley folds on the back, mirrored
+        blue = _held_to_light(back[:, :, 2] - back[:, :, 0] > 60)  # valley folds on the back, mirrored
         assert blue.sum() > 100 and _within(blue, paper) > 0.97
         red = back[:, :, 0] - back[:, :, 2] > 60
         assert red.sum() == 0  # all folds of these convex pieces are valleys seen from the inside

@@ -2,7 +2,8 @@
 
 Page order: two instruction pages (one sheet: how to print and build, then the legend and sheet index),
 then for every layout page a FRONT (faces filled, cut lines, piece names) and a BACK mirrored for
-long-edge duplex printing (x' = width - x) with the folds coded as seen from the back, the shaded glue
+long-edge duplex printing (x' = width - x on a portrait sheet, y' = height - y on a landscape one, which
+the printer turns onto portrait paper) with the folds coded as seen from the back, the shaded glue
 tabs and the numbers. On the back, i.e. the inside of the model, a fold that is a mountain from the
 outside is a valley. Registration crosshairs sit at mirror-symmetric positions so both sides line up
 when the sheet is held to the light. Same net, same bytes: fixed creation date, producer and file id.
@@ -180,21 +181,27 @@ def _text(pdf: FPDF, label: Label) -> None:
         pdf.text(x, y, label.text)
 
 
-def _mirror_points(points: np.ndarray, width: float, back: bool) -> np.ndarray:
+def _mirror_points(points: np.ndarray, width: float, back: bool, height: float | None = None) -> np.ndarray:
+    """Front coordinates as printed on the back of a long-edge duplex sheet: mirrored about the axis along
+    the sheet's long edge (x' = width - x on a portrait sheet, y' = height - y on a landscape one, which a
+    printer turns onto the portrait paper)."""
     if not back:
         return points
     out = np.array(points, float)
-    out[..., 0] = width - out[..., 0]
+    if height is not None and height < width:
+        out[..., 1] = height - out[..., 1]
+    else:
+        out[..., 0] = width - out[..., 0]
     return out
 
 
 def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
           colours: list[np.ndarray], images: Mapping[str, PieceImage] | None = None) -> None:
     pdf.add_page(format=(plan.width, plan.height))
-    w = plan.width
+    w, h = plan.width, plan.height
 
     def m(points):
-        return _mirror_points(points, w, back)
+        return _mirror_points(points, w, back, h)
 
     grey = TAB_BACK if back else TAB_FRONT
     pdf.set_line_width(0.1)
@@ -217,7 +224,7 @@ def _page(pdf: FPDF, plan: SheetPlan, frame: PageFrame, title: str, back: bool,
         _stroke(pdf, m(plan.leaders), **LEADER)
         pdf.set_text_color(0)
         for lab in plan.numbers:
-            _text(pdf, mirrored(lab, w))
+            _text(pdf, mirrored(lab, w, h))
     else:
         _stroke(pdf, plan.cut, **CUT)
         pdf.set_text_color(40)

@@ -100,8 +100,13 @@ def readable_angle(angle_deg: float) -> float:
     return a
 
 
-def mirrored(label: Label, width: float) -> Label:
-    """The label as printed on the back of a long-edge duplex sheet: centre x' = width - x, still readable."""
+def mirrored(label: Label, width: float, height: float | None = None) -> Label:
+    """The label as printed on the back of a long-edge duplex sheet, still readable: centre x' = width - x
+    on a portrait sheet, y' = height - y on a landscape one (`height` given and smaller than `width`)."""
+    if height is not None and height < width:
+        leader = None if label.leader is None else tuple((x, height - y) for x, y in label.leader)
+        return Label(label.text, label.x, height - label.y, readable_angle(-label.angle_deg), label.size_pt,
+                     label.bold, leader)
     leader = None if label.leader is None else tuple((width - x, y) for x, y in label.leader)
     return Label(label.text, width - label.x, label.y, readable_angle(-label.angle_deg), label.size_pt,
                  label.bold, leader)
