@@ -99,19 +99,17 @@ def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_pat
         edited = time.time()
         time.sleep(1)
         write_mesh_pebble(catalog, "beta", scale=(22.0, 15.0, 12.0))  # one source file's bytes change
-        built = None
+        rebuilt: list[list[dict]] = []
         for _ in range(60 * 6):  # the on-change check runs every INTERVAL_S; give it a few minutes
-            for r in _runs(api, "catalog-on-change"):
-                if (r.start_time and r.start_time.timestamp() > edited and r.state and r.state.is_completed()
-                        and _rows(api, r.id)):
-                    built = r
-            if built:
+            rebuilt = [_rows(api, r.id) for r in _runs(api, "catalog-on-change")
+                       if r.start_time and r.start_time.timestamp() > edited and r.state and r.state.is_completed()]
+            rebuilt = [rows for rows in rebuilt if rows]
+            if any(row["ran"] > 0 for rows in rebuilt for row in rows):
                 break
             time.sleep(2)
-        assert built is not None, (tmp_path / "serve.log").read_text()[-3000:]
-        rows = _rows(api, built.id)
-        assert [r["entry"] for r in rows] == ["beta"] and rows[0]["ran"] > 0
-        assert "load[pebble]" in rows[0]["ran_steps"]
+        assert rebuilt, (tmp_path / "serve.log").read_text()[-3000:]
+        assert {row["entry"] for rows in rebuilt for row in rows} == {"beta"}  # alpha was never rebuilt
+        assert any("load[pebble]" in row["ran_steps"] for rows in rebuilt for row in rows)  # from the new bytes
         later = [r.name for r in _runs(api, "build-model") if r.start_time and r.start_time.timestamp() > edited]
         assert later and all(name.startswith("beta @") for name in later)  # alpha was never rebuilt
     finally:
