@@ -40,7 +40,7 @@ from nestcraft.tasks.print.export import export_papermeshes, export_previews, ex
 from nestcraft.tasks.print.filter_previews import export_filter_previews
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
-from nestcraft.tasks.projection.rays import BACK_MM, Caster, cast
+from nestcraft.tasks.projection.rays import Caster, back_mm, cast
 from nestcraft.tasks.projection.step import colour_textures, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 from nestcraft.tasks.viewpoint.entropy import rank_level_views
@@ -94,7 +94,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                              papermesh_refs={g: papermeshes[g]["ref"] for g in groups},
                              parents=tree["parents"], order=tree["order"],
                              clearance_mm=entry.options.clearance_mm, mm_per_unit=mm_per_unit, store_url=store.url,
-                             min_edge_mm={g: entry.min_edge_mm(g) for g in groups})
+                             min_edge_mm={g: entry.min_edge_mm(g) for g in groups},
+                             paper_mm=entry.options.paper_thickness_mm)
         children = {g: [c for c in tree["order"] if tree["parents"][c] == g] for g in groups}
         levels = [g for g in tree["order"] if children[g]]
         views = journal.map(rank_level_views, {
@@ -112,7 +113,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                                   subtree_refs={c: fitted["refs"][c] for c in _subtree(g, children)},
                                   children=children, view_ref=views[g]["ref"], start=entry.view_start(g),
                                   max_attempts=entry.options.cut_attempts, stability=entry.options.stability,
-                                  grammage_gsm=entry.options.grammage_gsm, mm_per_unit=mm_per_unit,
+                                  grammage_gsm=entry.options.grammage_gsm,
+                                  paper_mm=entry.options.paper_thickness_mm, mm_per_unit=mm_per_unit,
                                   face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole
         for g in tree["order"]:
@@ -126,7 +128,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         })
         net = journal.run(layout_pieces, entry.name, unfold_refs=[u["ref"] for u in unfolds.values()],
                           paper=entry.options.paper, size_mm=entry.options.size_mm,
-                          model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url)
+                          model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url,
+                          margin_mm=entry.options.margin_mm)
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
         # Step g, per textured group: rays from every printed pixel of its pieces (hit, depth), then inks.
@@ -145,7 +148,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         piece_colours = {p: colours[p.split("/")[0]] for p in piece_refs}
         pdf = journal.run(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
                           colours=piece_colours, texture_refs=tex_refs,
-                          ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None)
+                          ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
+                          parents=tree["parents"], guide=True)
     except BaseException:
         journal.rollback()
         raise
@@ -174,6 +178,7 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
     logger.info("built %s: %d papermeshes in %s", entry.name, len(groups), out)
     return BuildResult(entry.name, out, store.url, journal.records, files, groups_info, tree["parents"],
                        time.perf_counter() - t0, pages=pdf["pages"], size_mm=net["size_mm"], pieces=pieces_info,
+                       sheets=net["sheets"], patches=net["patches"], area_used=net["area_used"],
                        levels=levels_info, textures=textures_info, started=t0)
 
 
@@ -202,9 +207,10 @@ def _subtree(level: str, children: dict[str, list[str]]) -> list[str]:
 def check_textures_inside(entry: Entry, entry_path: str, store: Store, textured: Mapping[str, list],
                           surfaces: Mapping[str, dict], papermeshes: Mapping[str, dict], mm_per_unit: float) -> None:
     """Every `role: texture` structure lies inside its group's papermesh, or pokes out of it by less than the
-    inflation rays' start (`BACK_MM` at print scale; what lies farther out is never printed), but for at most
+    inflation rays' start (`back_mm` of the print size; what lies farther out is never printed), but for at most
     `OUTSIDE_SHARE` of its vertices. Checked before the fit, on up to `CHECK_POINTS` vertices (a fixed stride);
     raises NestingError naming the entry and the structure."""
+    back = back_mm(entry.options.size_mm)
     for g, specs in textured.items():
         pm = store.get(papermeshes[g]["ref"])
         V, F = pm["vertices"].values.astype(float), pm["faces"].values.astype(np.int64)
@@ -215,17 +221,17 @@ def check_textures_inside(entry: Entry, entry_path: str, store: Store, textured:
             points = store.get(surfaces[s.name]["ref"])["vertices"].values.astype(float)
             points = points[::max(1, len(points) // CHECK_POINTS)]
             outside = _outside_mm(caster, V, F, points) * mm_per_unit
-            share = float(np.mean(outside > BACK_MM))
+            share = float(np.mean(outside > back))
             if share > OUTSIDE_SHARE:
                 raise NestingError(
                     f"texture {s.name!r} lies outside the papermesh of its group {g!r}: {100 * share:.0f} % of "
-                    f"its surface more than {BACK_MM:g} mm (print scale; up to {outside.max():.1f} mm), where "
+                    f"its surface more than {back:.1f} mm (print scale; up to {outside.max():.1f} mm), where "
                     "nothing is printed; give it the group whose papermesh holds it",
                     f"{entry_path} ({entry.name}, structure {s.name})")
 
 
 CHECK_POINTS = 20_000
-OUTSIDE_SHARE = 0.01  # a texture may poke past its papermesh's cut corners by more than BACK_MM here and there
+OUTSIDE_SHARE = 0.01  # a texture may poke past its papermesh's cut corners by more than back_mm here and there
 
 
 def _outside_mm(caster: Caster, V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:

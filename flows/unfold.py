@@ -47,22 +47,25 @@ class UnfoldRun:
 @flow(name="unfold-mesh")
 def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
                 size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
-                net_path: str | None = None, allow_open: bool = False, store_url: str | None = None) -> UnfoldRun:
+                net_path: str | None = None, allow_open: bool = False, store_url: str | None = None,
+                margin_mm: float = 10.0) -> UnfoldRun:
     """Unfold a mesh file into a duplex PDF (plus SVG sheets and the net export)."""
-    return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url)
+    return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url,
+                   margin_mm=margin_mm)
 
 
 def unfold_direct(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
                   size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
-                  net_path: str | None = None, allow_open: bool = False, store_url: str | None = None) -> UnfoldRun:
+                  net_path: str | None = None, allow_open: bool = False, store_url: str | None = None,
+                  margin_mm: float = 10.0) -> UnfoldRun:
     """`unfold_mesh` without a flow run: the same cached steps, no Prefect server."""
     return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url,
-                   direct=True)
+                   direct=True, margin_mm=margin_mm)
 
 
 def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm: float | None, seed: int,
             svg_dir: str | None, net_path: str | None, allow_open: bool, store_url: str | None,
-            direct: bool = False) -> UnfoldRun:
+            direct: bool = False, margin_mm: float = 10.0) -> UnfoldRun:
     t0 = time.perf_counter()
     store = Store(store_url or default_store())
     journal = Journal(store, direct=direct)
@@ -81,7 +84,7 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
                             seed=seed, store_url=store.url, allow_open=allow_open)
         net = journal.run(layout_pieces, name, unfold_refs=[piece["ref"]], paper=paper, size_mm=size_mm,
                           model_extent=size_mm or REFERENCE_SIZE_MM, seed=seed, store_url=store.url,
-                          allow_open=allow_open)
+                          allow_open=allow_open, margin_mm=margin_mm)
         pdf = journal.run(print_pdf, name, net_ref=net["ref"], title=name, store_url=store.url)
     except BaseException:
         journal.rollback()

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-from inspect import signature
 from pathlib import Path
 
 import typer
@@ -167,17 +166,30 @@ def build(
     overrides = {k: v for k, v in (("paper", paper), ("size_mm", size_mm), ("margin_mm", margin_mm))
                  if v is not None}
     _quiet_prefect(verbose)
+    from nestcraft.timing import Stopwatch
+
+    if not os.environ.get("PREFECT_API_URL"):  # no dashboard to show a run in: an unchanged build is served whole
+        from nestcraft.flows.reuse import reuse_build
+
+        clock = Stopwatch()
+        try:
+            reused = reuse_build(entry, out, store, overrides or None)  # the same bytes as a checked build's
+        except NestcraftError:
+            reused = None  # the preflight says what is wrong
+        if reused is not None:
+            _print_build(reused, clock)
+            return
     _preflight(entry, overrides)  # before Prefect starts: bad entries and sources fail fast and quietly
     from nestcraft.flows.build import build_model
     from nestcraft.workers import step_workers
 
     _quiet_prefect(verbose)
-    t0 = time.perf_counter()
+    clock = Stopwatch()
     extra = {"overrides": overrides} if overrides else {}
     with step_workers(workers) as pool:
         pool.warm()  # the workers start while Prefect's server does
         result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers, **extra)
-    _print_build(result, time.perf_counter() - t0)
+    _print_build(result, clock)
 
 
 def _preflight(entry: Path, overrides: dict) -> None:
@@ -201,7 +213,7 @@ def _preflight(entry: Path, overrides: dict) -> None:
         fail(exc)
 
 
-def _print_build(result, seconds: float) -> None:
+def _print_build(result, clock) -> None:
     steps = Table(title=f"{result.entry}: steps", title_justify="left")
     for col in ("step", "item", "status", "seconds"):
         steps.add_column(col, justify="right" if col == "seconds" else "left")
@@ -240,9 +252,11 @@ def _print_build(result, seconds: float) -> None:
         pieces.add_row(name, str(pc["faces"]), str(pc["cut_edges"]), str(pc["patches"]))
     console.print(pieces)
     ran = sum(not r.cached for r in result.records)
-    console.print(f"{len(result.records)} steps, {ran} ran, {len(result.records) - ran} cached; "
-                  f"{seconds:.1f} s ({result.seconds:.1f} s pipeline, {seconds - result.seconds:.1f} s Prefect "
-                  f"start-up); {result.pages} PDF pages at {result.size_mm:.0f} mm; outputs in {result.out_dir}/")
+    how = ("the last build reused whole (entry, sources, code and outputs unchanged; Prefect not started)"
+           if result.reused else f"{ran} ran, {len(result.records) - ran} cached")
+    console.print(f"{len(result.records)} steps, {how}; {clock.split(result).line()}; {result.pages} PDF pages "
+                  f"at {result.size_mm:.0f} mm ({result.sheets} sheets, {result.patches} patches, "
+                  f"{100 * result.area_used:.0f} % of the printable area used); outputs in {result.out_dir}/")
 
 
 @app.command()
@@ -297,9 +311,6 @@ def unfold(
         as_flow = verbose or bool(os.environ.get("PREFECT_API_URL"))
     t0 = time.perf_counter()
     extra = {"margin_mm": margin_mm} if margin_mm is not None else {}
-    if extra and "margin_mm" not in signature(getattr(unfold_direct, "fn", unfold_direct)).parameters:
-        fail(NestcraftError("--margin-mm: this version's unfold flow takes no margin yet (flows/unfold.py); "
-                             "leave it out for the 10 mm default"))
     run = _run_flow(unfold_mesh if as_flow else unfold_direct, str(mesh), str(out), faces, paper, size_mm, seed,
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
                     starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS, **extra)

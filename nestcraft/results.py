@@ -39,6 +39,9 @@ class BuildResult:
     levels: dict[str, dict] = field(default_factory=dict)  # per cut level: view, attempts, stability, timings
     textures: dict[str, dict] = field(default_factory=dict)  # per textured group: textures, inks, pixels, timings
     started: float = 0.0  # time.perf_counter() when the pipeline began (this process): Prefect's start-up ends
+    sheets: int = 0  # printed sheets (each a front and a back page)
+    patches: int = 0  # patches on them: one per piece unless a piece had to be split to fit a page
+    area_used: float = 0.0  # share of the sheets' printable area covered by patches (faces and tabs)
     reused: bool = False  # the last build's outputs, reused whole: no step was looked up (nestcraft.flows.reuse)
 
     @property

@@ -147,7 +147,7 @@ def test_build_passes_paper_size_and_margin_overrides_to_the_flow(tmp_path, monk
     n = len(calls)
     _one_error_line(_cli([*base, "--paper", "A5x"]), "--paper", "'A5x'")
     _one_error_line(_cli([*base, "--size-mm", "0"]), "--size-mm", "> 0")
-    _one_error_line(_cli([*base, "--paper", "100x100", "--margin-mm", "60"]), "margin_mm", "no printable area")
+    _one_error_line(_cli([*base, "--paper", "100x100", "--margin-mm", "60"]), "margin_mm", "leaves no room")
     assert len(calls) == n and not store.exists()  # refused before the flow: nothing started, nothing stored
 
 
