@@ -174,7 +174,7 @@ def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[s
 def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: str,
                  svg_dir: Path | None = None, net_path: Path | None = None,
                  texture_refs: Mapping[str, str] | None = None) -> list[Path]:
-    """The print outputs: `<stem>.pdf`, and when asked the `nestcraft-net/1` export and one SVG per sheet
+    """The print outputs: `<stem>.pdf`, and when asked the `nestcraft-net/2` export and one SVG per sheet
     (stale sheets that an earlier export wrote in `svg_dir` go; other files there stay). `texture_refs`
     (piece name -> `colour_textures` image ref) adds the SVG sheets' textures layer."""
     from nestcraft.net import net_from_dataset
