@@ -77,11 +77,19 @@ def served_deployments() -> list:
         build_catalog.to_deployment(name="served-catalog-hourly", cron=os.environ.get("NESTCRAFT_CRON", "0 * * * *"),
                                     parameters=params),
         rebuild_changed.to_deployment(name="served-catalog-on-change", interval=timedelta(seconds=interval),
-                                      parameters=params),
+                                      parameters=params, concurrency_limit=_one_at_a_time()),
         build_catalog_dask.to_deployment(name="served-catalog-nightly-dask", cron="30 2 * * *",
                                          parameters={**params, "force": True}),
         build_model.to_deployment(name="served-model"),
     ]
+
+
+def _one_at_a_time():
+    """At most one on-change run at a time; a check that comes due while one is still building is cancelled
+    (on a busy machine a rebuild outlasts the interval, and piled-up runs would rebuild the same entry)."""
+    from prefect.client.schemas.objects import ConcurrencyLimitConfig, ConcurrencyLimitStrategy
+
+    return ConcurrencyLimitConfig(limit=1, collision_strategy=ConcurrencyLimitStrategy.CANCEL_NEW)
 
 
 __all__ = ["build_model", "build_catalog", "build_catalog_dask", "rebuild_changed", "catalog_on_dask",

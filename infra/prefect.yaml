@@ -47,6 +47,9 @@ deployments:
     parameters: *catalog
     schedules:
       - *on_change
+    concurrency_limit:  # one check at a time: a run due while one still builds is cancelled, never piled up
+      limit: 1
+      collision_strategy: CANCEL_NEW
     work_pool: *local
 
   - name: catalog-nightly-dask

@@ -9,7 +9,6 @@ from pathlib import Path
 _HOME = tempfile.mkdtemp(prefix="nestcraft-prefect-")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ["PREFECT_HOME"] = _HOME
-os.environ["NESTCRAFT_RESULTS"] = str(Path(_HOME) / "results")
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")

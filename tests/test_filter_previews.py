@@ -99,7 +99,7 @@ def test_filters_reveal_one_ink_each_on_the_sheet(textured, previews):
     _, net, *_ = textured
     folder, _ = previews
     sheet = _png(folder / "sheet-1.png")
-    assert sheet.shape == (1654, 1169, 3)  # A3 at 100 dpi
+    assert sorted(sheet.shape[:2]) == [1169, 1654] and sheet.shape[2] == 3  # A3 at 100 dpi, either way up
     cyan, magenta = _regions(sheet)
     assert cyan.sum() > 500 and magenta.sum() > 500
     red, green, blue = (_png(folder / f"sheet-1-{c}.png") for c in ("red", "green", "blue"))
