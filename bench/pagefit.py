@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nestcraft.bench import takahashi_mesh as read_off
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net, signed_areas_2d
 from nestcraft.tasks.unfold.pagefit import FaceTooBigError, area_lower_bound, piece_points, split_to_fit
@@ -26,14 +27,6 @@ from nestcraft.tasks.unfold.unfolder import unfold
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "takahashi"
 A4_USABLE = (190.0, 253.0)
-
-
-def read_off(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    tok = path.read_text().split()
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
-    return (v - v.min(axis=0)) * (175.0 / np.ptp(v, axis=0).max()), f
 
 
 def say(line: str) -> None:

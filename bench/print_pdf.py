@@ -16,8 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
+from nestcraft.bench import takahashi_mesh as read_off
 from nestcraft.net import Net
 from nestcraft.tasks.print.labels import cap_mm
 from nestcraft.tasks.print.layout import layout
@@ -26,15 +25,6 @@ from nestcraft.tasks.print.sheet import sheet_plan
 from nestcraft.tasks.unfold.unfolder import unfold
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "takahashi"
-
-
-def read_off(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """An OFF mesh scaled to 175 mm (as bench/unfold.py)."""
-    tok = path.read_text().split()
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
-    return (v - v.min(axis=0)) * (175.0 / np.ptp(v, axis=0).max()), f
 
 
 def say(line: str) -> None:

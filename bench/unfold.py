@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nestcraft.bench import takahashi_mesh
 from nestcraft.netcheck import check_net
 from nestcraft.tasks.print.layout import area_used, layout
 from nestcraft.tasks.unfold.unfolder import MAX_ITERATIONS, unfold
@@ -36,11 +37,7 @@ KORPITSCH = {"tiger-112": "65", "bunny-128": "103", "moneybox-196": "324", "bunn
 
 
 def read_off(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    tok = path.read_text().split()
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
-    return (v - v.min(axis=0)) * (SIZE_MM / np.ptp(v, axis=0).max()), f
+    return takahashi_mesh(path, SIZE_MM)
 
 
 def say(line: str) -> None:

@@ -84,3 +84,13 @@ def unfold_bench(folder: Path, seed: int = 0, workers: int = 2, size_mm: float =
         yield {"mesh": path.stem, "faces": len(surface.faces), "seconds": seconds, "cut_edges": s.n_cut_edges,
                "patches": s.n_patches, "pages": len(net.pages), "fits_mm": net.size_mm,
                "korpitsch_s": KORPITSCH_S.get(path.stem, "")}
+
+
+def takahashi_mesh(path: Path, size_mm: float = 175.0) -> tuple[np.ndarray, np.ndarray]:
+    """A benchmark OFF mesh (vertices, faces), moved to the origin corner and scaled so that its largest extent
+    is `size_mm`: the frame bench/unfold.py, bench/pagefit.py, bench/print_pdf.py and the tests use."""
+    import trimesh
+
+    m = trimesh.load(str(path), force="mesh", process=False)
+    v = np.asarray(m.vertices, float)
+    return (v - v.min(axis=0)) * (size_mm / np.ptp(v, axis=0).max()), np.asarray(m.faces, np.int64)

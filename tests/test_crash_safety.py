@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,26 +16,11 @@ from typer.testing import CliRunner
 
 from nestcraft.cli import app
 from nestcraft.store import Store
+from tests.prefect_server import prefect_server
+from tests.tiny_catalog import TINY as ENTRY
 
 pytestmark = pytest.mark.slow
 
-ENTRY = """
-name: tiny
-title: Tiny nesting
-provenance: procedural test entry
-licence: CC0
-procedural: true
-options: {faces: 60, size_mm: 70, clearance_mm: 1.0, seed: 0, cut_attempts: 64}
-structures:
-  - name: outer
-    source: {procedural: superellipsoid, radii_mm: [40, 34, 30], power: [2.5, 4]}
-    colour: "#e8c3a0"
-  - name: inner
-    source: {procedural: ellipsoid, radii_mm: [14, 12, 12], centre_mm: [0, 0, -4]}
-    colour: "#6a8fd0"
-groups:
-  inner: {faces: 40}
-"""
 
 
 NESTCRAFT = str(Path(sys.executable).parent / "nestcraft")
@@ -47,30 +31,8 @@ ENV.pop("NESTCRAFT_GC_GRACE_MINUTES", None)  # the default grace period
 @pytest.fixture(scope="module")
 def api(tmp_path_factory):
     """One Prefect server for every build of this module (each build would start its own otherwise)."""
-    import urllib.request
-
-    home = tmp_path_factory.mktemp("prefect")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = dict(ENV, PREFECT_HOME=str(home))
-    env.pop("PREFECT_API_URL", None)
-    server = subprocess.Popen([str(Path(sys.executable).parent / "prefect"), "server", "start", "--host",
-                               "127.0.0.1", "--port", str(port)], env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, start_new_session=True)
-    url = f"http://127.0.0.1:{port}/api"
-    try:
-        for _ in range(600):
-            try:
-                with urllib.request.urlopen(f"{url}/health", timeout=2):
-                    break
-            except OSError:
-                assert server.poll() is None, "the Prefect server did not start"
-                time.sleep(0.5)
+    with prefect_server(tmp_path_factory.mktemp("prefect")) as url:
         yield url
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        server.wait(timeout=60)
 
 
 def _start(root: Path, name: str, store: Path, results: Path, api: str) -> subprocess.Popen:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from nestcraft.bench import takahashi_mesh as read_off
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.netcheck import check_net, check_split, signed_areas_2d
@@ -32,14 +33,6 @@ from nestcraft.tolerances import TOL
 DATA = Path(__file__).parent / "data" / "takahashi"
 A4_USABLE = (190.0, 253.0)  # A4 less 10 mm margins and the 12 mm header and footer bands
 NXT = [1, 2, 0]
-
-
-def read_off(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    tok = path.read_text().split()
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
-    return (v - v.min(axis=0)) * (175.0 / np.ptp(v, axis=0).max()), f
 
 
 def sphere_150() -> tuple[np.ndarray, np.ndarray]:
