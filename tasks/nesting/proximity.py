@@ -162,6 +162,15 @@ def close_face_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndar
     distance : (P,) float64
     on_a, on_b : (P, 3) float64
     """
+    ia, ib = _candidate_pairs(VA, FA, VB, FB, reach)
+    d, pa, pb = triangle_pair_closest(VA[FA[ia]], VB[FB[ib]])
+    near = d < reach
+    return ia[near], ib[near], d[near], pa[near], pb[near]
+
+
+def _candidate_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, reach: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Face pairs (ia, ib) whose bounding spheres come within `reach`: a superset of the pairs closer than it."""
     ca, ra = _face_spheres(VA, FA)
     cb, rb = _face_spheres(VB, FB)
     lists = cKDTree(cb).query_ball_point(ca, reach + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
@@ -170,9 +179,7 @@ def close_face_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndar
     ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
     keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= reach * (1 + TOL.search_slack)
     ia, ib = ia[keep], ib[keep]
-    d, pa, pb = triangle_pair_closest(VA[FA[ia]], VB[FB[ib]])
-    near = d < reach
-    return ia[near], ib[near], d[near], pa[near], pb[near]
+    return ia, ib
 
 
 def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
@@ -200,14 +207,7 @@ def surface_gap(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray) 
     da, _, _ = point_mesh_distance(VA[np.unique(FA)], VB, FB)
     db, _, _ = point_mesh_distance(VB[np.unique(FB)], VA, FA)
     ub = min(da.min(), db.min())
-    ca, ra = _face_spheres(VA, FA)
-    cb, rb = _face_spheres(VB, FB)
-    lists = cKDTree(cb).query_ball_point(ca, ub + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
-    counts = np.fromiter((len(x) for x in lists), np.int64, len(FA))
-    ia = np.repeat(np.arange(len(FA)), counts)
-    ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
-    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= ub * (1 + TOL.search_slack)
-    ia, ib = ia[keep], ib[keep]
+    ia, ib = _candidate_pairs(VA, FA, VB, FB, ub)
     best, pair = np.inf, (0, 0)
     for lo in range(0, len(ia), _CHUNK // 16):
         a, b = ia[lo : lo + _CHUNK // 16], ib[lo : lo + _CHUNK // 16]
