@@ -18,7 +18,7 @@ from .tiny_catalog import write_mesh_pebble
 pytestmark = pytest.mark.slow  # a server, a served process, a worker and five small builds (~4 min)
 
 ROOT = Path(__file__).resolve().parents[1]
-INTERVAL_S = 15  # the on-change check in this test (the deployments' default is 120 s)
+INTERVAL_S = 45  # the on-change schedule this test serves (the deployments' default is 120 s)
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,30 @@ def _wait_for_deployment(api: str, name: str, proc: subprocess.Popen) -> None:
     raise AssertionError(f"{name} was never registered")
 
 
+def _on_change_deployment(api: str):
+    from prefect.client.orchestration import get_client
+
+    with _client(api), get_client(sync_client=True) as client:
+        deployment = client.read_deployment_by_name("catalog-on-change/served-catalog-on-change")
+        return deployment, client.read_deployment_schedules(deployment.id)
+
+
+def _pause(api: str, deployment_id) -> None:
+    from prefect.client.orchestration import get_client
+
+    with _client(api), get_client(sync_client=True) as client:
+        client.pause_deployment(deployment_id)
+    for _ in range(600):  # a run the schedule started before the pause finishes first (limit 1, CANCEL_NEW)
+        if not any(r.state and (r.state.is_running() or r.state.is_pending())
+                   for r in _runs(api, "catalog-on-change")):
+            return
+        time.sleep(1)
+    raise AssertionError("a scheduled on-change run never finished")
+
+
 def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_path):
+    """The served on-change deployment carries the interval schedule; its runs are triggered here rather than
+    waited for (Prefect's scheduler timing is Prefect's, and on a loaded CI machine it drifts by minutes)."""
     catalog = tmp_path / "catalog"
     write_mesh_pebble(catalog, "alpha")
     write_mesh_pebble(catalog, "beta")
@@ -92,26 +115,26 @@ def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_pat
                               stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         _wait_for_deployment(api, "catalog-on-change/served-catalog-on-change", served)
+        deployment, schedules = _on_change_deployment(api)
+        assert [s.schedule.interval.total_seconds() for s in schedules] == [INTERVAL_S]
+        _pause(api, deployment.id)  # from here on only the runs this test starts
         run = _run_deployment(api, "build-catalog/served-catalog-hourly")
         assert run.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
         for name in ("alpha", "beta"):
             assert (out / name / f"{name}.pdf").exists()
+        quiet = _run_deployment(api, "catalog-on-change/served-catalog-on-change")
+        assert quiet.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
+        assert _rows(api, quiet.id) == []  # nothing changed: nothing rebuilt
         edited = time.time()
         time.sleep(1)
         write_mesh_pebble(catalog, "beta", scale=(22.0, 15.0, 12.0))  # one source file's bytes change
-        rebuilt: list[list[dict]] = []
-        for _ in range(60 * 6):  # the on-change check runs every INTERVAL_S; give it a few minutes
-            rebuilt = [_rows(api, r.id) for r in _runs(api, "catalog-on-change")
-                       if r.start_time and r.start_time.timestamp() > edited and r.state and r.state.is_completed()]
-            rebuilt = [rows for rows in rebuilt if rows]
-            if any(row["ran"] > 0 for rows in rebuilt for row in rows):
-                break
-            time.sleep(2)
-        assert rebuilt, (tmp_path / "serve.log").read_text()[-3000:]
-        assert {row["entry"] for rows in rebuilt for row in rows} == {"beta"}  # alpha was never rebuilt
-        assert any("load[pebble]" in row["ran_steps"] for rows in rebuilt for row in rows)  # from the new bytes
+        changed = _run_deployment(api, "catalog-on-change/served-catalog-on-change")
+        assert changed.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
+        rows = _rows(api, changed.id)
+        assert [row["entry"] for row in rows] == ["beta"]  # alpha was never rebuilt
+        assert "load[pebble]" in rows[0]["ran_steps"]  # from the new bytes
         later = [r.name for r in _runs(api, "build-model") if r.start_time and r.start_time.timestamp() > edited]
-        assert later and all(name.startswith("beta @") for name in later)  # alpha was never rebuilt
+        assert later and all(name.startswith("beta @") for name in later)
     finally:
         stop(served)
         log.close()
