@@ -76,6 +76,8 @@ BULGE_TOUCH = 1e-3  # a cavity face within this share of the gap of the poking r
 HULL_SLACK = 0.5  # a convex cavity's quality repair may move it this share of the gap towards the child
 HULL_SAMPLES = 4000  # points on a convex cavity that its quality repair keeps close to
 HULL_MOVE = 10.0  # cap on a vertex move (in gaps) when a convex cavity is grown
+HULL_ROOM = (0.0, 1 / 6, 1 / 3)  # extra growth of a convex cavity that its repair may spend, in shares of the
+# cavity fidelity (at most 0.5 mm of the 1.5 mm), tried in turn
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
 
@@ -240,10 +242,16 @@ def convex_cavity(vertices: np.ndarray, gap: float, mm_per_unit: float, tol=TOL
     """The convex hull of a child grown by `gap` (moves up to HULL_MOVE gaps: a convex corner needs gap /
     sin(half its angle)), outward; None when its faces miss the angle or edge limits of a piece even after
     a quality repair of the hull (flips across its near-flat edges). A convex cavity parts cleanly along its
-    outline and its halves lift off the child."""
+    outline and its halves lift off the child.
+
+    The repair may move the hull HULL_SLACK of the gap towards the child. A flip across a near-flat edge
+    moves the surface by the edge's length times its bend, a length of the child's shape: at a larger
+    print the same hull has longer edges (in mm) while the paper's gap stays the same, and half a gap no
+    longer pays for the flip. So when that fails the hull is grown by the gap plus some room (HULL_ROOM
+    shares of `tol.cavity_fidelity_mm`, how far a cavity may stray from its grown child) and the repair may
+    spend that room too: its limit on moves keeps the hull HULL_SLACK of the gap off the child either way."""
     hull = m3d.Manifold.hull_points(np.asarray(vertices, float)).to_mesh64()  # closed, outward
-    H, T = np.asarray(hull.vert_properties, float)[:, :3], np.asarray(hull.tri_verts, np.int64)
-    H = grow(H, T, gap, max_move=HULL_MOVE)
+    H0, T = np.asarray(hull.vert_properties, float)[:, :3], np.asarray(hull.tri_verts, np.int64)
     min_edge = min(tol.min_edge_mm, tol.cut_min_edge_mm)
 
     def meets(H, T) -> bool:
@@ -251,18 +259,22 @@ def convex_cavity(vertices: np.ndarray, gap: float, mm_per_unit: float, tol=TOL
         edge = float(np.linalg.norm(H[T] - H[T][:, [1, 2, 0]], axis=2).min()) * mm_per_unit
         return angle >= tol.min_angle_deg and edge >= min_edge
 
-    if meets(H, T):
-        return H, T
-    # a hull's near-flat quads are split arbitrarily: flips (and small moves, at most HULL_SLACK of the gap
-    # inward) on the hull itself usually clear its slivers; the caller checks the clearance to the child again
-    sample = sample_surface(H, T, HULL_SAMPLES, 0)
-    H2, T2, _ = enforce_quality(H, T, lambda q: sample.closest(np.asarray(q, float).reshape(-1, 3))[0], len(T),
-                                tol.min_angle_deg * LIMIT_MARGIN, min_edge / mm_per_unit * LIMIT_MARGIN,
-                                HULL_SLACK * gap)
-    r = mesh_report(H2, T2)
-    if r.genus != 0 or r.self_intersections or not meets(H2, T2):
-        return None
-    return H2, T2
+    for share in HULL_ROOM:
+        room = share * tol.cavity_fidelity_mm / mm_per_unit
+        H = grow(H0, T, gap + room, max_move=HULL_MOVE)
+        if meets(H, T):
+            return H, T
+        # a hull's near-flat quads are split arbitrarily: flips (and small moves, at most HULL_SLACK of the gap
+        # plus the room inward) on the hull itself usually clear its slivers; the caller checks the clearance
+        # to the child again
+        sample = sample_surface(H, T, HULL_SAMPLES, 0)
+        H2, T2, _ = enforce_quality(H, T, lambda q, s=sample: s.closest(np.asarray(q, float).reshape(-1, 3))[0],
+                                    len(T), tol.min_angle_deg * LIMIT_MARGIN, min_edge / mm_per_unit * LIMIT_MARGIN,
+                                    HULL_SLACK * gap + room)
+        r = mesh_report(H2, T2)
+        if r.genus == 0 and not r.self_intersections and meets(H2, T2):
+            return H2, T2
+    return None
 
 
 def hull_cavities_of(outer_V, outer_F, kids, gaps, cavities, mm_per_unit: float, tol=TOL):
