@@ -244,7 +244,7 @@ def test_inner_level_that_rolls_on_the_table_stands_in_its_opened_parent():
     """A hollow egg leaning 15° (an inner level, cut at mid-height, a core in its cavity) rolls over on the
     table; held by a fixed cup, as in the bottom piece of its opened parent, both poses stand still."""
     lean = (15.0, 0.0, 0.0)
-    egg = m3d.Manifold.sphere(1.0, 48).scale((30.0, 30.0, 80.0))
+    egg = m3d.Manifold.sphere(1.0, 24).scale((30.0, 30.0, 80.0))  # 24 segments: 20x cheaper than 48, same roll
     shell = (egg - egg.scale((0.8, 0.8, 0.85))).rotate(lean)
     top, bottom = shell.split_by_plane((0.0, 0.0, 1.0), 0.0)
     core = egg.scale((0.785, 0.785, 0.835)).rotate(lean)
