@@ -4,8 +4,6 @@ patches; the placement on its own (a crowded corner, a face too small)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import shapely
@@ -16,12 +14,11 @@ from nestcraft.tasks.print.codes import level_codes, piece_codes
 from nestcraft.tasks.print.labels import MIN_CAP_MM, Request, cap_mm, place
 from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.print.pdf import write_pdf
-from nestcraft.tasks.print.sheet import mark_number, mirrored, sheet_plan
+from nestcraft.tasks.print.sheet import mark_number, sheet_plan
 from nestcraft.tasks.unfold.unfolder import unfold
-from tests.pdf_boxes import overlaps, read_pages
+from tests.label_checks import sheet_problems
 
 TAKAHASHI = ("bunny-128", "tiger-112", "kitten-122", "moneybox-128")
-CATALOG = Path(__file__).resolve().parents[1] / "catalog"  # the shipped models
 
 
 @pytest.fixture(scope="module")
@@ -31,28 +28,6 @@ def unfolded() -> dict:
         v, f = read_off(DATA / f"{name}.off")
         out[name] = unfold(v, f, name, seed=0, workers=1).pieces
     return out
-
-
-def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
-    """Overlaps read from the PDF's sheet pages, the smallest cap height of their labels and how many
-    planned labels were found at their planned place (a check of the reader itself)."""
-    pages = [p for p in read_pages(pdf_path) if p.header().startswith("sheet ")]
-    assert len(pages) == 2 * len(plans)
-    problems, caps, found = [], [], 0
-    for k, plan in enumerate(plans):
-        for page, back in ((pages[2 * k], False), (pages[2 * k + 1], True)):
-            assert page.header().startswith(f"sheet {k + 1} {'back' if back else 'front'}")
-            problems += overlaps(page)
-            caps += [t.cap_mm for t in page.texts if np.isfinite(t.cap_mm)]
-            drawn = {}
-            for t in page.texts:
-                drawn.setdefault(t.text, []).append(t.polygon)
-            for lab in (plan.numbers if back else plan.names):
-                lab = mirrored(lab, plan.width, plan.height) if back else lab
-                want = lab.corners()  # the same corners in the same order, within 0.1 mm
-                if any(np.abs(p - want).max() < 0.1 for p in drawn.get(lab.text, [])):
-                    found += 1
-    return problems, min(caps), found
 
 
 def test_takahashi_labels_from_the_pdf(unfolded, tmp_path):
@@ -136,27 +111,3 @@ def test_a_face_too_small_sends_its_number_to_a_neighbour_with_a_leader():
     start, end = np.array(label.leader)
     assert np.allclose(end, [2.0, 0.0]) and not shapely.Polygon(label.corners()).intersects(
         shapely.LineString([start, end]))
-
-
-@pytest.mark.slow
-def test_shipped_model_labels_from_the_pdf(tmp_path, prefect_harness):
-    """Colin27 as shipped (85 mm on A3): built once, its PDF read back. The other shipped models are built by
-    tests/test_shipped_catalog.py already; `sheet_problems` is meant to be called there too."""
-    from nestcraft.catalog import load_entry
-    from nestcraft.flows.build import build_model
-    from nestcraft.net import Net
-
-    path = CATALOG / "colin27.yaml"
-    entry = load_entry(path)
-    build_model(str(path), str(tmp_path / "out"), str(tmp_path / "store.zarr"))
-    net = Net.load(tmp_path / "out" / f"{entry.name}.net.json")
-    plans = [sheet_plan(net, k) for k in range(len(net.pages))]
-    problems, smallest, found = sheet_problems(tmp_path / "out" / f"{entry.name}.pdf", plans)
-    assert problems == [], problems[:5]  # no label over another label, a line or a tab outline
-    planned = sum(len(p.numbers) + len(p.names) for p in plans)
-    assert found >= 0.99 * planned  # the reader sees the planned labels where they were planned
-    assert all(p.unfit == 0 for p in plans)
-    numbers = [lab for p in plans for lab in p.numbers]
-    under = [lab for lab in numbers if cap_mm(lab.size_pt) < MIN_CAP_MM]
-    assert len(under) == sum(p.small for p in plans) < 0.1 * len(numbers)  # only the counted ones are smaller
-    assert smallest >= cap_mm(4.0) - 1e-3

@@ -1,6 +1,7 @@
 """Every shipped catalog entry builds end to end from its offline sources, and every piece of every level
 passes the unfolding checks (one patch, no overlaps, a tab on every cut edge, congruent faces); every textured
-group's pieces get a texture, printed on the PDF's fronts only."""
+group's pieces get a texture, printed on the PDF's fronts only; every label of the PDF is legible and clear
+of the others and of the lines (read back from the PDF)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from nestcraft.net import Net
 from nestcraft.netcheck import check_net
 from nestcraft.tasks.nesting.fit import inside, min_distance
 from nestcraft.tasks.projection.step import group_of
+from tests.label_checks import assert_labels_legible
 
 pytestmark = pytest.mark.slow  # catalog builds: minutes each (infra/test.sh --fast skips them)
 
@@ -77,3 +79,4 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
     assert len(pages) == len(colour_refs)  # one image per textured piece
     assert all(p % 2 == 1 and p > 2 for p in pages)  # on fronts (odd pages after the two-page legend) only
     assert pdf.stat().st_size < 25_000_000
+    assert_labels_legible(pdf, net)  # every number and name legible, none over another label or a line
