@@ -132,6 +132,7 @@ class Request:
     anchor: np.ndarray
     bold: bool = False
     extra_angles: tuple[float, ...] = field(default_factory=tuple)  # also tried outside home
+    outside: tuple[np.ndarray, ...] = ()  # (2, 2) sides of home on the patch outline: free sheet space beyond
 
 
 def _inward(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -306,7 +307,7 @@ class Placer:
                         continue
                     for c in _candidates(poly, target):
                         c = np.array(c)
-                        line = _leader(c, a, b, angle, req.anchor) if leader else None
+                        line = leader_line(c, a, b, angle, req.anchor) if leader else None
                         if self.free(c, a, b, angle, line):
                             return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
                                          None if line is None else tuple(map(tuple, line.tolist())))
@@ -332,7 +333,7 @@ def _segment_box(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return 0.5 * (seg[0] + seg[1]), (d / length if length > 1e-12 else np.array([1.0, 0.0])), 0.5 * length
 
 
-def _leader(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.ndarray) -> np.ndarray:
+def leader_line(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.ndarray) -> np.ndarray:
     """(2, 2) line from LEADER_GAP_MM outside the box (centre c, half extents a, b) to `anchor`."""
     cx, cy, ax, ay = float(c[0]), float(c[1]), float(anchor[0]), float(anchor[1])
     dx, dy = ax - cx, ay - cy
@@ -347,17 +348,19 @@ def _leader(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.ndar
     return np.array([[cx + dx * s, cy + dy * s], [ax, ay]])
 
 
-def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[Label], int, int]:
+def place(requests: list[Request], placer: Placer | None = None, space=None) -> tuple[list[Label], int, int]:
     """Labels for `requests` (same order), how many are under the legible floor and how many overlap.
 
     1. Every label takes the least room it can at home (bare number, smallest legible size), then, in turn,
        the largest size and the code where they fit in that home (so no label crowds out another's).
     2. The labels left over try their home at the other angles, then the other regions, at the smallest
        legible size with a leader.
-    3. Still left over: home, then the nearby faces with a leader, then any face nearest first without (a
-       leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 and 3
+    3. Still left over, with `space` (a free_space.SheetSpace of the page): the free sheet space just outside
+       one of the request's `outside` sides, at the smallest legible size, with a leader to the side.
+    4. Still left over: home, then the nearby faces with a leader, then any face nearest first without (a
+       leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 to 4
        keep the homes of the labels left over by step 1 for them.
-    4. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
+    5. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
     """
     placer = placer or Placer()
     out: list[Label | None] = [None] * len(requests)
@@ -385,6 +388,8 @@ def place(requests: list[Request], placer: Placer | None = None) -> tuple[list[L
                                        texts=req.texts[-1:])
             if out[i] is not None:
                 break
+        if out[i] is None and space is not None and req.outside:
+            out[i] = space.place(placer, req)
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])

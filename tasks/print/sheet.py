@@ -24,6 +24,7 @@ from shapely.prepared import prep
 from nestcraft.net import Net, Piece
 from nestcraft.netcheck import base_side, edge_copies_2d, mesh_edges, split_groups
 from nestcraft.tasks.print.codes import PieceCode, piece_codes
+from nestcraft.tasks.print.free_space import SheetSpace
 from nestcraft.tasks.print.labels import (
     CLEAR_MM,
     FONT_PATH,
@@ -36,6 +37,7 @@ from nestcraft.tasks.print.labels import (
     ink_box,
     place,
 )
+from nestcraft.tasks.print.paper import PageFrame
 from nestcraft.tolerances import TOL, Tolerances
 
 __all__ = ["CAP_EM", "FONT_PATH", "PT_MM", "Label", "SheetPlan", "edge_label", "mirrored", "polylines",
@@ -145,15 +147,24 @@ def _edge_request(tri: np.ndarray, k: int, texts: tuple[str, ...], near: list[np
     height = abs(float(np.cross((q - p) / np.linalg.norm(q - p), apex - p)))
     anchor = mid + (apex - mid) * min(0.3, ANCHOR_MM / max(height, 1e-9))
     return Request(texts, sizes, (_direction_deg(p, q),), [tri, *near], mid, anchor,
-                   extra_angles=(0.0, _direction_deg(q, apex), _direction_deg(apex, p)))
+                   extra_angles=(0.0, _direction_deg(q, apex), _direction_deg(apex, p)),
+                   outside=(tri[[k, (k + 1) % 3]],))
 
 
-def _tab_request(poly: np.ndarray, base: np.ndarray, texts: tuple[str, ...], near: list[np.ndarray]) -> Request:
+def _tab_request(poly: np.ndarray, base: np.ndarray, texts: tuple[str, ...], near: list[np.ndarray],
+                 base_side: int = -1) -> Request:
+    """A tab number: on the tab, else a nearby face, else outside the tab's free sides (the side across from
+    the hinge first)."""
     centre = poly.mean(axis=0)
     hinge = near[0]
     sides = tuple(_direction_deg(hinge[j], hinge[(j + 1) % 3]) for j in range(3))
+    free = [poly[[j, (j + 1) % len(poly)]] for j in range(len(poly)) if j != base_side]
+    free = [f for f in free if np.linalg.norm(f[1] - f[0]) > 1e-9]
+    line = base[1] - base[0]
+    normal = np.array([-line[1], line[0]]) / max(float(np.linalg.norm(line)), 1e-12)
+    free.sort(key=lambda f: -abs(float((0.5 * (f[0] + f[1]) - base[0]) @ normal)))  # stable: farthest first
     return Request(texts, NUMBER_PT, (_direction_deg(base[0], base[1]),), [poly, *near], centre, centre,
-                   extra_angles=(0.0, *sides))
+                   extra_angles=(0.0, *sides), outside=tuple(free))
 
 
 def _near_faces(f2: np.ndarray, point: np.ndarray, skip: int) -> list[np.ndarray]:
@@ -270,7 +281,7 @@ def piece_drawing(piece: Piece, tol: Tolerances = TOL, code: str = "",
             out["mountain"].append(tuple(hinge))
             face = int(edges.faces[i, side])
             near = [f2[face], *_near_faces(f2, poly.mean(axis=0), face)]
-            out["requests"].append(_tab_request(poly, hinge, number_texts(code, t.label), near))
+            out["requests"].append(_tab_request(poly, hinge, number_texts(code, t.label), near, base))
     for i, pair in enumerate(edges.pairs):
         e = (int(pair[0]), int(pair[1]))
         if e in cuts:
@@ -313,7 +324,10 @@ def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
     codes = piece_codes(net.pieces)
     groups = _group_labels(net)
     parts = [piece_drawing(p, tol, codes[p.name].code, groups.get(p.name)) for _, p in on_page]
-    numbers, small, unfit = place([r for d in parts for r in d["requests"]])
+    rect = net.usable(page) or PageFrame("", float(w), float(h), float(net.margin_mm)).usable
+    space = SheetSpace([t for _, p in on_page for t in np.asarray(p.faces_2d, float)]
+                       + [np.asarray(t.polygon, float) for _, p in on_page for t in p.tabs], rect)
+    numbers, small, unfit = place([r for d in parts for r in d["requests"]], space=space)
     names = [name_label(p, name_texts(codes[p.name])) for _, p in on_page]
     return SheetPlan(
         page=page, width=float(w), height=float(h),

@@ -1,0 +1,157 @@
+"""The free sheet space around the patches of one page: where a number that found no legible room inside its
+patch may sit instead, with a leader to the side it names.
+
+A place is free when the label's ink box, grown by `labels.CLEAR_MM`, lies inside the printable rectangle and
+touches no face and no tab of the page (so no cut line, fold line or tab outline either: they all run along
+face and tab sides), and its leader crosses no face or tab before it reaches the side it names. Candidates
+are tried in a fixed order (nearest to the side's midpoint first), so placement stays deterministic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+from nestcraft.tasks.print.labels import CLEAR_MM, LEADER_GAP_MM, Label, Placer, Request, frame, ink_box
+
+OFFSETS_MM = (0.8, 1.5, 2.5, 4.0, 6.0, 8.5, 12.0)  # box to the side it names, across the side
+SHIFTS_MM = (0.0, 1.5, -1.5, 3.0, -3.0, 5.0, -5.0, 8.0, -8.0)  # box centre along the side, from its midpoint
+RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0)  # then around a side's midpoint, box centres at
+RING_STEPS = 24  # these distances in this many directions
+TOUCH_MM = 0.05  # the last stretch of a leader, where it meets the side it names (not a crossing)
+
+
+class SheetSpace:
+    """The faces and tabs of a page as obstacles, and the rectangle labels must stay in (mm, y down).
+
+    polygons : (K, 2) outlines of every face and tab on the page; rect : (x0, y0, x1, y1) printable area.
+    """
+
+    def __init__(self, polygons: Sequence[np.ndarray], rect: tuple[float, float, float, float]) -> None:
+        self.rect = tuple(map(float, rect))
+        self.tree = shapely.STRtree([shapely.Polygon(np.asarray(p, float)) for p in polygons if len(p) >= 3])
+
+    def holds(self, centres: np.ndarray, a: float, b: float, angles: np.ndarray) -> np.ndarray:
+        """(N,) bool: whether boxes (half extents a along the text, b across) at `centres : (N, 2)` and
+        `angles : (N,)` degrees, grown by CLEAR_MM, lie inside the rectangle, clear of every face and tab."""
+        centres = np.asarray(centres, float).reshape(-1, 2)
+        u, v = _axes(angles)
+        ga, gb = a + CLEAR_MM, b + CLEAR_MM
+        corners = np.stack([centres + sx * ga * u + sy * gb * v for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))],
+                           axis=1)
+        x0, y0, x1, y1 = self.rect
+        ok = ((corners[..., 0] >= x0) & (corners[..., 0] <= x1) & (corners[..., 1] >= y0)
+              & (corners[..., 1] <= y1)).all(axis=1)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            hit = self.tree.query(shapely.polygons(corners[idx]), predicate="intersects")[0]
+            ok[idx[np.unique(hit)]] = False
+        return ok
+
+    def clear_lines(self, segments: np.ndarray) -> np.ndarray:
+        """(N,) bool: whether leaders `segments : (N, 2, 2)` (start, end on the side they name) cross no face
+        or tab before their end (the last TOUCH_MM, where a leader meets its side, does not count)."""
+        seg = np.asarray(segments, float).reshape(-1, 2, 2)
+        p, q = seg[:, 0], seg[:, 1]
+        length = np.hypot(*(q - p).T)
+        end = q + (p - q) * (TOUCH_MM / np.maximum(length, 1e-12))[:, None]
+        ok = length <= TOUCH_MM
+        idx = np.flatnonzero(~ok)
+        if len(idx):
+            hit = self.tree.query(shapely.linestrings(np.stack([p[idx], end[idx]], axis=1)),
+                                  predicate="intersects")[0]
+            ok[idx] = True
+            ok[idx[np.unique(hit)]] = False
+        return ok
+
+    def place(self, placer: Placer, req: Request) -> Label | None:
+        """The first free place of `req`'s bare number at its smallest size near one of its `outside` sides
+        (at the side's direction, then level), with a leader to that side's midpoint; or None.
+
+        Places just across a side come first, then places around its midpoint (RING_MM), nearest first; a
+        leader that crosses no face or tab on its way is preferred over one that does (it never crosses a
+        label)."""
+        text, size = req.texts[-1], req.sizes[-1]
+        x0, y0, x1, y1 = ink_box(text, size, req.bold)
+        a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+        inner = np.asarray(req.regions[0], float).mean(axis=0)
+        tries = []
+        for k, side in enumerate(req.outside):
+            side = np.asarray(side, float)
+            mid = 0.5 * (side[0] + side[1])
+            d = side[1] - side[0]
+            n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-12)
+            n = n if float(n @ (mid - inner)) >= 0.0 else -n
+            for angle in dict.fromkeys((side_deg(side), 0.0)):
+                for c in outside_centres(side, n, a, b, angle):
+                    tries.append((0, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
+                for c in ring_centres(mid, a, b):
+                    tries.append((1, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
+        tries.sort(key=lambda t: t[:3])  # stable: the angle order is kept
+        if not tries:
+            return None
+        centres = np.array([t[4] for t in tries])
+        angles = np.array([t[3] for t in tries])
+        held = [tries[i] for i in np.flatnonzero(self.holds(centres, a, b, angles))]
+        if not held:
+            return None
+        lines = leader_lines(np.array([t[4] for t in held]), a, b, np.array([t[3] for t in held]),
+                             np.array([t[5] for t in held]))
+        clear = self.clear_lines(lines)
+        for strict in (True, False):
+            for (*_, angle, c, _), line, ok in zip(held, lines, clear, strict=True):
+                if (ok or not strict) and placer.free(c, a, b, angle, line):
+                    return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
+                                 tuple(map(tuple, line.tolist())))
+        return None
+
+
+def side_deg(side: np.ndarray) -> float:
+    """Readable direction (degrees, in (-90, 90]) of a side (2, 2) in the y-down page frame."""
+    d = side[1] - side[0]
+    a = (float(np.degrees(np.arctan2(-d[1], d[0]))) + 180.0) % 360.0 - 180.0
+    return a - 180.0 if a > 90.0 else (a + 180.0 if a <= -90.0 else a)
+
+
+def outside_centres(side: np.ndarray, outward: np.ndarray, a: float, b: float,
+                    angle_deg: float) -> list[np.ndarray]:
+    """Centres of a box (half extents a, b at `angle_deg`) just outside `side : (2, 2)` (towards the unit
+    `outward` normal), OFFSETS_MM from it and shifted along it by SHIFTS_MM, nearest to its midpoint first."""
+    p, q = np.asarray(side, float)
+    mid = 0.5 * (p + q)
+    d = (q - p) / max(float(np.hypot(*(q - p))), 1e-12)
+    u, v = frame(angle_deg)
+    reach = a * abs(float(u @ outward)) + b * abs(float(v @ outward)) + CLEAR_MM
+    out = [mid + outward * (reach + off) + d * s for off in OFFSETS_MM for s in SHIFTS_MM]
+    order = sorted(range(len(out)), key=lambda i: (round(float(np.hypot(*(out[i] - mid))), 6), i))
+    return [out[i] for i in order]
+
+
+def ring_centres(mid: np.ndarray, a: float, b: float) -> list[np.ndarray]:
+    """Centres around `mid`, RING_MM beyond the box's half diagonal, in RING_STEPS directions each."""
+    phi = 2.0 * np.pi * np.arange(RING_STEPS) / RING_STEPS
+    ring = np.column_stack([np.cos(phi), np.sin(phi)])
+    r0 = float(np.hypot(a, b)) + CLEAR_MM
+    return [mid + (r0 + r) * q for r in RING_MM for q in ring]
+
+
+def _axes(angles_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) text directions and 'up' vectors in the y-down page frame (as labels.frame)."""
+    phi = np.radians(np.asarray(angles_deg, float))
+    return np.column_stack([np.cos(phi), -np.sin(phi)]), np.column_stack([-np.sin(phi), -np.cos(phi)])
+
+
+def leader_lines(centres: np.ndarray, a: float, b: float, angles_deg: np.ndarray,
+                 anchors: np.ndarray) -> np.ndarray:
+    """(N, 2, 2) leaders from LEADER_GAP_MM outside each box (as labels.leader_line) to its anchor."""
+    u, v = _axes(angles_deg)
+    d = anchors - centres
+    dist = np.hypot(d[:, 0], d[:, 1])
+    d = d / np.maximum(dist, 1e-12)[:, None]
+    du, dv = np.abs((d * u).sum(axis=1)), np.abs((d * v).sum(axis=1))
+    with np.errstate(divide="ignore"):
+        t = np.minimum(np.where(du > 1e-12, a / du, np.inf), np.where(dv > 1e-12, b / dv, np.inf))
+    start = centres + d * np.minimum(t + LEADER_GAP_MM, dist)[:, None]
+    return np.stack([start, anchors], axis=1)
