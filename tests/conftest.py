@@ -17,6 +17,26 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
+SPREAD = {"test_shipped_catalog.py", "test_unfold.py"}  # independent items, sent to any worker one by one
+
+
+def pytest_collection_modifyitems(config, items):
+    """Schedule for `pytest -n auto --dist loadgroup` (infra/test.sh): every module but the SPREAD ones stays
+    on one worker (its module fixtures, often a build, are set up once), and the modules holding slow tests
+    are sent first, the shipped-catalog builds before all, so no long test starts last beside an idle worker.
+    A module's tests stay together and in their order (a module fixture is set up once per run of them)."""
+    rank: dict[str, int] = {}
+    for item in items:
+        name = item.path.name
+        slow = item.get_closest_marker("slow") is not None
+        rank[name] = min(rank.get(name, 2), 0 if name == "test_shipped_catalog.py" else 1 if slow else 2)
+        if name not in SPREAD:
+            item.add_marker(pytest.mark.xdist_group(name))
+    order = {id(item): k for k, item in enumerate(items)}
+    first = {}
+    for item in items:
+        first.setdefault(item.path.name, order[id(item)])
+    items.sort(key=lambda i: (rank[i.path.name], first[i.path.name], order[id(i)]))
 TAKAHASHI = sorted((DATA / "takahashi").glob("*.off"))
 
 
