@@ -11,6 +11,7 @@ import shapely
 from bench.unfold import DATA, read_off
 from nestcraft.netcheck import check_net, split_groups
 from nestcraft.tasks.print.codes import level_codes, piece_codes
+from nestcraft.tasks.print.free_space import SheetSpace
 from nestcraft.tasks.print.labels import MIN_CAP_MM, Request, cap_mm, place
 from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.print.pdf import write_pdf
@@ -111,3 +112,31 @@ def test_a_face_too_small_sends_its_number_to_a_neighbour_with_a_leader():
     start, end = np.array(label.leader)
     assert np.allclose(end, [2.0, 0.0]) and not shapely.Polygon(label.corners()).intersects(
         shapely.LineString([start, end]))
+
+
+def test_a_number_with_no_room_in_its_patch_goes_outside_next_to_its_edge():
+    tiny = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 2.5]])  # too small for a 2 mm number, no neighbour face
+    across = np.array([[-3.0, -1.2], [7.0, -1.2], [7.0, -12.0], [-3.0, -12.0]])  # another patch across edge 0
+    space = SheetSpace([tiny, across], (-40.0, -40.0, 40.0, 40.0))
+    req = _req(tiny, 0, ("H1 100", "100"))
+    req.outside = (tiny[[0, 1]],)
+    (label,), small, unfit = place([req], space=space)
+    assert small == unfit == 0 and label.text == "100" and cap_mm(label.size_pt) >= MIN_CAP_MM
+    box = shapely.Polygon(label.corners())
+    for poly in (tiny, across):  # clear of both patches' outlines by the clearance
+        assert box.distance(shapely.Polygon(poly)) >= 0.3 - 1e-9
+    start, end = np.array(label.leader)
+    assert end[1] == 0.0 and 1.2 - 1e-9 <= end[0] <= 2.8 + 1e-9  # it ends on the middle of the edge it names
+    assert not box.intersects(shapely.LineString([start, end]))
+    assert not shapely.LineString([start, end]).intersects(shapely.Polygon(across))  # and passes no patch
+    without, small, unfit = place([req])  # no sheet space given: the last resorts, under the floor
+    assert small + unfit == 1 and cap_mm(without[0].size_pt) < MIN_CAP_MM
+
+
+def test_sheet_numbers_stay_in_the_printable_area(unfolded):
+    net = layout(unfolded["kitten-122"], "A4", size_mm=None, model_extent=175.0)
+    for k in range(len(net.pages)):
+        x0, y0, x1, y1 = net.usable(k)
+        for lab in sheet_plan(net, k).numbers:
+            c = lab.corners()
+            assert (c >= (x0, y0)).all() and (c <= (x1, y1)).all(), lab

@@ -20,6 +20,7 @@ OFFSETS_MM = (0.8, 1.5, 2.5, 4.0, 6.0, 8.5, 12.0)  # box to the side it names, a
 SHIFTS_MM = (0.0, 1.5, -1.5, 3.0, -3.0, 5.0, -5.0, 8.0, -8.0)  # box centre along the side, from its midpoint
 RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0)  # then around a side's midpoint, box centres at
 RING_STEPS = 24  # these distances in this many directions
+OFF_MIDDLE = (0.3, 0.7)  # last: leaders to these points of a side (fractions from its start)
 TOUCH_MM = 0.05  # the last stretch of a leader, where it meets the side it names (not a crossing)
 
 
@@ -70,9 +71,9 @@ class SheetSpace:
         """The first free place of `req`'s bare number at its smallest size near one of its `outside` sides
         (at the side's direction, then level), with a leader to that side's midpoint; or None.
 
-        Places just across a side come first, then places around its midpoint (RING_MM), nearest first; a
-        leader that crosses no face or tab on its way is preferred over one that does (it never crosses a
-        label)."""
+        Places just across a side come first, then places around its midpoint (RING_MM), nearest first, then
+        around the OFF_MIDDLE points of the side with a leader to that point; a leader that crosses no face
+        or tab on its way is preferred over one that does (it never crosses a label)."""
         text, size = req.texts[-1], req.sizes[-1]
         x0, y0, x1, y1 = ink_box(text, size, req.bold)
         a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
@@ -89,6 +90,10 @@ class SheetSpace:
                     tries.append((0, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
                 for c in ring_centres(mid, a, b):
                     tries.append((1, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
+                for t in OFF_MIDDLE:  # a leader to a point off the middle may pass where one to it cannot
+                    end = side[0] + t * d
+                    for c in ring_centres(end, a, b):
+                        tries.append((2, round(float(np.hypot(*(c - end))), 6), k, angle, c, end))
         tries.sort(key=lambda t: t[:3])  # stable: the angle order is kept
         if not tries:
             return None
