@@ -18,7 +18,7 @@ from nestcraft.tasks.print.labels import CLEAR_MM, LEADER_GAP_MM, Label, Placer,
 
 OFFSETS_MM = (0.8, 1.5, 2.5, 4.0, 6.0, 8.5, 12.0)  # box to the side it names, across the side
 SHIFTS_MM = (0.0, 1.5, -1.5, 3.0, -3.0, 5.0, -5.0, 8.0, -8.0)  # box centre along the side, from its midpoint
-RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0)  # then around a side's midpoint, box centres at
+RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0, 26.0, 32.0)  # then around a side's midpoint, box centres at
 RING_STEPS = 24  # these distances in this many directions
 OFF_MIDDLE = (0.3, 0.7)  # last: leaders to these points of a side (fractions from its start)
 TOUCH_MM = 0.05  # the last stretch of a leader, where it meets the side it names (not a crossing)

@@ -356,7 +356,8 @@ def place(requests: list[Request], placer: Placer | None = None, space=None) -> 
     2. The labels left over try their home at the other angles, then the other regions, at the smallest
        legible size with a leader.
     3. Still left over, with `space` (a free_space.SheetSpace of the page): the free sheet space just outside
-       one of the request's `outside` sides, at the smallest legible size, with a leader to the side.
+       one of the request's `outside` sides, at the smallest legible size, with a leader to the side; then
+       the farther faces of the patch, nearest first, likewise with a leader.
     4. Still left over: home, then the nearby faces with a leader, then any face nearest first without (a
        leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 to 4
        keep the homes of the labels left over by step 1 for them.
@@ -390,6 +391,12 @@ def place(requests: list[Request], placer: Placer | None = None, space=None) -> 
                 break
         if out[i] is None and space is not None and req.outside:
             out[i] = space.place(placer, req)
+        for region in req.regions[1 + NEAR_FACES:] if out[i] is None else ():  # farther faces, with a leader
+            if _key(region) not in pending:
+                out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
+                                           sizes=req.sizes[-1:], texts=req.texts[-1:])
+                if out[i] is not None:
+                    break
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
