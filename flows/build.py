@@ -149,7 +149,7 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         pdf = journal.run(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
                           colours=piece_colours, texture_refs=tex_refs,
                           ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
-                          parents=tree["parents"], guide=False)
+                          parents=tree["parents"], guide=entry.options.guide)
     except BaseException:
         journal.rollback()
         raise

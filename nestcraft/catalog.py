@@ -254,6 +254,8 @@ class Options(_Strict):
     grammage_gsm: float = Field(160.0, gt=0, description="paper grammage (masses in the stability test)")
     dpi: int = Field(300, ge=150, le=1200, description="print resolution of projected textures (pixels per inch)")
     bleed_mm: float = Field(1.0, ge=0, le=5, description="projected textures extend this far past the cut lines")
+    guide: bool = Field(True, description="add the assembly guide pages (build order, piece previews, opened "
+                        "levels) after the instructions")
 
     @field_validator("paper")
     @classmethod

@@ -11,9 +11,10 @@ from pypdf import PdfReader
 from pypdf.generic import ContentStream
 
 from nestcraft.netcheck import split_groups
-from nestcraft.tasks.print.guide import guide_steps, level_tints, lid_and_base, render_opened, sections
+from nestcraft.tasks.print.guide import guide_steps, level_tints, lid_and_base, one_mesh, render_opened, sections
 from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.print.pdf import write_pdf
+from nestcraft.tasks.print.preview import render
 from nestcraft.tasks.unfold.unfolder import unfold
 from tests.test_netcheck import box_mesh
 
@@ -97,3 +98,22 @@ def test_split_piece_joins():
         for q in group[i + 1:]:
             shared |= {tuple(sorted(e)) for e in p.cuts.tolist()} & {tuple(sorted(e)) for e in q.cuts.tolist()}
     assert sum(len(nums) for *_, nums in piece.joins) == len(shared)  # every edge between patches, once
+
+
+def test_a_depth_tie_goes_to_the_first_part_every_time():
+    """Two coincident squares, red then blue: pyrender draws separate meshes in the order of a set of nodes (a
+    tie then goes to either), one mesh in face order, so the red one wins every time, however objects lie in
+    memory."""
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    seen, junk = set(), []
+    for k in range(6):
+        junk.append([object() for _ in range(50 * k)])  # other addresses for the next objects
+        img = render([one_mesh([(v, f, (1.0, 0.0, 0.0)), (v, f, (0.0, 0.0, 1.0))])], size=(64, 48))
+        seen.add(img.tobytes())
+        r, g, b = (int(c) for c in img[24, 32])
+        assert r > 100 and g < 20 and b < 20, (r, g, b)
+    assert len(seen) == 1
+    mesh = one_mesh([(v, f, (1.0, 0.0, 0.0)), (v + 1.0, f, (0.0, 0.0, 1.0))])
+    assert mesh.faces.tolist() == f.tolist() + (f + 4).tolist() and mesh.vertices.shape == (8, 3)
+    assert mesh.face_colours.tolist() == [[255, 0, 0]] * 2 + [[0, 0, 255]] * 2

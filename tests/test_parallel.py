@@ -41,6 +41,8 @@ def builds(tmp_path_factory, prefect_harness):
 def test_parallel_and_serial_builds_give_byte_identical_files(builds):
     root, serial, parallel, _, _ = builds
     assert not any(r.cached for r in serial.records) and not any(r.cached for r in parallel.records)
+    pdf = next(r.result for r in serial.records if r.step == "pdf")
+    assert pdf["guide_pages"] >= 2  # the assembly guide's renders are in the compared PDF
     for name in ("nested.pdf", "nested.net.json", "pieces/skin-top.ply", "pieces/skin-bottom.ply",
                  "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply"):
         assert (root / "serial" / name).read_bytes() == (root / "parallel" / name).read_bytes(), name

@@ -5,7 +5,6 @@ of the others and of the lines (read back from the PDF)."""
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -19,6 +18,7 @@ from nestcraft.netcheck import check_net
 from nestcraft.tasks.nesting.fit import inside, min_distance
 from nestcraft.tasks.projection.step import group_of
 from tests.label_checks import assert_labels_legible
+from tests.pdf_pages import first_sheet_page, on_fronts, sheet_images
 
 pytestmark = pytest.mark.slow  # catalog builds: minutes each (infra/test.sh --fast skips them)
 
@@ -74,9 +74,10 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
         assert set(info["textures"]) == {s.name for s in entry.textures(g)}
         assert info["pixels"] > 0 and info["dpi"] == entry.options.dpi >= 300
     pdf = out / f"{entry.name}.pdf"
-    listing = subprocess.run(["pdfimages", "-list", str(pdf)], capture_output=True, text=True, check=True).stdout
-    pages = [int(row.split()[0]) for row in listing.splitlines()[2:] if row.strip()]
-    assert len(pages) == len(colour_refs)  # one image per textured piece
-    assert all(p % 2 == 1 and p > 2 for p in pages)  # on fronts (odd pages after the two-page legend) only
+    step = next(r.result for r in result.records if r.step == "pdf")
+    assert step["guide_pages"] >= 2 == step["instruction_pages"]  # the assembly guide, on by default
+    pages = sheet_images(pdf, step)  # the guide's renders on its own pages, none on the instructions
+    assert len(pages) == len(colour_refs)  # one image per textured piece on the sheets
+    assert on_fronts(pages, first_sheet_page(pdf, step))  # on fronts only
     assert pdf.stat().st_size < 25_000_000
     assert_labels_legible(pdf, net)  # every number and name legible, none over another label or a line

@@ -5,7 +5,6 @@ texture outside its group's papermesh is a one-line error (exit 2) that leaves t
 from __future__ import annotations
 
 import copy
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,7 @@ from typer.testing import CliRunner
 from nestcraft.cli import app
 from nestcraft.flows.build import build_model
 from nestcraft.store import Store
+from tests.pdf_pages import first_sheet_page, on_fronts, sheet_images
 
 pytestmark = pytest.mark.slow  # the first build cuts, tests and unfolds a level (about a minute on 2 cores)
 
@@ -53,12 +53,6 @@ def _ran(result) -> list[tuple[str, str]]:
     return sorted((r.step, r.label) for r in result.records if not r.cached)
 
 
-def image_pages(pdf: Path) -> list[int]:
-    """1-based page number of every image the PDF draws (poppler's pdfimages)."""
-    rows = subprocess.run(["pdfimages", "-list", str(pdf)], capture_output=True, text=True, check=True).stdout
-    return [int(line.split()[0]) for line in rows.splitlines()[2:] if line.strip()]
-
-
 @pytest.fixture(scope="module")
 def model(tmp_path_factory, prefect_harness):
     root = tmp_path_factory.mktemp("textured")
@@ -85,8 +79,10 @@ def test_first_build_projects_and_colours_each_textured_group(model):
     rgb = store.get(colour["refs"]["skin/top"])["rgb"].values
     assert (rgb[..., 0] < 255).any() and (rgb[..., 1:] == 255).all()  # cyan only: it absorbs red
     pdf = root / "out" / "textured.pdf"
-    pages = image_pages(pdf)
-    assert len(pages) == 3 and all(p % 2 == 1 for p in pages) and min(pages) > 2  # fronts only, after the legend
+    step = next(r.result for r in first.records if r.step == "pdf")
+    assert step["guide_pages"] >= 2  # the assembly guide is on by default
+    pages = sheet_images(pdf, step)  # the guide's renders on its own pages, none on the instructions
+    assert len(pages) == 3 and on_fronts(pages, first_sheet_page(pdf, step))  # a texture per piece, fronts only
     svgs = sorted((root / "out" / "svg").glob("sheet-*.svg"))
     layers = [svg.read_text().count('inkscape:label="textures"') for svg in svgs]
     images = sum(svg.read_text().count("<image") for svg in svgs)
@@ -102,6 +98,20 @@ def test_an_ink_re_runs_only_the_colouring_and_the_pdf(model, tmp_path):
     colour = next(r.result for r in result.records if r.step == "colour" and r.label == "skin")
     rgb = store.get(colour["refs"]["skin/top"])["rgb"].values
     assert (rgb[..., 2] < 255).any() and (rgb[..., :2] == 255).all()  # yellow absorbs blue only
+
+
+def test_turning_the_guide_off_re_runs_only_the_pdf(model, tmp_path):
+    root, entry, store_url, first = model
+    result = build_model(str(write_entry(tmp_path / "catalog", lambda d: d["options"].update(guide=False))),
+                         str(tmp_path / "out"), store_url)
+    assert _ran(result) == [("pdf", "textured")]
+    step = next(r.result for r in result.records if r.step == "pdf")
+    on = next(r.result for r in first.records if r.step == "pdf")
+    assert step["guide_pages"] == 0 and step["pages"] == on["pages"] - on["guide_pages"]
+    pdf = tmp_path / "out" / "textured.pdf"
+    assert first_sheet_page(pdf, step) == 3  # the sheets right after the instruction sheet
+    pages = sheet_images(pdf, step)
+    assert len(pages) == 3 and on_fronts(pages, 3)
 
 
 @pytest.mark.parametrize("change", [

@@ -8,8 +8,8 @@ parent is the smallest other level whose bounding box holds its bounding box.
 Order: innermost levels first (deepest, then in net order). Per level: a preview of each piece with its
 code and sheet, for a split piece which patches join along which edge numbers (glue them first), and for a
 level with children a picture of it opened (the lid lifted, its children in place) with what goes inside.
-Renders are offscreen pyrender (tasks/print/preview.py) at fixed sizes and views, so the same net gives the
-same pages.
+Renders are offscreen pyrender (tasks/print/preview.py) at fixed sizes and views, each picture one mesh (faces
+in a fixed order, so depth ties never depend on pyrender's node order): the same net gives the same pages.
 """
 
 from __future__ import annotations
@@ -164,7 +164,7 @@ def render_piece(piece: GuidePiece, tint) -> np.ndarray:
 def render_opened(step: GuideStep, steps: Mapping[str, GuideStep], tints: Mapping[str, tuple]) -> np.ndarray:
     """(H, W, 3) uint8 picture of a level opened: base and children in place seen from above the cut, the
     lid lifted and set aside."""
-    from nestcraft.tasks.print.preview import PreviewMesh, render
+    from nestcraft.tasks.print.preview import render
 
     lid, base, d = lid_and_base(step.pieces)
     rot = _to_z(d)
@@ -172,15 +172,26 @@ def render_opened(step: GuideStep, steps: Mapping[str, GuideStep], tints: Mappin
     size = float(np.ptp(pts, axis=0).max())
     side = rot.T @ np.array([-np.sin(np.radians(50.0)), np.cos(np.radians(50.0)), 0.0])  # across the view
     lift = 0.6 * size * d + 1.05 * size * side  # the lid lifted and set aside, the inside in view
-    meshes = []
-    for p in base:
-        meshes.append(PreviewMesh(p.vertices @ rot.T, p.faces, tints[step.level]))
-    for p in _descendants(step, steps):
-        lv = level_of(p.name)
-        meshes.append(PreviewMesh(p.vertices @ rot.T, p.faces, tints[lv]))
-    for p in lid:
-        meshes.append(PreviewMesh((p.vertices + lift) @ rot.T, p.faces, tints[step.level]))
-    return render(meshes, size=OPEN_PX, azimuth_deg=50.0, elevation_deg=55.0, fill=1.15)
+    parts = [(p.vertices @ rot.T, p.faces, tints[step.level]) for p in base]
+    parts += [(p.vertices @ rot.T, p.faces, tints[level_of(p.name)]) for p in _descendants(step, steps)]
+    parts += [((p.vertices + lift) @ rot.T, p.faces, tints[step.level]) for p in lid]
+    return render([one_mesh(parts)], size=OPEN_PX, azimuth_deg=50.0, elevation_deg=55.0, fill=1.15)
+
+
+def one_mesh(parts: list[tuple[np.ndarray, np.ndarray, tuple]]):
+    """One PreviewMesh of (vertices, faces, tint) parts, tints as per-face colours, faces in the given order.
+
+    pyrender draws a scene's meshes in the order of a set of nodes (object ids) with GL_LESS, so where two
+    meshes tie in depth the one drawn first would win by chance; one mesh is one draw call, drawn in face
+    order, so a tie goes to the earlier part every time and the same net gives the same picture.
+    """
+    from nestcraft.tasks.print.preview import PreviewMesh
+
+    offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
+    vertices = np.concatenate([np.asarray(v, float) for v, _, _ in parts])
+    faces = np.concatenate([np.asarray(f, np.int64) + o for (_, f, _), o in zip(parts, offsets, strict=False)])
+    colours = np.concatenate([np.tile(np.round(255 * np.asarray(t, float)), (len(f), 1)) for _, f, t in parts])
+    return PreviewMesh(vertices, faces, (1.0, 1.0, 1.0), face_colours=colours.astype(np.uint8))
 
 
 def level_tints(steps: list[GuideStep]) -> dict[str, tuple[float, float, float]]:

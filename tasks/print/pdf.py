@@ -501,5 +501,7 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
                            "guide_pages": info.guide_pages,
                            "page_sizes": [list(s) for s in info.page_sizes]})
     ref, created = store.put("pdf", ds)
-    logger.info("%s: %d pages (%d sheets, duplex), %.0f kB", title, info.pages, info.sheets, len(data) / 1024)
-    return {"ref": ref, "created": [ref] if created else [], "pages": info.pages, "sheets": info.sheets}
+    logger.info("%s: %d pages (%d guide, %d sheets, duplex), %.0f kB", title, info.pages, info.guide_pages,
+                info.sheets, len(data) / 1024)
+    return {"ref": ref, "created": [ref] if created else [], "pages": info.pages, "sheets": info.sheets,
+            "instruction_pages": info.instruction_pages, "guide_pages": info.guide_pages}
