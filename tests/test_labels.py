@@ -140,3 +140,18 @@ def test_sheet_numbers_stay_in_the_printable_area(unfolded):
         for lab in sheet_plan(net, k).numbers:
             c = lab.corners()
             assert (c >= (x0, y0)).all() and (c <= (x1, y1)).all(), lab
+
+
+def test_a_long_name_fits_a_thin_patch_away_from_its_faces_centres():
+    from nestcraft.net import Piece
+    from nestcraft.tasks.print.labels import ink_box
+    from nestcraft.tasks.print.sheet import NAME_PT, name_label
+
+    x0, y0, x1, y1 = ink_box("CHLOROPLASTXX", NAME_PT[-1], True)
+    w, h = x1 - x0 + 6.0, y1 - y0 + 1.8  # room for the name at its smallest size, centred, and little more
+    tris = np.array([[[0.0, 0.0], [w, 0.0], [w, h]], [[0.0, 0.0], [w, h], [0.0, h]]])
+    piece = Piece("chloroplast-3", 0, np.zeros((4, 3)), np.array([[0, 1, 2], [0, 2, 3]]), tris, np.zeros((0, 2)))
+    label, ok = name_label(piece, ("CHLOROPLASTXX chloroplast-3", "CHLOROPLASTXX"))
+    assert ok and label.text == "CHLOROPLASTXX" and cap_mm(label.size_pt, bold=True) >= MIN_CAP_MM
+    room = shapely.Polygon([(0, 0), (w, 0), (w, h), (0, h)]).buffer(-0.3, join_style="mitre")
+    assert room.contains(shapely.Polygon(label.corners()))

@@ -8,8 +8,9 @@ mountain and valley swap.
 Labels are short and legible: every number is its piece's code and the edge number (`H1 12`, or just
 `12` where the code does not fit), at least `labels.MIN_CAP_MM` high, placed by `labels.place` inside its
 face along the cut edge or on its tab (parallel to the edge, turned into (-90, 90] degrees so it is never
-upside down), elsewhere in the piece with a leader line when it does not fit there, never over another
-label or a line. The patches of a split piece carry the numbers of the edges between them on both sides:
+upside down), elsewhere in the piece with a leader line when it does not fit there, or else in the free
+sheet space next to its edge or tab (tasks/print/free_space.py) with a leader to that side, never over
+another label or a line. The patches of a split piece carry the numbers of the edges between them on both sides:
 the tab in one patch, the edge in the other. Each front names its patch: code and piece name.
 """
 
@@ -199,8 +200,40 @@ def name_label(piece: Piece, texts: tuple[str, ...] | None = None) -> tuple[Labe
                     c = centres[f]
                     if room.contains(shapely.Polygon(box_corners(c, 0.5 * (x1 - x0), 0.5 * (y1 - y0), angle))):
                         return Label(text, float(c[0]), float(c[1]), float(angle), float(size), True), True
+    found = _name_anywhere(room, tri, texts[-1])
+    if found is not None:
+        return found, True
     c = centres[order[0]]
     return Label(texts[-1], float(c[0]), float(c[1]), 0.0, NAME_PT[-1], True), False
+
+
+NAME_GRID_MM = 0.5  # spacing of the centres tried for a name that fits no face's incentre
+NAME_TURNS = 12  # and the directions tried there (every 15 degrees)
+
+
+def _name_anywhere(room, tri: np.ndarray, text: str) -> Label | None:
+    """The short name at its smallest legible size anywhere inside the patch (`room`: its faces less the
+    clearance), centres on a NAME_GRID_MM grid over the patch and NAME_TURNS directions, nearest to the
+    patch's centre first; None when it fits nowhere."""
+    size = NAME_PT[-1]
+    x0, y0, x1, y1 = ink_box(text, size, True)
+    a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    lo, hi = tri.reshape(-1, 2).min(axis=0), tri.reshape(-1, 2).max(axis=0)
+    xs = np.arange(lo[0] + b, hi[0] - b + 1e-9, NAME_GRID_MM)
+    ys = np.arange(lo[1] + b, hi[1] - b + 1e-9, NAME_GRID_MM)
+    if len(xs) == 0 or len(ys) == 0:
+        return None
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    grid = grid[shapely.contains_xy(room.context, grid[:, 0], grid[:, 1])]
+    centre = tri.reshape(-1, 2).mean(axis=0)
+    grid = grid[np.lexsort((np.arange(len(grid)), np.round(np.linalg.norm(grid - centre, axis=1), 6)))]
+    for angle in (readable_angle(180.0 * k / NAME_TURNS) for k in range(NAME_TURNS)):
+        boxes = shapely.polygons(np.array([box_corners(c, a, b, angle) for c in grid])) if len(grid) else []
+        inside = np.flatnonzero(shapely.contains(room.context, boxes)) if len(grid) else []
+        if len(inside):
+            c = grid[inside[0]]
+            return Label(text, float(c[0]), float(c[1]), float(angle), float(size), True)
+    return None
 
 
 def polylines(segments: np.ndarray, digits: int = 4) -> list[np.ndarray]:
