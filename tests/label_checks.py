@@ -37,16 +37,16 @@ def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
 
 def assert_labels_legible(pdf_path: Path, net: Net) -> float:
     """Every label of `pdf_path` (the PDF written for `net`) clear of other labels, lines and tab outlines; the
-    planned labels found where planned; only the counted last-resort numbers under the 2 mm cap. Returns the
-    smallest cap height (mm)."""
+    planned labels found where planned; every number and name at least MIN_CAP_MM high, with no exceptions
+    (a number with no room in its patch goes to the free sheet space beside it). Returns the smallest cap
+    height (mm)."""
     plans = [sheet_plan(net, k) for k in range(len(net.pages))]
     problems, smallest, found = sheet_problems(pdf_path, plans)
     assert problems == [], problems[:5]  # no label over another label, a line or a tab outline
     planned = sum(len(p.numbers) + len(p.names) for p in plans)
     assert found >= 0.99 * planned  # the reader sees the planned labels where they were planned
     assert all(p.unfit == 0 for p in plans)
-    numbers = [lab for p in plans for lab in p.numbers]
-    under = [lab for lab in numbers if cap_mm(lab.size_pt) < MIN_CAP_MM]
-    assert len(under) == sum(p.small for p in plans) < 0.1 * len(numbers)  # only the counted ones are smaller
-    assert smallest >= cap_mm(4.0) - 1e-3
+    under = [lab.text for p in plans for lab in p.numbers if cap_mm(lab.size_pt) < MIN_CAP_MM]
+    assert under == [] and all(p.small == 0 for p in plans), under[:10]  # no number under the floor
+    assert smallest >= MIN_CAP_MM - 1e-3  # as printed: every text on the sheet pages
     return smallest
