@@ -14,8 +14,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from nestcraft.tasks.print.free_space import SheetSpace
 
 FONT_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
 BOLD_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf"
@@ -348,7 +352,8 @@ def leader_line(c: np.ndarray, a: float, b: float, angle_deg: float, anchor: np.
     return np.array([[cx + dx * s, cy + dy * s], [ax, ay]])
 
 
-def place(requests: list[Request], placer: Placer | None = None, space=None) -> tuple[list[Label], int, int]:
+def place(requests: list[Request], placer: Placer | None = None,
+          space: SheetSpace | None = None) -> tuple[list[Label], int, int]:
     """Labels for `requests` (same order), how many are under the legible floor and how many overlap.
 
     1. Every label takes the least room it can at home (bare number, smallest legible size), then, in turn,
