@@ -6,8 +6,9 @@ requests: texts (preferred first, e.g. `H1 12` then `12`), sizes (largest first,
 floor `MIN_CAP_MM` of cap height) and convex regions (the home face or tab first, then nearby faces). A
 label is placed where its box, grown by `CLEAR_MM`, lies inside a region and keeps `GAP_MM` from every
 label placed before; a label that had to leave its home region gets a leader line to its anchor (the edge
-or tab it names), which no other label box may touch. Everything is deterministic: candidates are tried in
-a fixed order and the first free one wins.
+or tab it names), which no other label box may touch. A number with no legible room in its patch goes to
+the free sheet space beside its edge or tab (free_space.SheetSpace) before any size under the floor.
+Everything is deterministic: candidates are tried in a fixed order and the first free one wins.
 """
 
 from __future__ import annotations
