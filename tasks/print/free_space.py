@@ -78,7 +78,7 @@ class SheetSpace:
         x0, y0, x1, y1 = ink_box(text, size, req.bold)
         a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
         inner = np.asarray(req.regions[0], float).mean(axis=0)
-        tries = []
+        groups = []  # (kind, side, angle, (M, 2) centres, (2,) anchor), in the order tried when equally near
         for k, side in enumerate(req.outside):
             side = np.asarray(side, float)
             mid = 0.5 * (side[0] + side[1])
@@ -86,27 +86,28 @@ class SheetSpace:
             n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-12)
             n = n if float(n @ (mid - inner)) >= 0.0 else -n
             for angle in dict.fromkeys((side_deg(side), 0.0)):
-                for c in outside_centres(side, n, a, b, angle):
-                    tries.append((0, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
-                for c in ring_centres(mid, a, b):
-                    tries.append((1, round(float(np.hypot(*(c - mid))), 6), k, angle, c, mid))
+                groups.append((0, k, angle, outside_centres(side, n, a, b, angle), mid))
+                groups.append((1, k, angle, ring_centres(mid, a, b), mid))
                 for t in OFF_MIDDLE:  # a leader to a point off the middle may pass where one to it cannot
                     end = side[0] + t * d
-                    for c in ring_centres(end, a, b):
-                        tries.append((2, round(float(np.hypot(*(c - end))), 6), k, angle, c, end))
-        tries.sort(key=lambda t: t[:3])  # stable: the angle order is kept
-        if not tries:
+                    groups.append((2, k, angle, ring_centres(end, a, b), end))
+        if not groups:
             return None
-        centres = np.array([t[4] for t in tries])
-        angles = np.array([t[3] for t in tries])
-        held = [tries[i] for i in np.flatnonzero(self.holds(centres, a, b, angles))]
-        if not held:
+        centres = np.concatenate([g[3] for g in groups])
+        anchors = np.concatenate([np.broadcast_to(g[4], g[3].shape) for g in groups])
+        angles = np.concatenate([np.full(len(g[3]), g[2]) for g in groups])
+        kind = np.concatenate([np.full(len(g[3]), g[0]) for g in groups])
+        sides = np.concatenate([np.full(len(g[3]), g[1]) for g in groups])
+        dist = np.round(np.hypot(*(centres - anchors).T), 6)
+        order = np.lexsort((np.arange(len(centres)), sides, dist, kind))  # nearest first within each kind
+        order = order[self.holds(centres[order], a, b, angles[order])]
+        if not len(order):
             return None
-        lines = leader_lines(np.array([t[4] for t in held]), a, b, np.array([t[3] for t in held]),
-                             np.array([t[5] for t in held]))
+        centres, angles = centres[order], angles[order]
+        lines = leader_lines(centres, a, b, angles, anchors[order])
         clear = self.clear_lines(lines)
         for strict in (True, False):
-            for (*_, angle, c, _), line, ok in zip(held, lines, clear, strict=True):
+            for c, angle, line, ok in zip(centres, angles.tolist(), lines, clear, strict=True):
                 if (ok or not strict) and placer.free(c, a, b, angle, line):
                     return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
                                  tuple(map(tuple, line.tolist())))
@@ -120,26 +121,25 @@ def side_deg(side: np.ndarray) -> float:
     return a - 180.0 if a > 90.0 else (a + 180.0 if a <= -90.0 else a)
 
 
-def outside_centres(side: np.ndarray, outward: np.ndarray, a: float, b: float,
-                    angle_deg: float) -> list[np.ndarray]:
-    """Centres of a box (half extents a, b at `angle_deg`) just outside `side : (2, 2)` (towards the unit
-    `outward` normal), OFFSETS_MM from it and shifted along it by SHIFTS_MM, nearest to its midpoint first."""
+def outside_centres(side: np.ndarray, outward: np.ndarray, a: float, b: float, angle_deg: float) -> np.ndarray:
+    """(M, 2) centres of a box (half extents a, b at `angle_deg`) just outside `side : (2, 2)` (towards the
+    unit `outward` normal), OFFSETS_MM from it and shifted along it by SHIFTS_MM."""
     p, q = np.asarray(side, float)
     mid = 0.5 * (p + q)
     d = (q - p) / max(float(np.hypot(*(q - p))), 1e-12)
     u, v = frame(angle_deg)
     reach = a * abs(float(u @ outward)) + b * abs(float(v @ outward)) + CLEAR_MM
-    out = [mid + outward * (reach + off) + d * s for off in OFFSETS_MM for s in SHIFTS_MM]
-    order = sorted(range(len(out)), key=lambda i: (round(float(np.hypot(*(out[i] - mid))), 6), i))
-    return [out[i] for i in order]
+    off, shift = np.meshgrid(np.asarray(OFFSETS_MM) + reach, np.asarray(SHIFTS_MM), indexing="ij")
+    return mid + off.reshape(-1, 1) * outward + shift.reshape(-1, 1) * d
 
 
-def ring_centres(mid: np.ndarray, a: float, b: float) -> list[np.ndarray]:
-    """Centres around `mid`, RING_MM beyond the box's half diagonal, in RING_STEPS directions each."""
+def ring_centres(mid: np.ndarray, a: float, b: float) -> np.ndarray:
+    """(M, 2) centres around `mid`, RING_MM beyond the box's half diagonal, in RING_STEPS directions each."""
     phi = 2.0 * np.pi * np.arange(RING_STEPS) / RING_STEPS
     ring = np.column_stack([np.cos(phi), np.sin(phi)])
     r0 = float(np.hypot(a, b)) + CLEAR_MM
-    return [mid + (r0 + r) * q for r in RING_MM for q in ring]
+    radii = np.repeat(r0 + np.asarray(RING_MM), RING_STEPS)
+    return np.asarray(mid, float) + radii[:, None] * np.tile(ring, (len(RING_MM), 1))
 
 
 def _axes(angles_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
