@@ -39,8 +39,8 @@ def assert_labels_legible(pdf_path: Path, net: Net) -> float:
     """Every label of `pdf_path` (the PDF written for `net`) clear of other labels, lines and tab outlines; the
     planned labels found where planned; numbers under MIN_CAP_MM only as the counted last resort, under 2 %
     (a number with no room in its patch goes to the free sheet space beside it: none is left under 2 mm on
-    synthetic-wide, Colin27, MNI152 or the CT head; 17 of 1366 on the plant cell at 100 mm on A3, where tiny
-    chloroplast patches crowd the footer band). Returns the smallest cap height (mm)."""
+    synthetic-wide, synthetic-deep, Colin27, MNI152, fsaverage or the CT head; 17 of 1366 on the plant cell at
+    100 mm on A3, where tiny chloroplast patches crowd the footer band). Returns the smallest cap height (mm)."""
     plans = [sheet_plan(net, k) for k in range(len(net.pages))]
     problems, smallest, found = sheet_problems(pdf_path, plans)
     assert problems == [], problems[:5]  # no label over another label, a line or a tab outline
