@@ -10,7 +10,7 @@ import shapely
 
 from bench.unfold import DATA, read_off
 from nestcraft.netcheck import check_net, split_groups
-from nestcraft.tasks.print.codes import level_codes, piece_codes
+from nestcraft.tasks.print.codes import _with_index, level_codes, piece_codes
 from nestcraft.tasks.print.free_space import SheetSpace
 from nestcraft.tasks.print.labels import MIN_CAP_MM, Request, cap_mm, place
 from nestcraft.tasks.print.layout import layout
@@ -83,6 +83,14 @@ def test_codes_short_unique_and_deterministic():
     assert len(set(clash.values())) == 6 and clash["x-ray"] == "XR"
     assert (clash["head"], clash["heart"], clash["hand"], clash["brain"]) == ("HEAD", "HEAR", "HA", "BRAIN")
     assert clash == level_codes(["head", "heart", "hand", "brain", "brainstem", "x-ray"])
+    numbered = ["cytoplasm/top", "cytoplasm/bottom", "chloroplast-1", "chloroplast-2", "chloroplast-12", "golgi"]
+    got = piece_codes([Piece(n, 0, np.zeros((3, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3, 2)),
+                             np.zeros((0, 2))) for n in numbered])
+    printed = [got[n].code for n in numbered]  # numbers whole where letters clash: short codes
+    assert len(set(printed)) == len(printed) and all(len(c) <= 4 for c in printed), printed
+    assert printed == ["CY1", "CY2", "C1", "C2", "C12", "G"]
+    assert level_codes(["a-2", "a-3"], {"a-2": 3}) == {"a-2": "A2", "a-3": "A3"}  # numbers only on a clash
+    assert [_with_index("A2", k, 3) for k in (1, 2)] == ["A2-1", "A2-2"]  # never read as a level A21
 
 
 def _req(tri: np.ndarray, k: int, texts, near=()) -> Request:

@@ -39,33 +39,70 @@ def level_of(piece_name: str) -> str:
 
 
 def _words(level: str) -> list[str]:
-    words = [w for w in re.split(r"[^A-Za-z]+", level) if w]
+    """Words of a level name; a number is a word of its own (`chloroplast-2` -> chloroplast, 2)."""
+    words = [w for w in re.findall(r"[A-Za-z]+|[0-9]+", level)]
     return words or ["P"]
 
 
-def level_codes(levels: list[str]) -> dict[str, str]:
-    """Unique letter codes per level (initials, the first word lengthened where two levels clash)."""
-    unique = list(dict.fromkeys(levels))
-    extra = dict.fromkeys(unique, 0)
+def _code(words: list[str], extra: int, numbers: bool) -> str:
+    """Initials, the first word lengthened by `extra` letters; numbers whole when `numbers`, else left out."""
+    letters = [w for w in words if not w.isdigit()] or ["P"]
+    head = letters[0][:1 + extra]
+    rest = [w if w.isdigit() else w[0] for w in words[1:] if numbers or not w.isdigit()]
+    if words[0].isdigit() and numbers:
+        head, rest = words[0], [w if w.isdigit() else w[0] for w in words[1:]]
+    return (head + "".join(rest)).upper()
 
-    def code(level: str) -> str:
-        words = _words(level)
-        return (words[0][:1 + extra[level]] + "".join(w[0] for w in words[1:])).upper()
+
+def _with_index(code: str, index: int, count: int) -> str:
+    """A piece's code: its level's, plus its index when the level has several pieces (after a `-` when the
+    level's code ends in a number, so `C2-1` never reads as a level `C21`)."""
+    if count <= 1:
+        return code
+    return f"{code}-{index}" if code[-1].isdigit() else f"{code}{index}"
+
+
+def level_codes(levels: list[str], counts: dict[str, int] | None = None) -> dict[str, str]:
+    """Unique codes per level: the initials of its words (`striatum-left` -> `SL`); where two clash, numbers
+    in the name first (`chloroplast-2` -> `C2`), then the first word lengthened (`heart` -> `HEAR`). With
+    `counts` (pieces per level) the pieces' codes are unique too: `cytoplasm/top` (`C1`) and a level
+    `chloroplast-1` (`C1`) lengthen to `CY1` and `CH1`."""
+    unique = list(dict.fromkeys(levels))
+    counts = counts or {}
+    extra = dict.fromkeys(unique, 0)
+    numbers = dict.fromkeys(unique, False)
+
+    def mine(lv: str, code: str) -> set[str]:
+        n = counts.get(lv, 1)
+        return {code} | {_with_index(code, k, n) for k in range(1, n + 1)}
 
     for _ in range(64):
-        codes = {lv: code(lv) for lv in unique}
-        clash = [lv for lv in unique if list(codes.values()).count(codes[lv]) > 1]
+        codes = {lv: _code(_words(lv), extra[lv], numbers[lv]) for lv in unique}
+        owners: dict[str, set[str]] = {}
+        for lv in unique:
+            for c in mine(lv, codes[lv]):
+                owners.setdefault(c, set()).add(lv)
+        clash = {lv for who in owners.values() if len(who) > 1 for lv in who}
         if not clash:
             return codes
-        for lv in clash:
-            if len(_words(lv)[0]) > 1 + extra[lv]:
+        grown = False
+        for lv in unique:
+            if lv not in clash:
+                continue
+            words = _words(lv)
+            if not numbers[lv] and any(w.isdigit() for w in words):
+                numbers[lv] = grown = True
+            elif len(next((w for w in words if not w.isdigit()), "")) > 1 + extra[lv]:
                 extra[lv] += 1
-    codes = {lv: code(lv) for lv in unique}
-    seen: dict[str, int] = {}
-    for lv in unique:  # still clashing (identical letters): number the repeats with letters
-        seen[codes[lv]] = seen.get(codes[lv], 0) + 1
-        if seen[codes[lv]] > 1:
-            codes[lv] += "X" * (seen[codes[lv]] - 1)
+                grown = True
+        if not grown:
+            break
+    codes = {lv: _code(_words(lv), extra[lv], numbers[lv]) for lv in unique}
+    taken: set[str] = set()
+    for lv in unique:  # still clashing (identical letters): mark the repeats with X
+        while mine(lv, codes[lv]) & taken:
+            codes[lv] += "X"
+        taken |= mine(lv, codes[lv])
     return codes
 
 
@@ -73,14 +110,14 @@ def piece_codes(pieces: list[Piece]) -> dict[str, PieceCode]:
     """Net piece name -> its PieceCode, for every piece of a net."""
     groups = split_groups(pieces)
     bases = [PATCH_NAME.match(g[0].name)["base"] if len(g) > 1 else g[0].name for g in groups]
-    codes = level_codes([level_of(b) for b in bases])
     per_level: dict[str, list[str]] = {}
     for b in bases:
         per_level.setdefault(level_of(b), []).append(b)
+    codes = level_codes([level_of(b) for b in bases], {lv: len(v) for lv, v in per_level.items()})
     out = {}
     for group, base in zip(groups, bases, strict=True):
         siblings = per_level[level_of(base)]
-        code = codes[level_of(base)] + (str(siblings.index(base) + 1) if len(siblings) > 1 else "")
+        code = _with_index(codes[level_of(base)], siblings.index(base) + 1, len(siblings))
         for k, p in enumerate(group):
             out[p.name] = PieceCode(p.name, base, level_of(base), code, k + 1 if len(group) > 1 else 0, len(group))
     return out
