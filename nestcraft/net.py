@@ -159,6 +159,11 @@ class Net:
     def load(cls, path: str | Path) -> Net:
         return cls.from_json(json.loads(Path(path).read_text()))
 
+    def as_saved(self) -> Net:
+        """This net as its JSON export reads back (every number rounded to 1e-6 mm; idempotent), so what is
+        drawn from it is what anyone drawing from the saved `.net.json` gets, to the last label."""
+        return Net.from_json(_rounded(self.to_json()))
+
 
 def _num(x: float | None) -> float | None:
     return None if x is None else float(x)

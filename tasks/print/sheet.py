@@ -351,7 +351,9 @@ def name_texts(pc: PieceCode) -> tuple[str, str]:
 
 
 def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
-    """The drawing of layout page `page` of `net`."""
+    """The drawing of layout page `page` of `net`, planned from the net as saved (`Net.as_saved`): a label's
+    place is decided by exact comparisons, so a plan from the unrounded net could differ from the file's."""
+    net = net.as_saved()
     w, h = net.pages[page]
     on_page = [(k, p) for k, p in enumerate(net.pieces) if int(p.page) == page]
     codes = piece_codes(net.pieces)
