@@ -165,7 +165,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
     groups_info = {g: {**papermeshes[g]["stats"], **fitted["moves"].get(g, {}), "parent": tree["parents"][g]}
                    for g in groups}
     pieces_info = {p: {"faces": u["stats"]["n_faces"], "cut_edges": u["stats"]["n_cut_edges"],
-                       "patches": u["stats"]["n_patches"], "unfold_s": u["stats"]["seconds"]}
+                       "patches": net.get("piece_patches", {}).get(p, u["stats"]["n_patches"]),  # after page splits
+                       "unfold_s": u["stats"]["seconds"]}
                    for p, u in unfolds.items()}
     levels_info = {g: {"view_rank": cuts[g]["plane"]["view_rank"], "normal": cuts[g]["plane"]["normal"],
                        "attempts": cuts[g]["attempts"], "stability": cuts[g]["stability"], **cuts[g]["stats"],

@@ -47,6 +47,8 @@ def test_a_size_override_reruns_what_the_scale_reaches(built):
     big = build_model(str(entry), str(root / "big"), store, workers=1, overrides={"size_mm": 90})
     assert {"approximate", "unfold", "layout", "pdf"} <= _ran(big) and "load" not in _ran(big)
     assert big.size_mm > first.size_mm
+    for result in (first, big):  # the pieces table counts the patches printed, page splits included
+        assert sum(pc["patches"] for pc in result.pieces.values()) == result.patches >= len(result.pieces)
 
 
 def test_bad_overrides_name_the_field(tmp_path):

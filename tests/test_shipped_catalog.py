@@ -37,7 +37,7 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
     expected = {f"{g}/{p}" for g in levels for p in result.levels[g]["faces"]}
     expected |= {g for g in result.groups if g not in levels}
     assert {p.name for p in net.pieces} == expected  # every piece of every level, named by level
-    assert all(pc["patches"] == 1 for pc in result.pieces.values())
+    assert all(pc["patches"] == 1 for pc in result.pieces.values()) and result.patches == len(result.pieces)
     assert levels == set(result.parents.values()) - {None}  # every level with children is cut
     for g, lv in result.levels.items():  # cut pieces: closed, genus 0, clear of the level's children
         kids = [c for c, parent in result.parents.items() if parent == g]

@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import re
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -410,4 +411,5 @@ def layout_pieces(unfold_refs: list[str], paper: str, size_mm: float | None, mod
                 "area used", n_pieces, len(net.pieces), len(net.pages), net.paper, landscape, net.size_mm,
                 100 * used)
     return {"ref": ref, "created": [ref] if created else [], "pages": len(net.pages), "sheets": len(net.pages),
-            "patches": len(net.pieces), "area_used": used, "size_mm": net.size_mm}
+            "patches": len(net.pieces), "area_used": used, "size_mm": net.size_mm,
+            "piece_patches": dict(Counter(p.base for p in net.pieces))}  # patches per piece, after page splits
