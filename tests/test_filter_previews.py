@@ -9,7 +9,6 @@ ball shows only on its own side).
 from __future__ import annotations
 
 import dataclasses
-import subprocess
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -28,6 +27,7 @@ from nestcraft.tasks.print.textures import load_images
 from nestcraft.tasks.projection.raster import points_3d, rasterize
 from nestcraft.tasks.projection.step import colour_textures, project_textures
 from tests.conftest import icosphere
+from tests.pdf_pages import page_texts
 from tests.test_projection import unfolded
 
 RADIUS = 40.0
@@ -174,8 +174,7 @@ def test_svg_textures_layer(textured, tmp_path):
 
 
 def _pdf_text(path) -> list[str]:
-    return subprocess.run(["pdftotext", "-layout", str(path), "-"], check=True, capture_output=True,
-                          text=True).stdout.split("\f")
+    return page_texts(path)
 
 
 def test_pdf_legend_names_each_structure_and_its_filter(textured, tmp_path):

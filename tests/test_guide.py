@@ -3,8 +3,6 @@ picture shows its child, patch joins of a split piece, the pages in the PDF (eve
 
 from __future__ import annotations
 
-import subprocess
-
 import numpy as np
 import pytest
 from pypdf import PdfReader
@@ -16,6 +14,7 @@ from nestcraft.tasks.print.layout import layout
 from nestcraft.tasks.print.pdf import write_pdf
 from nestcraft.tasks.print.preview import render
 from nestcraft.tasks.unfold.unfolder import unfold
+from tests.pdf_pages import page_texts
 from tests.test_netcheck import box_mesh
 
 
@@ -64,8 +63,7 @@ def test_guide_pages_in_the_pdf(nested, tmp_path):
     info = write_pdf(nested, tmp_path / "g.pdf", "nested", guide=True)
     assert info.guide_pages >= 2 and info.guide_pages % 2 == 0
     assert info.pages == 2 + info.guide_pages + 2 * info.sheets
-    text = subprocess.run(["pdftotext", "-layout", str(tmp_path / "g.pdf"), "-"], check=True, capture_output=True,
-                          text=True).stdout.split("\f")
+    text = page_texts(tmp_path / "g.pdf")
     guide = " ".join(text[2:2 + info.guide_pages])
     assert "Assembly guide" in guide
     assert guide.index("Step 1: seed (SE)") < guide.index("Step 2: core (C)") < guide.index("Step 3: shell (SH1/SH2)")

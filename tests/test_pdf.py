@@ -18,6 +18,7 @@ from nestcraft.tasks.print.layout import PageFrame, layout
 from nestcraft.tasks.print.pdf import TAB_BACK, TAB_FRONT, write_pdf
 from nestcraft.tasks.print.sheet import mark_number, mirrored, readable_angle, sheet_plan
 from nestcraft.tasks.print.svg import sheet_svg, write_svgs
+from tests.pdf_pages import page_texts
 from tests.test_layout import EXTENT, pieces
 
 DPI = 50
@@ -83,8 +84,7 @@ def test_same_net_same_bytes(pdf, net, tmp_path):
 
 def test_text_of_the_pages(pdf):
     path, info = pdf
-    text = subprocess.run(["pdftotext", "-layout", str(path), "-"], check=True, capture_output=True,
-                          text=True).stdout.split("\f")
+    text = page_texts(path)
     assert "long edge" in text[0].lower() and "100 %" in text[0] and "160–220 g/m²" in text[0]
     assert "valley" in text[1] and "mountain" in text[1] and "Sheets" in text[1]
     for sheet in range(info.sheets):
@@ -224,8 +224,7 @@ def test_svg_layers(net, tmp_path):
 def test_ink_legend_rows_and_bad_inks(net, tmp_path):
     legend = {"head": [("skin detail", "C")], "brain": [["thalamus", "m"], ("hippocampus", "Y")]}  # JSON: lists
     write_pdf(net, tmp_path / "inks.pdf", "inks", ink_legend=legend)
-    text = subprocess.run(["pdftotext", "-layout", str(tmp_path / "inks.pdf"), "-"], check=True,
-                          capture_output=True, text=True).stdout.split("\f")
+    text = page_texts(tmp_path / "inks.pdf")
     rows = [re.split(r"\s{2,}", line.strip()) for line in text[1].splitlines()
             if line.strip().startswith(("cyan", "magenta", "yellow"))]
     assert rows == [["cyan", "skin detail", "head", "red filter"], ["magenta", "thalamus", "brain", "green filter"],

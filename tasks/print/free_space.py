@@ -14,7 +14,16 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
-from nestcraft.tasks.print.labels import CLEAR_MM, LEADER_GAP_MM, Label, Placer, Request, frame, ink_box
+from nestcraft.tasks.print.labels import (
+    CLEAR_MM,
+    LEADER_GAP_MM,
+    Label,
+    Placer,
+    Request,
+    direction_deg,
+    frame,
+    ink_box,
+)
 
 OFFSETS_MM = (0.8, 1.5, 2.5, 4.0, 6.0, 8.5, 12.0)  # box to the side it names, across the side
 SHIFTS_MM = (0.0, 1.5, -1.5, 3.0, -3.0, 5.0, -5.0, 8.0, -8.0)  # box centre along the side, from its midpoint
@@ -116,9 +125,7 @@ class SheetSpace:
 
 def side_deg(side: np.ndarray) -> float:
     """Readable direction (degrees, in (-90, 90]) of a side (2, 2) in the y-down page frame."""
-    d = side[1] - side[0]
-    a = (float(np.degrees(np.arctan2(-d[1], d[0]))) + 180.0) % 360.0 - 180.0
-    return a - 180.0 if a > 90.0 else (a + 180.0 if a <= -90.0 else a)
+    return direction_deg(side[1] - side[0])
 
 
 def outside_centres(side: np.ndarray, outward: np.ndarray, a: float, b: float, angle_deg: float) -> np.ndarray:

@@ -323,12 +323,25 @@ def _key(region: np.ndarray) -> bytes:
     return np.round(np.asarray(region, float), 4).tobytes()
 
 
+def readable_angle(angle_deg: float) -> float:
+    """The same line direction turned into (-90, 90] so that text along it is never upside down."""
+    a = (float(angle_deg) + 180.0) % 360.0 - 180.0  # [-180, 180)
+    if a > 90.0:
+        a -= 180.0
+    elif a <= -90.0:
+        a += 180.0
+    return a
+
+
+def direction_deg(d: np.ndarray) -> float:
+    """Readable direction (degrees) of the vector `d : (2,)` in the y-down page frame."""
+    return readable_angle(np.degrees(np.arctan2(-d[1], d[0])))
+
+
 def _long_side_deg(poly: np.ndarray) -> float:
     """Readable direction (degrees) of the longest side of a polygon."""
     d = np.roll(poly, -1, axis=0) - poly
-    x, y = d[int(np.argmax(np.hypot(d[:, 0], d[:, 1])))]
-    a = (float(np.degrees(np.arctan2(-y, x))) + 180.0) % 360.0 - 180.0
-    return a - 180.0 if a > 90.0 else (a + 180.0 if a <= -90.0 else a)
+    return direction_deg(d[int(np.argmax(np.hypot(d[:, 0], d[:, 1])))])
 
 
 def _segment_box(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -34,9 +34,11 @@ from nestcraft.tasks.print.labels import (
     Request,
     box_corners,
     cap_em,
+    direction_deg,
     floor_pt,
     ink_box,
     place,
+    readable_angle,
 )
 from nestcraft.tasks.print.paper import PageFrame
 from nestcraft.tolerances import TOL, Tolerances
@@ -93,16 +95,6 @@ def text_width_mm(text: str, size_pt: float = 1.0, bold: bool = False) -> float:
     return x1 - x0
 
 
-def readable_angle(angle_deg: float) -> float:
-    """The same line direction turned into (-90, 90] so that text along it is never upside down."""
-    a = (float(angle_deg) + 180.0) % 360.0 - 180.0  # [-180, 180)
-    if a > 90.0:
-        a -= 180.0
-    elif a <= -90.0:
-        a += 180.0
-    return a
-
-
 def mirrored(label: Label, width: float, height: float | None = None) -> Label:
     """The label as printed on the back of a long-edge duplex sheet, still readable: centre x' = width - x
     on a portrait sheet, y' = height - y on a landscape one (`height` given and smaller than `width`)."""
@@ -131,8 +123,7 @@ def number_texts(code: str, label: str) -> tuple[str, str]:
 
 
 def _direction_deg(p: np.ndarray, q: np.ndarray) -> float:
-    d = q - p
-    return readable_angle(np.degrees(np.arctan2(-d[1], d[0])))
+    return direction_deg(np.asarray(q) - np.asarray(p))
 
 
 def edge_label(tri: np.ndarray, k: int, texts: tuple[str, ...], sizes: tuple[float, ...] = NUMBER_PT) -> Label:
