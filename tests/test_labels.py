@@ -90,6 +90,8 @@ def test_codes_short_unique_and_deterministic():
     assert len(set(printed)) == len(printed) and all(len(c) <= 4 for c in printed), printed
     assert printed == ["CY1", "CY2", "C1", "C2", "C12", "G"]
     assert level_codes(["a-2", "a-3"], {"a-2": 3}) == {"a-2": "A2", "a-3": "A3"}  # numbers only on a clash
+    assert level_codes(["2-brain", "stem"]) == {"2-brain": "B", "stem": "S"}  # a leading number left out
+    assert level_codes(["2-brain", "3-brain"]) == {"2-brain": "2B", "3-brain": "3B"}
     assert [_with_index("A2", k, 3) for k in (1, 2)] == ["A2-1", "A2-2"]  # never read as a level A21
 
 

@@ -44,14 +44,16 @@ def _words(level: str) -> list[str]:
     return words or ["P"]
 
 
+def _kept(words: list[str], numbers: bool) -> list[str]:
+    """The words a code is made of: all of them with `numbers`, else the words that are not numbers."""
+    return [w for w in words if numbers or not w.isdigit()] or ["P"]
+
+
 def _code(words: list[str], extra: int, numbers: bool) -> str:
-    """Initials, the first word lengthened by `extra` letters; numbers whole when `numbers`, else left out."""
-    letters = [w for w in words if not w.isdigit()] or ["P"]
-    head = letters[0][:1 + extra]
-    rest = [w if w.isdigit() else w[0] for w in words[1:] if numbers or not w.isdigit()]
-    if words[0].isdigit() and numbers:
-        head, rest = words[0], [w if w.isdigit() else w[0] for w in words[1:]]
-    return (head + "".join(rest)).upper()
+    """Initials (numbers whole when `numbers`, else left out), the first word lengthened by `extra` letters."""
+    kept = _kept(words, numbers)
+    head = kept[0] if kept[0].isdigit() else kept[0][:1 + extra]
+    return (head + "".join(w if w.isdigit() else w[0] for w in kept[1:])).upper()
 
 
 def _with_index(code: str, index: int, count: int) -> str:
@@ -90,9 +92,10 @@ def level_codes(levels: list[str], counts: dict[str, int] | None = None) -> dict
             if lv not in clash:
                 continue
             words = _words(lv)
+            head = _kept(words, numbers[lv])[0]
             if not numbers[lv] and any(w.isdigit() for w in words):
                 numbers[lv] = grown = True
-            elif len(next((w for w in words if not w.isdigit()), "")) > 1 + extra[lv]:
+            elif not head.isdigit() and len(head) > 1 + extra[lv]:
                 extra[lv] += 1
                 grown = True
         if not grown:
