@@ -77,13 +77,15 @@ def build_tree(solids: dict[str, m3d.Manifold], touching: dict[str, float] | Non
     for a in names:
         enclosers = []
         for b in names:
-            if a == b or not _bbox_overlap(*boxes[a], *boxes[b]):
+            # a larger solid's pair is judged from the smaller one's side only: its boolean is not computed
+            # (it decides nothing; Colin27: the head and brain minus each smaller group were 3.6 of 4.3 CPU s)
+            if a == b or volume[a] > volume[b] or not _bbox_overlap(*boxes[a], *boxes[b]):
                 continue
             rel = relate(solids[a], solids[b])
             if rel.inside and volume[a] < volume[b]:
                 enclosers.append(b)
-            elif rel.disjoint or rel.inside or volume[a] > volume[b]:
-                continue  # a larger solid's pair is judged from the smaller one's side
+            elif rel.disjoint or rel.inside:
+                continue
             elif rel.residual <= MAX_OUTSIDE_SHARE:
                 enclosers.append(b)
                 shares[a][b] = rel.residual
