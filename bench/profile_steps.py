@@ -1,11 +1,14 @@
 """Profile the heavy steps of a built entry in-process, on their plain functions (CPU seconds and wall).
 
 Reads the artifacts a build left in a store (surfaces, fitted papermeshes, views) and runs, per item,
-`approximate` (both candidates), `rank_views`, `open_level` (cut + stability attempts), `unfold` per piece,
+`read_structure` + `prepare_surface` (load, from the catalog entry's sources), `build_tree` on the groups'
+solids (hierarchy), `approximate` (both candidates), `rank_views`, `open_level` (cut + stability attempts),
+`unfold` per piece,
 then prints CPU seconds (user + sys of this process: the machine is shared, so wall time alone misleads),
 wall seconds and a digest of each result, so a faster version can be checked to give the same output.
 
-    .venv/bin/python bench/profile_steps.py STORE [--steps approximate,viewpoint,cut,unfold] [--profile DIR]
+    .venv/bin/python bench/profile_steps.py STORE [--steps load,hierarchy,approximate,viewpoint,cut,unfold]
+        [--entry catalog/colin27.yaml] [--profile DIR]
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ GROUPS = {"head": ["head"], "brain": ["brain"], "thalamus": ["thalamus"],
           "striatum-left": ["caudate-left", "putamen-left"], "striatum-right": ["caudate-right", "putamen-right"],
           "hippocampus-left": ["hippocampus-left"], "hippocampus-right": ["hippocampus-right"]}
 SIZE_MM = 85.0
+ENTRY = ["colin27"]  # the entry whose artifacts are read (its name, from --entry)
 
 
 def say(*parts: object) -> None:
@@ -48,9 +52,12 @@ def _digest(*arrays: np.ndarray) -> str:
 
 
 def _by_name(store: Store, step: str) -> dict[str, str]:
+    """Name -> ref of the step's artifacts; only those of `ENTRY`'s latest build when the store has its
+    manifest (a catalog build's store holds several models with the same structure names)."""
     root = Path(store.url) / step
-    return {store.get(f"{step}/{h}").attrs.get("name"): f"{step}/{h}" for h in sorted(os.listdir(root))
-            if h != "zarr.json"}
+    keep = set(store.manifests().get(ENTRY[0], {}).get("refs", []))
+    refs = [f"{step}/{h}" for h in sorted(os.listdir(root)) if h != "zarr.json"]
+    return {store.get(r).attrs.get("name"): r for r in refs if not keep or r in keep}
 
 
 def _timed(label: str, fn, profile_dir: Path | None):
@@ -65,25 +72,83 @@ def _timed(label: str, fn, profile_dir: Path | None):
     return out, _cpu() - c0, time.perf_counter() - w0
 
 
+def _load_rows(entry_path: str, only: set[str], profile_dir: Path | None) -> list[tuple]:
+    """The load step per structure of the entry: its source read and meshed, then welded and checked."""
+    from nestcraft.catalog import load_entry
+    from nestcraft.sources import resolve_sources
+    from nestcraft.tasks.input.load import prepare_surface, read_structure
+
+    entry = load_entry(entry_path)
+    paths = resolve_sources(entry, Path(entry_path).resolve().parent)
+    rows = []
+    for s in entry.structures:
+        if only and s.name not in only:
+            continue
+        path, source = paths[s.name], s.source.model_dump()
+
+        def load(path=path, source=source):
+            V, F, notes = read_structure(path, source)
+            return prepare_surface(V, F, source=str(path)), notes
+
+        (surface, notes), cpu, wall = _timed(f"load-{s.name}", load, profile_dir)
+        report = hashlib.blake2b(repr((surface.report, surface.repairs, notes)).encode(), digest_size=4).hexdigest()
+        rows.append(("load", s.name, cpu, wall, _digest(surface.vertices, surface.faces),
+                     f"{len(surface.faces)}f report {report}"))
+        say(*rows[-1])
+    return rows
+
+
+def _hierarchy_rows(entry_path: str, store: Store, profile_dir: Path | None) -> list[tuple]:
+    """The hierarchy step on the entry's stored surfaces: each group's solid, then `build_tree`."""
+    import manifold3d as m3d
+
+    from nestcraft.catalog import load_entry
+    from nestcraft.geometry.solids import to_manifold
+    from nestcraft.tasks.nesting.hierarchy import build_tree
+
+    entry = load_entry(entry_path)
+    surfaces = _by_name(store, "surface")
+
+    def hierarchy():
+        solids = {}
+        for g in entry.group_names():
+            parts = [to_manifold(*store.get_mesh(surfaces[s.name]), s.name) for s in entry.structures
+                     if s.role == "shell" and s.group_name == g]
+            solids[g] = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
+        touching: dict[str, float] = {}
+        return build_tree(solids, touching), touching
+
+    (parent, touching), cpu, wall = _timed("hierarchy", hierarchy, profile_dir)
+    text = repr((parent, {k: round(v, 9) for k, v in touching.items()}))
+    return [("hierarchy", "all groups", cpu, wall, hashlib.blake2b(text.encode(), digest_size=8).hexdigest(),
+             f"touching {len(touching)}")]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("store")
     ap.add_argument("--steps", default="approximate,viewpoint,cut,unfold")
+    ap.add_argument("--entry", default="catalog/colin27.yaml", help="catalog entry (load and hierarchy steps)")
     ap.add_argument("--only", default="", help="comma-separated item names")
     ap.add_argument("--profile", default="", help="folder for cProfile dumps")
     args = ap.parse_args()
     store = Store(args.store)
+    ENTRY[0] = Path(args.entry).stem
     profile_dir = Path(args.profile) if args.profile else None
     if profile_dir:
         profile_dir.mkdir(parents=True, exist_ok=True)
     only = set(filter(None, args.only.split(",")))
     steps = args.steps.split(",")
+    rows = []
+    if "load" in steps:
+        rows += _load_rows(args.entry, only, profile_dir)
+    if "hierarchy" in steps:
+        rows += _hierarchy_rows(args.entry, store, profile_dir)
     surfaces = _by_name(store, "surface")
     meshes = {n: store.get_mesh(r) for n, r in surfaces.items()}
     lo = np.min([v.min(axis=0) for v, _ in meshes.values()], axis=0)
     hi = np.max([v.max(axis=0) for v, _ in meshes.values()], axis=0)
     mm_per_unit = SIZE_MM / float(np.max(hi - lo))
-    rows = []
     if "approximate" in steps:
         from nestcraft.geometry.topology import join_meshes
         from nestcraft.tasks.papermesh.approximate import approximate
