@@ -76,7 +76,7 @@ def _load_rows(entry_path: str, only: set[str], profile_dir: Path | None) -> lis
     """The load step per structure of the entry: its source read and meshed, then welded and checked."""
     from nestcraft.catalog import load_entry
     from nestcraft.sources import resolve_sources
-    from nestcraft.tasks.input.load import prepare_surface, read_structure
+    from nestcraft.tasks.input.load import meshed_from_volume, prepare_surface, read_structure
 
     entry = load_entry(entry_path)
     paths = resolve_sources(entry, Path(entry_path).resolve().parent)
@@ -88,7 +88,7 @@ def _load_rows(entry_path: str, only: set[str], profile_dir: Path | None) -> lis
 
         def load(path=path, source=source):
             V, F, notes = read_structure(path, source)
-            return prepare_surface(V, F, source=str(path)), notes
+            return prepare_surface(V, F, source=str(path), meshed=meshed_from_volume(source)), notes
 
         (surface, notes), cpu, wall = _timed(f"load-{s.name}", load, profile_dir)
         report = hashlib.blake2b(repr((surface.report, surface.repairs, notes)).encode(), digest_size=4).hexdigest()

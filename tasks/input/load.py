@@ -293,10 +293,15 @@ class LoadedSurface:
     repairs: tuple[str, ...]
 
 
-def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool = False
-                    ) -> LoadedSurface:
+def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool = False,
+                    meshed: bool = False) -> LoadedSurface:
     """Weld, close small holes, orient outward and check: the mesh must end up closed and 2-manifold
-    (or, with `allow_open`, 2-manifold with its large holes left open)."""
+    (or, with `allow_open`, 2-manifold with its large holes left open).
+
+    `meshed`: the surface is `volume_surface`'s as it returned it (welded at the default tolerance of a box
+    at least as large, closed, oriented, 2-manifold, positive volume), so the weld and the winding repairs,
+    which would leave it unchanged, are skipped (0.35 + 0.37 CPU s on Colin27's 372 k-face head); the checks
+    and the report are the same."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
@@ -309,10 +314,19 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_
     if not np.isfinite(vertices).all():
         raise InputError("vertices have NaN or infinite coordinates", source)
     with np.errstate(all="ignore"):  # a degenerate mesh is refused below in words, without numpy's warnings
-        return _prepare(vertices, faces, source, allow_open)
+        return _prepare(vertices, faces, source, allow_open, meshed)
 
 
-def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool) -> LoadedSurface:
+def meshed_from_volume(source: dict) -> bool:
+    """Whether `read_structure` returns this source's surface as `volume_surface` made it (a volume, or a mesh
+    remeshed through one for its closing or growing, with no flat base cut afterwards)."""
+    if "procedural" in source or source.get("flat_base_mm"):
+        return False
+    return "volume" in source or bool(source.get("closing_mm") or source.get("grow_mm"))
+
+
+def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool, meshed: bool = False
+             ) -> LoadedSurface:
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not diag > 0:
         raise MeshError("mesh is degenerate (all vertices coincide)", source)
@@ -322,7 +336,8 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     if len(degenerate) == len(faces):
         raise MeshError(f"mesh is degenerate: all {len(faces)} faces have zero area (collinear or coincident "
                         "vertices)", source)
-    vertices, faces = weld(vertices, faces, TOL.weld_frac * diag)
+    if not meshed:  # a meshed volume's vertices are already further apart than this tolerance
+        vertices, faces = weld(vertices, faces, TOL.weld_frac * diag)
     if len(faces) == 0:
         raise InputError("mesh is empty after removing degenerate faces", source)
     repairs: list[str] = []
@@ -344,6 +359,17 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
             repairs.append(f"closed {closed} small holes")
         if left:
             repairs.append(f"left {len(left)} holes open (allow_open)")
+    if not meshed:  # a meshed volume is oriented, closed and wound outward already
+        vertices, faces = _orient_outward(vertices, faces, repairs)
+    report = mesh_report(vertices, faces)
+    if (report.boundary_edges and not allow_open) or report.non_manifold_edges:
+        raise MeshError(f"mesh is not closed and 2-manifold after repair ({report.boundary_edges} boundary, "
+                        f"{report.non_manifold_edges} non-manifold edges)", source)
+    return LoadedSurface(vertices, faces, report, tuple(repairs))
+
+
+def _orient_outward(vertices: np.ndarray, faces: np.ndarray, repairs: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Consistent winding (trimesh's repair), then outward if closed; what was done goes into `repairs`."""
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
@@ -354,11 +380,7 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     vertices, faces = np.array(mesh.vertices, float), np.array(mesh.faces, np.int64)
     mesh._cache.clear()  # trimesh's edge/adjacency caches (0.64 GB at 3 M faces); mesh_report builds its own
     del mesh
-    report = mesh_report(vertices, faces)
-    if (report.boundary_edges and not allow_open) or report.non_manifold_edges:
-        raise MeshError(f"mesh is not closed and 2-manifold after repair ({report.boundary_edges} boundary, "
-                        f"{report.non_manifold_edges} non-manifold edges)", source)
-    return LoadedSurface(vertices, faces, report, tuple(repairs))
+    return vertices, faces
 
 
 def surface_dataset(surface: LoadedSurface, name: str, source_sha256: str) -> xr.Dataset:
@@ -391,7 +413,7 @@ def load_structure(name: str, path: str | None, source: dict, store_url: str, al
     logger = get_run_logger()
     vertices, faces, notes = read_structure(path, source)
     label = path or f"{name} (procedural {source.get('procedural')})"
-    surface = prepare_surface(vertices, faces, source=label, allow_open=allow_open)
+    surface = prepare_surface(vertices, faces, source=label, allow_open=allow_open, meshed=meshed_from_volume(source))
     digest = file_digest(path) if path else hashlib.sha256(canonical_json(source).encode()).hexdigest()
     ref, created = Store(store_url).put("surface", surface_dataset(surface, name, digest))
     r = surface.report

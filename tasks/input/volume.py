@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+import weakref
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -286,11 +287,21 @@ _PREPARED: dict[tuple, tuple[np.ndarray, np.ndarray, int]] = {}
 _MEMO_MAX = 8
 
 
+_DIGESTS: weakref.WeakKeyDictionary[Volume, str] = weakref.WeakKeyDictionary()
+
+
 def _volume_key(volume: Volume) -> tuple:
-    """What a mask of this volume depends on: a digest of its voxels, their shape and type, the affine."""
+    """What a mask of this volume depends on: a digest of its voxels, their shape and type, the affine.
+
+    The digest is kept per Volume object when its voxels are read-only (as `read_volume` gives them): one
+    structure's cleaning and closing tries ask for it several times."""
     data = np.ascontiguousarray(volume.data)
-    return (hashlib.blake2b(data.view(np.uint8), digest_size=16).hexdigest(), data.shape, data.dtype.str,
-            volume.affine.tobytes())
+    digest = _DIGESTS.get(volume)
+    if digest is None:
+        digest = hashlib.blake2b(data.view(np.uint8), digest_size=16).hexdigest()
+        if not volume.data.flags.writeable:
+            _DIGESTS[volume] = digest
+    return (digest, data.shape, data.dtype.str, volume.affine.tobytes())
 
 
 def _remember(memo: dict, key: tuple, value: tuple) -> tuple:
