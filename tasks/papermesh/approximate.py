@@ -151,6 +151,7 @@ def approximate(
         notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
     first = None  # the shrink-wrap's result, for the error message when no candidate is valid
     best = None
+    near = _NearFaces(V, F)  # the structure's vertex tree and vertex faces, built once for both candidates
     target = face_budget - face_budget % 2
     for label, S, SF in sources:
         P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit,
@@ -159,7 +160,7 @@ def approximate(
         first = first or (report, problems)
         if problems:
             continue
-        mean, haus = _fidelity(P, PF, sample, V, F, seed)
+        mean, haus = _fidelity(P, PF, sample, V, F, seed, near)
         score = _score(mean, haus, diag, tol)
         notes.append(f"{label}: mean {mean / diag:.3%}, Hausdorff {haus / diag:.3%} of the diagonal")
         if best is None or score < best[0] * (1.0 - DIRECT_MARGIN if best[1] == "shrink-wrap" else 1.0):
@@ -225,12 +226,12 @@ def _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit, po
     return (*best, notes, target)
 
 
-def _fidelity(P, PF, sample, V, F, seed):
+def _fidelity(P, PF, sample, V, F, seed, near=None):
     """Symmetric mean and Hausdorff distance of a papermesh to its structure (the structure side reuses the
-    dense sample: its prefix is itself an area-weighted sample)."""
+    dense sample: its prefix is itself an area-weighted sample; `near`, the structure's `_NearFaces`)."""
     own = sample_surface(P, PF, STATS_SAMPLES, seed + 1)
     d_sp = _one_sided(sample.points[:STATS_SAMPLES], own, P, PF, 6)
-    d_ps = _one_sided(own.points, sample, V, F, 6)
+    d_ps = _one_sided(own.points, sample, V, F, 6, near)
     return float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
 
 
@@ -328,19 +329,36 @@ def surface_distance(
     return float((dab.mean() + dba.mean()) / 2), float(max(dab.max(), dba.max()))
 
 
-def _one_sided(points, sample, V, F, k):
+class _NearFaces:
+    """The faces around the nearest vertex of a mesh (V, F), for many points; the tree of its used vertices
+    is built at the first query and reused (both candidates measure against the same structure)."""
+
+    def __init__(self, V: np.ndarray, F: np.ndarray):
+        self.V, self.F = V, F
+        self._tree = None
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """(P, 12) int64 faces around each point's nearest used vertex, ascending, padded with -1."""
+        if self._tree is None:
+            used = np.zeros(len(self.V), bool)
+            used[self.F.ravel()] = True
+            used = np.flatnonzero(used)
+            self._tree = (used, cKDTree(self.V[used]))
+        used, tree = self._tree
+        _, near = tree.query(points, workers=1)
+        return _vertex_faces(self.F, used[near])
+
+
+def _one_sided(points, sample, V, F, k, near=None):
     """Distance of each point to the mesh (V, F): exact point-triangle distance to the faces of its
     `k` nearest samples of that mesh or, when the mesh has many more faces than samples, to the faces
-    of its 2 nearest samples and those around its nearest vertex."""
+    of its 2 nearest samples and those around its nearest vertex (`near`: a `_NearFaces` of (V, F) to
+    reuse)."""
     dense = len(F) > len(sample.points) // 4  # samples too sparse to find every face
     _, idx = sample.tree.query(points, k=2 if dense else k, workers=1)
     cand = [sample.face_index[idx]]
     if dense:
-        used = np.zeros(len(V), bool)
-        used[F.ravel()] = True
-        used = np.flatnonzero(used)
-        _, near = cKDTree(V[used]).query(points, workers=1)
-        cand.append(_vertex_faces(F, used[near]))
+        cand.append((near or _NearFaces(V, F))(points))
     cand = np.sort(np.concatenate(cand, axis=1), axis=1)
     best = np.full(len(points), np.inf)
     for j in range(cand.shape[1]):
