@@ -9,6 +9,13 @@ parent along a wall (layered surfaces with zero thickness there) is then pushed 
 too close (`local_push.smooth_push`: the wall moves in, its surroundings follow, the rest stays). If that
 does not converge either, a uniform shrink about the centroid (angles and embedding unchanged) is the
 fallback.
+
+Siblings are also pushed apart where an edge of one comes too close to an edge of the other (coarse
+papermeshes, with edges of 5 mm and more, often meet edge to edge with no vertex near, and got no push at
+all); if pushing does not part them, both move rigidly apart (`translate_apart`: every angle and edge kept),
+and only then shrink (which edges at the 5 mm minimum do not allow). With a paper thickness, siblings are
+parted by the sibling gap (`paper.sibling_gap_mm`: a cavity gap around each and the parent's two walls
+between their cavities) where that keeps them inside their parent, else by the clearance, as before.
 """
 
 from __future__ import annotations
@@ -27,12 +34,14 @@ from nestcraft.meshcheck import self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.nesting.hierarchy import depths
 from nestcraft.tasks.nesting.local_push import outside_figures, smooth_push
-from nestcraft.tasks.nesting.paper import nesting_clearance_mm
-from nestcraft.tasks.nesting.proximity import point_mesh_distance, surface_gap, winding_number
+from nestcraft.tasks.nesting.paper import nesting_clearance_mm, sibling_gap_mm
+from nestcraft.tasks.nesting.proximity import close_face_pairs, point_mesh_distance, surface_gap, winding_number
 from nestcraft.tolerances import TOL
 
 MARGIN = 1.05  # pushes aim at this multiple of the clearance, so rounding never leaves it short
 MAX_ITERATIONS = 40
+TRANSLATE_ROUNDS = 20  # rigid moves of two siblings apart, each along their too-close face pairs
+TRANSLATE_REACH = 1.0  # ... moving each by at most this many clearances in all
 MOSTLY_OUTSIDE = 0.5  # an inner papermesh with more of its vertices outside its parent is not pushed in
 # (the structures' own nesting allows at most hierarchy.MAX_OUTSIDE_SHARE of the inner's volume outside;
 # a coarse papermesh may stick out further than its structure)
@@ -44,7 +53,7 @@ class FitResult:
 
     vertices: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64
-    method: str  # "none" | "push" | "smooth" (smooth local push, a touching nest) | "shrink"
+    method: str  # "none" | "push" | "smooth" (smooth local push, a touching nest) | "translate" | "shrink"
     clearance: float  # achieved minimum distance to the other surface
     max_displacement: float
     n_moved: int
@@ -161,8 +170,9 @@ def separate(
 ) -> SeparateResult:
     """Move two sibling papermeshes apart where they come closer than the clearance.
 
-    Both meshes move, each by half of what is missing where they come too close;
-    the fallback shrinks both about their own centroids by one common factor.
+    Both meshes move, each by half of what is missing where they come too close (vertices near the other
+    surface, faces near its vertices, edges near its edges); if that does not part them, both move rigidly
+    apart (`translate_apart`); the last fallback shrinks both about their own centroids by one common factor.
 
     Raises
     ------
@@ -198,6 +208,11 @@ def separate(
         X, g, it = result
         return SeparateResult(_result(A, X[:nA], FA, "push", g, 1.0, it), _result(B, X[nA:], FB, "push", g, 1.0, it), g)
 
+    moved = translate_apart(A, FA, B, FB, clearance_units)
+    if moved is not None:
+        a, b, g = moved
+        return SeparateResult(_result(A, a, FA, "translate", g, 1.0, 0), _result(B, b, FB, "translate", g, 1.0, 0), g)
+
     def scaled(s):
         return np.vstack([_scale(A, s), _scale(B, s)])
 
@@ -205,6 +220,37 @@ def separate(
     if X is None:
         raise NestingError(f"cannot separate the siblings to clearance {clearance_units:.4g} (gap now {gap:.4g})")
     return SeparateResult(_result(A, X[:nA], FA, "shrink", g, s, 0), _result(B, X[nA:], FB, "shrink", g, s, 0), g)
+
+
+def translate_apart(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, clearance_units: float,
+                    rounds: int = TRANSLATE_ROUNDS) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Two siblings moved rigidly apart, half each, until they are `clearance_units` apart: (A, B, gap), or None
+    when `rounds` moves, each along the summed directions of the too-close face pairs and at most
+    TRANSLATE_REACH clearances in all per sibling, do not part them. A rigid move keeps every angle and edge,
+    where a local push or a shrink may break the papermesh limits (edges at the 5 mm minimum cannot shrink)."""
+    A, B = np.array(VA, np.float64), np.array(VB, np.float64)
+    target = clearance_units * MARGIN
+    shift = np.zeros(3)
+    for _ in range(rounds):
+        g = min_distance(A + shift, FA, B - shift, FB)
+        if g >= clearance_units:
+            return A + shift, B - shift, g
+        _, _, d, pa, pb = close_face_pairs(A + shift, FA, B - shift, FB, target)
+        diff = pa - pb
+        length = np.linalg.norm(diff, axis=1, keepdims=True)
+        centres = (A + shift).mean(axis=0) - (B - shift).mean(axis=0)
+        fallback = centres / max(float(np.linalg.norm(centres)), 1e-300)
+        dirs = np.where(length > 0, diff / np.maximum(length, 1e-300), fallback)
+        u = ((target - d)[:, None] * dirs).sum(axis=0)
+        if not np.linalg.norm(u) > 0:
+            return None
+        u /= np.linalg.norm(u)
+        step = float((target - d).max()) / 2
+        if np.linalg.norm(shift + step * u) > TRANSLATE_REACH * clearance_units:
+            return None
+        shift = shift + step * u
+    g = min_distance(A + shift, FA, B - shift, FB)
+    return (A + shift, B - shift, g) if g >= clearance_units else None
 
 
 # --------------------------------------------------------------------------- internals
@@ -257,6 +303,13 @@ def _sibling_pushes(X, XF, Y, YF, target):
     if close.any():
         amount = ((target - dy[close]) / 2)[:, None] * -face_normals(X, XF)[fy[close]]
         _share(delta, XF, X, qy[close], fy[close], amount)
+    # edges near edges, with no vertex near: the faces of X move away from the closest point on Y
+    fx, _, dp, px, py = close_face_pairs(X, XF, Y, YF, target)
+    if len(fx):
+        diff = px - py
+        length = np.linalg.norm(diff, axis=1, keepdims=True)
+        away = np.where(length > 0, diff / np.maximum(length, 1e-300), -face_normals(X, XF)[fx])
+        _share(delta, XF, X, px, fx, ((target - dp) / 2)[:, None] * away)
     return delta
 
 
@@ -367,16 +420,20 @@ def _shrink(V, F, ok, min_edge, scaler=None):
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
 def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dict[str, str | None],
-                  order: list[str], clearance: float, min_edge: float | dict[str, float], mm_per_unit: float = 1.0
+                  order: list[str], clearance: float, min_edge: float | dict[str, float], mm_per_unit: float = 1.0,
+                  sibling_clearance: float | None = None
                   ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], dict[str, dict]]:
     """Fit every papermesh inside its parent and apart from its siblings, top-down (lengths in model units).
 
     Level by level: each child is pushed (or shrunk) inside its already-fitted parent, then siblings that
-    come closer than the clearance are moved apart. `min_edge` is one shortest edge for every group or one
+    come closer than the sibling clearance (`sibling_clearance`, at least `clearance`; None: `clearance`) are
+    moved apart. Where parting two siblings that far fails or takes one out of its parent's clearance, they are
+    parted by `clearance` only (moves "apart-short"). `min_edge` is one shortest edge for every group or one
     per group (a group approximated with shorter edges may keep them); two siblings moved together keep the
     shorter of theirs. Returns the fitted meshes and per-group moves (max and mean over the moved vertices,
     share of vertices moved); `mm_per_unit` only sets the units of error messages.
     """
+    sibling = clearance if sibling_clearance is None else max(clearance, sibling_clearance)
     edge = min_edge if isinstance(min_edge, dict) else dict.fromkeys(meshes, min_edge)
     fitted = dict(meshes)
     moves: dict[str, dict] = {g: {"method": "none", "max_move": 0.0, "moved_vertices": 0, "mean_move": 0.0,
@@ -407,18 +464,39 @@ def fit_hierarchy(meshes: dict[str, tuple[np.ndarray, np.ndarray]], parents: dic
             for b in level[i + 1:]:
                 if parents[a] != parents[b]:
                     continue
-                try:
-                    r = separate(*fitted[a], *fitted[b], clearance, min_edge_units=min(edge[a], edge[b]))
-                except NestingError as exc:
-                    raise NestingError(exc.problem, f"siblings {a!r} and {b!r}") from None
-                note(a, r.a, "apart")
-                note(b, r.b, "apart")
+                short = min(edge[a], edge[b])
+                r = _apart(fitted[a], fitted[b], fitted[parents[a]], sibling, clearance, short) \
+                    if sibling > clearance else None
+                what = "apart"
+                if r is None:
+                    try:
+                        r = separate(*fitted[a], *fitted[b], clearance, min_edge_units=short)
+                    except NestingError as exc:
+                        raise NestingError(exc.problem, f"siblings {a!r} and {b!r}") from None
+                    what = "apart" if sibling <= clearance or r.clearance >= sibling else "apart-short"
+                note(a, r.a, what)
+                note(b, r.b, what)
         for g in level:  # separating may not push a sibling back out of its parent
             p = parents[g]
             if p is not None and not (inside(*fitted[g], *fitted[p])
                                       and min_distance(*fitted[g], *fitted[p]) >= clearance * (1 - 1e-9)):
                 raise NestingError(f"could not keep {g!r} inside {p!r} with {clearance:.4g} clearance", g)
     return fitted, moves
+
+
+def _apart(A: tuple[np.ndarray, np.ndarray], B: tuple[np.ndarray, np.ndarray], parent: tuple[np.ndarray, np.ndarray],
+           sibling: float, clearance: float, min_edge: float) -> SeparateResult | None:
+    """Two siblings parted by the sibling clearance with both still inside their parent with the clearance,
+    or None."""
+    try:
+        r = separate(*A, *B, sibling, min_edge_units=min_edge)
+    except NestingError:
+        return None
+    for X in (r.a, r.b):
+        if X.method != "none" and not (inside(X.vertices, X.faces, *parent)
+                                       and min_distance(X.vertices, X.faces, *parent) >= clearance * (1 - 1e-9)):
+            return None
+    return r
 
 
 def fit_problem(g: str, p: str, inner: tuple[np.ndarray, np.ndarray], outer: tuple[np.ndarray, np.ndarray],
@@ -447,13 +525,16 @@ def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], 
     """Fit the papermeshes of a model inside each other with the print clearance; store the fitted ones.
     `min_edge_mm` gives a group's shortest edge where it is not the default (`groups.<g>.min_edge_mm`);
     `paper_mm` (paper thickness) raises the clearance to what the paper needs (`paper.nesting_clearance_mm`,
-    the catalog's `clearance_mm` a floor; None: `clearance_mm` alone)."""
+    the catalog's `clearance_mm` a floor; None: `clearance_mm` alone) and parts siblings by the sibling gap
+    (`paper.sibling_gap_mm`) where they can be."""
     logger = get_run_logger()
     store = Store(store_url)
     meshes = {g: store.get_mesh(ref) for g, ref in papermesh_refs.items()}
     edges = {g: (min_edge_mm or {}).get(g, TOL.min_edge_mm) / mm_per_unit for g in meshes}
     clearance_mm = nesting_clearance_mm(clearance_mm, paper_mm)
-    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges, mm_per_unit)
+    sibling_mm = None if paper_mm is None else max(clearance_mm, sibling_gap_mm(paper_mm))
+    fitted, moves = fit_hierarchy(meshes, parents, order, clearance_mm / mm_per_unit, edges, mm_per_unit,
+                                  None if sibling_mm is None else sibling_mm / mm_per_unit)
     refs, created = {}, []
     for g in order:
         # geometry and provenance only: an unchanged mesh keeps its ref, so nothing after re-runs
@@ -467,4 +548,5 @@ def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], 
     out_moves = {g: {"fit": m["method"], "max_move_mm": m["max_move"] * mm_per_unit,
                      "mean_move_mm": m["mean_move"] * mm_per_unit, "moved_vertices": m["moved_vertices"],
                      "moved_share": m["moved_share"]} for g, m in moves.items()}
-    return {"refs": refs, "created": created, "moves": out_moves, "clearance_mm": clearance_mm}
+    return {"refs": refs, "created": created, "moves": out_moves, "clearance_mm": clearance_mm,
+            "sibling_clearance_mm": sibling_mm}
