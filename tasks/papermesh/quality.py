@@ -99,9 +99,16 @@ def _flip_pass(m: EditableMesh, project: Project, fidelity: float, min_angle: fl
     ef = m.edge_faces()
     vf = m.vertex_faces()
     touched: set[int] = set()
+    face_angle: dict[int, float] = {}  # min angle of the faces not flipped yet (vertices stay put in this pass)
+
+    def angle_of(i: int) -> float:
+        if i not in face_angle:
+            face_angle[i] = _min_angle(_tri(m, m.F[i]))
+        return face_angle[i]
+
     cand = []
     for (u, v), fs in ef.items():
-        worst = min(_min_angle(_tri(m, m.F[i])) for i in fs)
+        worst = min(angle_of(i) for i in fs)
         if worst < min_angle:
             cand.append((worst, u, v))
     cand.sort()
@@ -118,7 +125,7 @@ def _flip_pass(m: EditableMesh, project: Project, fidelity: float, min_angle: fl
         new = [(u, b, a), (b, v, a)]
         old_n = _normal(_tri(m, m.F[f1])) + _normal(_tri(m, m.F[f2]))
         old_n /= max(np.linalg.norm(old_n), 1e-300)
-        old_worst = min(_min_angle(_tri(m, m.F[f1])), _min_angle(_tri(m, m.F[f2])))
+        old_worst = min(angle_of(f1), angle_of(f2))  # neither is touched: both as when collected
         new_worst = _ok_faces(m, new, old_n)
         if new_worst <= old_worst + 1e-9:
             continue
