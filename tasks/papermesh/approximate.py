@@ -262,14 +262,16 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, po
     for _ in range(3):
         P, PF, log = enforce_quality(P, PF, project, target, tol.min_angle_deg, min_edge * 1.001, 0.005 * diag)
         notes.append(f"quality: {log.flips} flips, {log.collapses} collapses, {log.splits} splits, {log.relaxed} moves")
-        if not self_intersecting_faces(P, PF).any():
+        crossing = self_intersecting_faces(P, PF)
+        if not crossing.any():
             break
         P, PF = untangle(P, PF)
+        crossing = None  # not tested after the untangling
         notes.append("untangled self-intersections")
     # polish: a last fit that may not break any limit (angles, edges, no new self-intersection)
     P = refine_fit(
         P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed,
-        min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001,
+        min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001, self_intersections=crossing,
     )
     return P, PF, notes
 

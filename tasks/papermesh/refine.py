@@ -59,6 +59,7 @@ def refine_fit(
     damping: float = 0.3,
     min_edge: float = 0.0,
     seed: int = 0,
+    self_intersections: np.ndarray | None = None,
 ) -> np.ndarray:
     """Move the vertices of a coarse closed mesh to reduce its symmetric distance to the structure.
 
@@ -77,6 +78,8 @@ def refine_fit(
     min_angle_deg, min_edge : a vertex step that makes an angle or edge of its faces smaller than
         these (or than before, if that was smaller already) is undone
     damping : weight of the current positions relative to the mean data weight per vertex
+    self_intersections : (F,) bool, the self-intersecting faces of `vertices` when the caller knows them
+        (`meshcheck.self_intersecting_faces`); each round's test of the accepted positions is passed on too
 
     Returns
     -------
@@ -87,6 +90,7 @@ def refine_fit(
     step = max(1, len(structure.points) // n_structure)
     S = structure.points[::step]
     floor = np.radians(min_angle_deg)
+    si = self_intersections
     for it in range(iterations):
         q, f = closest_faces(S, V, F)
         own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1)
@@ -94,7 +98,7 @@ def refine_fit(
         points = np.concatenate([q, own.points])
         face = np.concatenate([f, own.face_index])
         goal = np.concatenate([S, target])
-        V = _guarded(V, _solve(V, F, points, face, goal, damping), F, floor, min_edge)
+        V, si = _guarded(V, _solve(V, F, points, face, goal, damping), F, floor, min_edge, si)
     return V
 
 
@@ -116,32 +120,40 @@ def _solve(V, F, points, face, goal, damping):
     return np.asarray(spsolve(lhs, rhs)).reshape(V.shape)
 
 
-def _guarded(old: np.ndarray, new: np.ndarray, F: np.ndarray, floor: float, min_edge: float = 0.0) -> np.ndarray:
+def _guarded(old: np.ndarray, new: np.ndarray, F: np.ndarray, floor: float, min_edge: float = 0.0,
+             si_old: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Damp, then undo, the moves of vertices whose faces would flip, get an angle under `floor` or an
-    edge under `min_edge` (or under their old value, if that was smaller) or newly self-intersect."""
+    edge under `min_edge` (or under their old value, if that was smaller) or newly self-intersect.
+
+    `si_old`: the self-intersecting faces of `old`, if known (else tested when first needed). Returns the
+    positions and their self-intersecting faces when tested on the returned positions (else None)."""
     n_old = face_normals(old, F)
     old_min = np.nan_to_num(triangle_angles(old, F), nan=0.0).min(axis=1)
     old_edge = edge_lengths(old, F).min(axis=1)
-    si_old = self_intersecting_faces(old, F)
+    tested: dict[str, np.ndarray] = {} if si_old is None else {"old": si_old}
 
     def bad_faces(X):
         ang = np.nan_to_num(triangle_angles(X, F), nan=0.0).min(axis=1)
         flip = np.einsum("ij,ij->i", n_old, face_normals(X, F)) < 0.5
         short = edge_lengths(X, F).min(axis=1) < np.minimum(min_edge, old_edge)
         bad = flip | short | (ang < np.minimum(floor, old_min))
+        tested.pop("new", None)
         if bad.any():  # the cheap tests first; the intersection test only for an otherwise valid step
             return bad
-        return self_intersecting_faces(X, F) & ~si_old
+        if "old" not in tested:
+            tested["old"] = self_intersecting_faces(old, F)
+        tested["new"] = self_intersecting_faces(X, F)
+        return tested["new"] & ~tested["old"]
 
     for _ in range(8):
         bad = bad_faces(new)
         if not bad.any():
-            return new
+            return new, tested.get("new")
         idx = np.unique(F[bad])
         new[idx] = 0.5 * (new[idx] + old[idx])
     idx = np.unique(F[bad_faces(new)])
     new[idx] = old[idx]
-    return new
+    return new, None
 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 10) -> tuple[np.ndarray, np.ndarray]:
