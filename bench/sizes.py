@@ -1,8 +1,8 @@
 """Build shipped entries at their catalog size and at a chosen size on several papers; print one table row each.
 
 Usage: `nice .venv/bin/python bench/sizes.py [catalog/colin27.yaml ...] [--size-mm 180] [--papers A4,Letter]
-[--out DIR]` (default: every shipped entry; one store per entry, so each paper after the first re-runs only
-the steps the size or the paper reaches).
+[--out DIR] [--store URL]` (default: every shipped entry; one store per entry, so each paper after the first
+re-runs only the steps the size or the paper reaches; `--store` shares one, e.g. a warm store).
 
 Per build: size, paper, pieces, patches, sheets, share of the printable area used, the smallest label cap
 height on the sheets (mm; numbers and names as planned), how many numbers are under 2 mm, and the steps that
@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size-mm", type=float, default=180.0, help="the chosen size (default 180)")
     parser.add_argument("--papers", default="A4,Letter", help="papers for the chosen size (default A4,Letter)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: a temporary one)")
+    parser.add_argument("--store", default=None,
+                        help="one store for every entry, e.g. a warm one (default: a fresh one per entry)")
     args = parser.parse_args(argv)
     entries = args.entries or sorted((ROOT / "catalog").glob("*.yaml"))
     from prefect.testing.utilities import prefect_test_harness
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         root = args.out or Path(tmp)
         for path in entries:
             entry = load_entry(path)
-            store = str(Path(tmp) / f"{path.stem}.zarr")
+            store = args.store or str(Path(tmp) / f"{path.stem}.zarr")
             runs = [(None, entry.options.size_mm, entry.options.paper)]
             runs += [({"size_mm": args.size_mm, "paper": p}, args.size_mm, p) for p in args.papers.split(",")]
             for overrides, size, paper in runs:

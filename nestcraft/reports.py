@@ -35,6 +35,7 @@ from prefect.artifacts import (
 )
 
 THUMB_PX = 240  # the longest side of a preview thumbnail embedded in the summary
+IMAGE_PX = 800  # the longest side of a preview published as an image artifact
 TABLE2_STEPS = ("approximate", "hierarchy", "viewpoint", "cut", "stability", "unfold")
 
 
@@ -248,8 +249,10 @@ def publish_build(result) -> None:
             create_link_artifact(path.as_uri(), link_text=path.name, key=f"{key}-{what}",
                                  description=f"{result.entry}: {what}")
     for png in previews(result):
-        create_image_artifact(png.resolve().as_uri(), key=artifact_key(result.entry, png.stem),
-                              description=f"{result.entry}: {png.name}")
+        # Embedded, not linked: a browser showing the dashboard over http never loads a file:// image, and the
+        # dashboard may run on another machine than the build.
+        create_image_artifact(thumbnail_uri(png, IMAGE_PX), key=artifact_key(result.entry, png.stem),
+                              description=f"{result.entry}: {png.name} ({png.resolve().as_uri()})")
 
 
 def failure_reason(state) -> str:

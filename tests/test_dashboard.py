@@ -64,10 +64,23 @@ def test_the_summary_names_every_step_and_piece_with_table_2(built):
 
 
 @pytest.mark.slow
-def test_previews_and_outputs_are_file_urls(built):
+def test_previews_are_embedded_images_and_outputs_file_urls(built):
+    """A preview is published as the picture itself (a data URI: a browser on the dashboard never loads file://
+    images), its description naming the file; the PDF and net are links to the files."""
+    import base64
+    import io
+
+    from PIL import Image
+
     root, _, _, arts = built
     out = (root / "out").resolve()
-    assert arts["nested-preview"].type == "image" and arts["nested-preview"].data == (out / "preview.png").as_uri()
+    art = arts["nested-preview"]
+    assert art.type == "image" and art.data.startswith("data:image/png;base64,")
+    with Image.open(io.BytesIO(base64.b64decode(art.data.split(",", 1)[1]))) as shown, \
+            Image.open(out / "preview.png") as saved:
+        assert max(shown.size) == min(800, max(saved.size))
+        assert abs(shown.size[0] / shown.size[1] - saved.size[0] / saved.size[1]) < 0.02
+    assert (out / "preview.png").as_uri() in art.description
     assert (out / "nested.pdf").as_uri() in arts["nested-pdf"].data
     assert (out / "nested.net.json").as_uri() in arts["nested-net"].data
 
