@@ -93,7 +93,7 @@ def refine_fit(
     si = self_intersections
     for it in range(iterations):
         q, f = closest_faces(S, V, F)
-        own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1)
+        own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1, tree=False)
         target, _ = structure.closest(own.points)
         points = np.concatenate([q, own.points])
         face = np.concatenate([f, own.face_index])

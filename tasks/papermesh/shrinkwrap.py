@@ -36,7 +36,7 @@ class SurfaceSample:
     points: np.ndarray  # (P, 3) float64
     normals: np.ndarray  # (P, 3) float64, unit
     face_index: np.ndarray  # (P,) int64
-    tree: cKDTree
+    tree: cKDTree | None  # None when drawn without one (`sample_surface(..., tree=False)`): no `closest`
 
     def closest(self, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Approximate closest surface points: nearest sample, then projection onto its face plane.
@@ -52,7 +52,8 @@ class SurfaceSample:
         return query - d[:, None] * n, idx
 
 
-def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> SurfaceSample:
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0, tree: bool = True
+                   ) -> SurfaceSample:
     """Draw `n` points uniformly by area (deterministic for a seed).
 
     Parameters
@@ -61,6 +62,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     faces : (F, 3) int64
     n : number of points
     seed : seed of the numpy Generator
+    tree : build the k-d tree of the points (closest-point queries); the fit's own samples need none
     """
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
@@ -78,7 +80,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     t = tri[fi]
     pts = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
     normals = cross[fi] / np.maximum(dbl[fi], np.finfo(float).tiny)[:, None]
-    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, leafsize=SAMPLE_LEAF))
+    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, leafsize=SAMPLE_LEAF) if tree else None)
 
 
 def hull_wrap(points: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
