@@ -26,6 +26,10 @@ child, the outer and the other cavities. The Colin27 brain, around its three nuc
 was cut only with this slack (its closest cavity rims reached 9.3 degrees and 2.15 mm edges within the
 outer's fidelity).
 
+With a paper thickness, a cavity is never grown by less than the paper's gap to part it from a sibling's
+cavity: siblings whose cavities come closer than a piece's shortest edge share one (`shared_cavity`), since
+the cap strip between two rims that close cannot meet the limits, and no paper wall fits there either.
+
 Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
 lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
 at different depths along the view), `plane_point` slides it along its normal to cut every child evenly.
@@ -52,6 +56,7 @@ from nestcraft.meshcheck import MeshReport, mesh_report, papermesh_problems
 from nestcraft.tasks.cut.cap import plane_basis, triangle_quality, triangulate_cap
 from nestcraft.tasks.cut.rim import Limits, Reference
 from nestcraft.tasks.cut.section import Section, insert_section, repair_section, slide_rim_vertex, split_rim_edge
+from nestcraft.tasks.cut.shared_cavity import share_cavities
 from nestcraft.tasks.nesting.fit import min_distance
 from nestcraft.tasks.nesting.proximity import winding_number
 from nestcraft.tasks.papermesh.quality import enforce_quality
@@ -214,10 +219,12 @@ def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float,
     return G
 
 
-def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS
+def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS, floor: float | None = None
                   ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
     """Each child grown by its gap into its cavity; a cavity that meets the outer or another cavity (a sharp
-    vertex moves up to 3 x the gap) has its gap halved and is grown again, at most `rounds` times."""
+    vertex moves up to 3 x the gap) has its gap halved and is grown again, at most `rounds` times. With a
+    `floor` (the paper's gap), a cavity that meets another cavity is not grown by less than that: two such
+    children share one cavity instead (`shared_cavity`); one that meets the outer is still halved."""
     gaps = list(gaps)
 
     def one(k: int) -> np.ndarray:
@@ -226,13 +233,14 @@ def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_H
 
     cavities = [(one(k), F) for k, (_, F) in enumerate(kids)]
     for _ in range(rounds):
+        out = {k for k, cv in enumerate(cavities) if min_distance(*cv, outer_V, outer_F) == 0.0}
         bad = [k for k, cv in enumerate(cavities)
-               if min_distance(*cv, outer_V, outer_F) == 0.0
-               or any(min_distance(*cv, *o) == 0.0 for j, o in enumerate(cavities) if j != k)]
+               if k in out or (any(min_distance(*cv, *o) == 0.0 for j, o in enumerate(cavities) if j != k)
+                               and (floor is None or gaps[k] > floor * (1 + 1e-9)))]
         if not bad:
             break
         for k in bad:
-            gaps[k] *= 0.5
+            gaps[k] = gaps[k] * 0.5 if floor is None or k in out else max(gaps[k] * 0.5, floor)
             cavities[k] = (one(k), kids[k][1])
     return gaps, cavities
 
@@ -350,7 +358,13 @@ def cut_level(
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
     gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities, min_gap_mm)
-    _check_cavities(OV, OF, kids, cavities)
+    groups = [[k] for k in range(len(kids))]
+    if min_gap_mm is not None:  # with a paper thickness, siblings too close for a wall share a cavity
+        groups, cavities = share_cavities((OV, OF), kids, gaps, cavities, mm_per_unit,
+                                          lambda P, g: convex_cavity(P, g, mm_per_unit, tol), tol,
+                                          growths=(1.0, 1.0 / (1.0 - HULL_SLACK)))
+    _check_cavities(OV, OF, kids, cavities, groups)
+    group_gaps = [max(gaps[k] for k in grp) for grp in groups]
     min_edge = tol.min_edge_mm / mm_per_unit
     fidelity = tol.mean_error_frac * float(np.linalg.norm(np.ptp(OV, axis=0)))  # the papermesh's own error budget
 
@@ -361,12 +375,13 @@ def cut_level(
                       tuple((v, f, KEEP_OUT_FRAC * g) for v, f, g in obstacles), mm_per_unit)
 
     # the outer keeps clear of the cavities; a cavity of its child, the outer and the other cavities
-    refs = [Reference(OV, OF, n, c, limits([(*cv, g) for cv, g in zip(cavities, gaps, strict=True)], fidelity))]
-    for k, (V, F) in enumerate(cavities):
-        others = [(*cv, g) for j, (cv, g) in enumerate(zip(cavities, gaps, strict=True)) if j != k]
-        refs.append(Reference(V, F, n, c, limits([(*kids[k], gaps[k]), (OV, OF, gaps[k]), *others],
-                                                 cavity_fidelity)))
-    names = ["outer"] + [f"cavity {k}" for k in range(len(kids))]
+    refs = [Reference(OV, OF, n, c, limits([(*cv, g) for cv, g in zip(cavities, group_gaps, strict=True)],
+                                           fidelity))]
+    for i, (V, F) in enumerate(cavities):
+        others = [(*cv, g) for j, (cv, g) in enumerate(zip(cavities, group_gaps, strict=True)) if j != i]
+        own = [(*kids[k], gaps[k]) for k in groups[i]]
+        refs.append(Reference(V, F, n, c, limits([*own, (OV, OF, group_gaps[i]), *others], cavity_fidelity)))
+    names = ["outer"] + [f"cavity {'+'.join(map(str, grp))}" for grp in groups]
     # every section is inserted (which raises) before any is repaired (which does not), so the first error is
     # the one cutting them one after the other gives, and a surface that misses the limits spares the repair
     # of those after it
@@ -381,7 +396,7 @@ def cut_level(
         sections.append(s)
         notes.append(f"{name}: {s.snapped} vertices snapped to the plane, {s.log['flips']} flips, "
                      f"{s.log['collapses']} collapses, {s.log['moves']} moves")
-    V, side_faces, cap_T = _assemble(sections, refs, p0, mm_per_unit, tol)
+    V, side_faces, cap_T = _assemble(sections, refs, p0, mm_per_unit, tol, [0] + [grp[0] + 1 for grp in groups])
     pieces = _pieces(V, side_faces, cap_T)
     _validate(pieces, kids, n, c, mm_per_unit, tol)
     envelope = to_manifold(OV, OF, "outer")
@@ -398,7 +413,12 @@ def cut_level(
                      f"{p.report.min_angle_deg:.1f} deg, min edge {p.report.min_edge * mm_per_unit:.1f} mm")
         if p.report.n_faces > FACE_FACTOR * face_budget:
             notes.append(f"{p.name}: {p.report.n_faces} faces, over {FACE_FACTOR:g}x the face budget {face_budget}")
-    return CutResult(tuple(pieces), CutPlane(n, p0, c), tuple(cavities), env_vol, tuple(notes))
+    if any(len(grp) > 1 for grp in groups):
+        notes.append("shared cavities: " + "; ".join("children " + ", ".join(map(str, grp))
+                                                     for grp in groups if len(grp) > 1))
+    per_child = {k: cavities[i] for i, grp in enumerate(groups) for k in grp}
+    return CutResult(tuple(pieces), CutPlane(n, p0, c), tuple(per_child[k] for k in range(len(kids))), env_vol,
+                     tuple(notes))
 
 
 _CAVITIES: dict[str, tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]] = {}
@@ -413,7 +433,8 @@ def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False
         h.update(np.ascontiguousarray(a).tobytes())
     key = h.hexdigest()
     if key not in _CAVITIES:
-        gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol, min_gap_mm))
+        gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol, min_gap_mm),
+                                       floor=None if min_gap_mm is None else min_gap_mm / mm_per_unit)
         if hull:
             cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
         if len(_CAVITIES) >= CAVITY_MEMO:
@@ -423,24 +444,31 @@ def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False
     return list(gaps), [(v.copy(), f.copy()) for v, f in cavities]
 
 
-def _check_cavities(OV, OF, kids, cavities) -> None:
-    """Each grown cavity is a clean closed surface inside the outer, apart from the others."""
-    for k, (V, F) in enumerate(cavities):
+def _check_cavities(OV, OF, kids, cavities, groups=None) -> None:
+    """Each grown cavity (one per group of children, see `shared_cavity`; default one per child) is a clean
+    closed surface inside the outer, apart from the others, around its children."""
+    groups = groups or [[k] for k in range(len(kids))]
+    for i, (V, F) in enumerate(cavities):
+        k = groups[i][0]
         r = mesh_report(V, F)
         if r.self_intersections or r.genus != 0:
             raise MeshError(f"cavity {k} (child {k} grown by the gap) self-intersects or is not genus 0", "cut")
-        if min_distance(V, F, *kids[k]) == 0.0:
-            raise MeshError(f"cavity {k} meets its child: growing it by the gap left a face inside it", "cut")
+        for k in groups[i]:
+            if min_distance(V, F, *kids[k]) == 0.0:
+                raise MeshError(f"cavity {k} meets its child: growing it by the gap left a face inside it", "cut")
+        k = groups[i][0]
         if min_distance(V, F, OV, OF) == 0.0 or winding_number(V[:1], OV, OF)[0] < 0.5:
             raise NestingError(f"child {k} is not inside the outer with the clearance (its cavity meets the outer)",
                                "cut")
-        for j in range(k):
+        for j in range(i):
             if min_distance(V, F, *cavities[j]) == 0.0:
-                raise NestingError(f"children {j} and {k} are closer than the clearance (their cavities meet)", "cut")
+                raise NestingError(f"children {groups[j][0]} and {k} are closer than the clearance (their cavities "
+                                   f"meet)", "cut")
 
 
-def _assemble(sections: list[Section], refs: list[Reference], p0, mm_per_unit, tol):
-    """All vertices, per side the side faces (cavities inverted) with their source surface, and the cap
+def _assemble(sections: list[Section], refs: list[Reference], p0, mm_per_unit, tol, labels: list[int] | None = None):
+    """All vertices, per side the side faces (cavities inverted) with their source surface (`labels[k]` for
+    section k, default k), and the cap
     triangles (outward for the bottom side, i.e. along +n). A cap that misses the limits gets its rim
     adjusted, then is triangulated again: rim vertices at the ends of a short cap edge slide apart along
     their rims, else rim edges at the corners of bad cap triangles are split (in both side surfaces)."""
@@ -471,7 +499,8 @@ def _assemble(sections: list[Section], refs: list[Reference], p0, mm_per_unit, t
         F = s.faces[:, ::-1] if k else s.faces
         for side in (1, -1):
             side_faces[side].append(F[s.face_side == side] + offsets[k])
-            sources[side].append(np.full(int((s.face_side == side).sum()), k, np.int64))
+            sources[side].append(np.full(int((s.face_side == side).sum()), k if labels is None else labels[k],
+                                         np.int64))
     steiner = p0 + cap.steiner @ basis
     steiner -= (steiner @ n - c)[:, None] * n
     to_global = np.concatenate([rim, len(V) + np.arange(len(steiner))])
