@@ -365,12 +365,15 @@ def _one_sided(points, sample, V, F, k, near=None):
     best = np.full(len(points), np.inf)
     for j in range(cand.shape[1]):
         col = cand[:, j]
-        if (j and not (col != cand[:, j - 1]).any()) or (col < 0).all():
+        new = col >= 0
+        if j:  # a face measured for a point already (sorted: its repeats are adjacent) gives the same distance
+            new &= col != cand[:, j - 1]
+        rows = np.flatnonzero(new)
+        if not len(rows):
             continue
-        ok = col >= 0
-        tri = V[F[np.where(ok, col, cand[:, -1])]]
-        q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])
-        best = np.minimum(best, np.where(ok, np.linalg.norm(points - q, axis=1), np.inf))
+        tri = V[F[col[rows]]]
+        q = closest_on_triangles(points[rows], tri[:, 0], tri[:, 1], tri[:, 2])  # row by row: a subset's values
+        best[rows] = np.minimum(best[rows], np.linalg.norm(points[rows] - q, axis=1))  # are the whole batch's
     return best
 
 
