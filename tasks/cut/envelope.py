@@ -58,6 +58,7 @@ from nestcraft.tasks.cut.rim import Limits, Reference
 from nestcraft.tasks.cut.section import Section, insert_section, repair_section, slide_rim_vertex, split_rim_edge
 from nestcraft.tasks.cut.shared_cavity import share_cavities
 from nestcraft.tasks.nesting.fit import min_distance
+from nestcraft.tasks.nesting.paper import walls_mm
 from nestcraft.tasks.nesting.proximity import winding_number
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import closest_faces
@@ -85,6 +86,7 @@ HULL_ROOM = (0.0, 1 / 6, 1 / 3)  # extra growth of a convex cavity that its repa
 # cavity fidelity (at most 0.5 mm of the 1.5 mm), tried in turn
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
+EVEN_SHARE = 0.3  # planes that leave this share of every child on each side are tried first (`even_first`)
 
 
 @dataclass(frozen=True)
@@ -309,6 +311,7 @@ def cut_level(
     tol=TOL,
     hull_cavities: bool = False,
     min_gap_mm: float | None = None,
+    shared_cavities: bool = False,
 ) -> CutResult:
     """Cut a nested level by the plane through `point` with `normal` into valid papermesh pieces.
 
@@ -324,6 +327,9 @@ def cut_level(
         coarse and close to their children, could not be cut)
     min_gap_mm : smallest gap between a child and its cavity at print scale (`paper.cavity_gap_mm`; None: a
         share of the clearance, see `cavity_gaps`)
+    shared_cavities : with `min_gap_mm`, never grow a cavity by less than it to part it from a sibling's
+        (`grow_cavities` halves such gaps otherwise), and give siblings whose cavities then come closer than the
+        parent's two walls one cavity (`shared_cavity`)
     tol : tolerances (angle, edge, clearance, mean error as the outer's repair fidelity, cavity fidelity)
 
     Returns
@@ -357,12 +363,13 @@ def cut_level(
             side = "top" if (d >= 0).all() else "bottom"
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
-    gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities, min_gap_mm)
+    shared = shared_cavities and min_gap_mm is not None
+    gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities, min_gap_mm, floored=shared)
     groups = [[k] for k in range(len(kids))]
-    if min_gap_mm is not None:  # with a paper thickness, siblings too close for a wall share a cavity
-        groups, cavities = share_cavities((OV, OF), kids, gaps, cavities, mm_per_unit,
-                                          lambda P, g: convex_cavity(P, g, mm_per_unit, tol), tol,
-                                          growths=(1.0, 1.0 / (1.0 - HULL_SLACK)))
+    if shared:  # siblings too close for the parent's walls between their cavities share one
+        groups, cavities = share_cavities((OV, OF), kids, gaps, cavities,
+                                          lambda P, g: convex_cavity(P, g, mm_per_unit, tol),
+                                          walls_mm(min_gap_mm) / mm_per_unit, growths=(1.0, 1.0 / (1.0 - HULL_SLACK)))
     _check_cavities(OV, OF, kids, cavities, groups)
     group_gaps = [max(gaps[k] for k in grp) for grp in groups]
     min_edge = tol.min_edge_mm / mm_per_unit
@@ -424,17 +431,19 @@ def cut_level(
 _CAVITIES: dict[str, tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]] = {}
 
 
-def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False, min_gap_mm: float | None = None
+def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False, min_gap_mm: float | None = None,
+                   floored: bool = False
                    ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
     """Gaps and cavities of a level's children (grown, or convex where valid with `hull`). They do not depend
     on the plane, so the fallback's attempts share them: memoised per process by a digest of the inputs."""
-    h = hashlib.sha256(repr((mm_per_unit, tol, hull) + ((min_gap_mm,) if min_gap_mm is not None else ())).encode())
+    h = hashlib.sha256(repr((mm_per_unit, tol, hull) + ((min_gap_mm,) if min_gap_mm is not None else ())
+                            + (("floored",) if floored else ())).encode())
     for a in (OV, OF, *(x for kid in kids for x in kid)):
         h.update(np.ascontiguousarray(a).tobytes())
     key = h.hexdigest()
     if key not in _CAVITIES:
         gaps, cavities = grow_cavities(OV, OF, kids, cavity_gaps(OV, OF, kids, mm_per_unit, tol, min_gap_mm),
-                                       floor=None if min_gap_mm is None else min_gap_mm / mm_per_unit)
+                                       floor=min_gap_mm / mm_per_unit if floored and min_gap_mm else None)
         if hull:
             cavities = hull_cavities_of(OV, OF, kids, gaps, cavities, mm_per_unit, tol)
         if len(_CAVITIES) >= CAVITY_MEMO:
@@ -640,6 +649,28 @@ def plane_point(children: list[tuple[np.ndarray, np.ndarray]], normal: np.ndarra
     return centre if shares[best] <= here else centre + (offsets[best] - c0) * n
 
 
+def cut_shares(children: list[tuple[np.ndarray, np.ndarray]], normal: np.ndarray, point: np.ndarray) -> float:
+    """The smallest share of a child's extent along `normal` on either side of the plane through `point`."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    c = float(n @ np.asarray(point, float))
+    spans = np.array([[float((v @ n).min()), float((v @ n).max())] for v, _ in children])
+    return float((np.minimum(c - spans[:, 0], spans[:, 1] - c) / np.maximum(np.ptp(spans, axis=1), 1e-300)).min())
+
+
+def even_first(D: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
+               point: np.ndarray | Callable[[np.ndarray], np.ndarray], share: float = EVEN_SHARE) -> list[int]:
+    """Indices of the ranked directions in rank order, except that planes cutting some child by less than `share`
+    of its extent on one side come after all others (a plane that misses a child keeps its place: it fails at
+    once). A child cut near its tip rests in a shallow bowl of the bottom piece once the lid is lifted, and
+    tilts or rolls out of it (Colin27's thalamus at 180 mm: 15 % of it in the bowl, tilted 12 to 24 degrees;
+    the best planes cut all five children at 33 % or more)."""
+    later = []
+    for d in D:
+        s = cut_shares(children, d, point(d) if callable(point) else point) if np.linalg.norm(d) > 0 else 0.0
+        later.append(0.0 < s < share)
+    return sorted(range(len(D)), key=lambda i: later[i])
+
+
 @dataclass(frozen=True)
 class CutAttempt:
     """One direction of the ranking as the fallback saw it."""
@@ -672,7 +703,8 @@ def cut_with_fallback(
 ) -> tuple[CutResult, list[CutAttempt]]:
     """Cut along the best-ranked view whose plane gives a valid (and accepted) cut.
 
-    Directions are tried in order; one whose plane matches an already seen one (d and -d give the same
+    Directions are tried in rank order, those that cut every child evenly first (`even_first`, unless `start`
+    asks for a given view); one whose plane matches an already seen one (d and -d give the same
     plane, within DUPLICATE_PLANE_DEG) is skipped, and the first `start` distinct planes are passed over
     (`start=1` forces the second-best view). `point` is the planes' point, or a function of the normal
     giving it (see `plane_point`). `precheck(normal)` may reject a plane before cutting, and
@@ -691,12 +723,14 @@ def cut_with_fallback(
         no attempted direction gives a valid cut (the message lists every reason).
     """
     D = np.asarray(ranking_directions, float).reshape(-1, 3)
+    order = even_first(D, children, point) if start == 0 and len(children) > 1 else range(len(D))
     cos_dup = np.cos(np.radians(DUPLICATE_PLANE_DEG))
     attempts: list[CutAttempt] = []
     seen: list[tuple[int, np.ndarray]] = []
     n_cuts = 0
     t_start = time.perf_counter()
-    for i, d in enumerate(D):
+    for i in order:
+        d = D[i]
         if n_cuts >= max_attempts:
             break
         if time_budget_s is not None and n_cuts and time.perf_counter() - t_start > time_budget_s:
@@ -731,8 +765,17 @@ def cut_with_fallback(
                 result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, hull_cavities=True,
                                    min_gap_mm=min_gap_mm)
             except (NestingError, BudgetError, MeshError) as hull_exc:
-                attempts.append(CutAttempt(i, f"{exc}; with convex cavities: {hull_exc}", time.perf_counter() - t0))
-                continue
+                why = f"{exc}; with convex cavities: {hull_exc}"
+                result = None
+                if min_gap_mm is not None and len(children) > 1:  # cavities at the paper's gap, close ones shared
+                    try:
+                        result = cut_level(*outer, children, d, p0, mm_per_unit, face_budget, tol, hull_cavities=True,
+                                           min_gap_mm=min_gap_mm, shared_cavities=True)
+                    except (NestingError, BudgetError, MeshError) as shared_exc:
+                        why += f"; with shared cavities: {shared_exc}"
+                if result is None:
+                    attempts.append(CutAttempt(i, why, time.perf_counter() - t0))
+                    continue
         t1 = time.perf_counter()
         why = accept(result) if accept is not None else None
         attempts.append(CutAttempt(i, why or "ok", t1 - t0, time.perf_counter() - t1))

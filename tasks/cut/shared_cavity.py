@@ -1,11 +1,10 @@
 """One cavity for siblings too close for a wall between their cavities (issue 12).
 
-Two cavities side by side are parted by the parent piece's paper: where the level is cut, that wall is a
-strip of the cap between the two rims, and a strip narrower than a piece's shortest edge cannot be
-triangulated within the limits (Colin27's thalamus and right striatum at 180 mm: rims 0.3 mm apart, cap
-angles of 2.5 degrees). Physically there is no room for a paper wall there either. So children whose
-cavities come closer than `Tolerances.cut_min_edge_mm` (or meet) share one cavity: the convex hull of all
-their vertices grown by the largest of their gaps, each child at least its own gap inside it. Groups are
+Two cavities side by side are parted by the parent piece's paper: two sheets, one on each cavity. Cavities
+grown by the paper's gap that come closer than that leave no room for the wall (and the cap strip between
+their rims cannot be triangulated within the limits: pebbles 1.5 mm apart gave cap angles of 2.5 degrees,
+the cut halved the gaps below the paper's to part them). Such children share one cavity: the convex hull of
+all their vertices grown by the largest of their gaps, each child at least its own gap inside it. Groups are
 closed under closeness: a shared cavity that comes too close to another cavity takes that one's children in.
 """
 
@@ -17,7 +16,6 @@ import numpy as np
 
 from nestcraft.errors import NestingError
 from nestcraft.tasks.nesting.fit import min_distance
-from nestcraft.tolerances import TOL
 
 Mesh = tuple[np.ndarray, np.ndarray]
 
@@ -42,10 +40,11 @@ def close_groups(cavities: list[Mesh], reach: float) -> list[list[int]]:
     return [groups[r] for r in sorted(groups)]
 
 
-def share_cavities(outer: Mesh, kids: list[Mesh], gaps: list[float], cavities: list[Mesh], mm_per_unit: float,
-                   hull: Callable[[np.ndarray, float], Mesh | None], tol=TOL, growths: tuple[float, ...] = (1.0,)
+def share_cavities(outer: Mesh, kids: list[Mesh], gaps: list[float], cavities: list[Mesh],
+                   hull: Callable[[np.ndarray, float], Mesh | None], reach: float, growths: tuple[float, ...] = (1.0,)
                    ) -> tuple[list[list[int]], list[Mesh]]:
-    """The level's cavity surfaces: (groups of children, one surface per group). A group of one keeps its own
+    """The level's cavity surfaces: (groups of children, one surface per group), for cavities closer than `reach`
+    (model units: the parent's two walls, `paper.walls_mm`) to each other sharing one. A group of one keeps its own
     cavity; a larger group gets `hull(points, growth x gap)` (the grown convex hull of its children's vertices,
     its largest gap), the first of `growths` whose hull holds each of its children at least that child's gap
     inside (a hull's quality repair may move it towards them) and clears the outer. The smallest growth comes
@@ -57,7 +56,6 @@ def share_cavities(outer: Mesh, kids: list[Mesh], gaps: list[float], cavities: l
     NestingError
         a group's shared cavity cannot be built (no valid hull, or it meets a child or the outer).
     """
-    reach = tol.cut_min_edge_mm / mm_per_unit
     surfaces = list(cavities)
     members = [[k] for k in range(len(kids))]
     while True:
