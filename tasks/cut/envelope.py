@@ -26,9 +26,12 @@ child, the outer and the other cavities. The Colin27 brain, around its three nuc
 was cut only with this slack (its closest cavity rims reached 9.3 degrees and 2.15 mm edges within the
 outer's fidelity).
 
-With a paper thickness, a cavity is never grown by less than the paper's gap to part it from a sibling's
-cavity: siblings whose cavities come closer than a piece's shortest edge share one (`shared_cavity`), since
-the cap strip between two rims that close cannot meet the limits, and no paper wall fits there either.
+Two cavities that meet have their gaps halved (`grow_cavities`), even below the paper's. With a paper
+thickness, a plane that fails with grown and with convex cavities is tried a third time with cavities never
+grown by less than the paper's gap, and siblings whose cavities then come closer than the parent's two walls
+share one (`shared_cavity`): no paper wall fits between them, and the cap strip between two rims that close
+cannot be triangulated within the limits. Planes that cut some child near its tip are tried last
+(`even_first`): such a child sits in a shallow bowl of the bottom piece and tilts out of it when opened.
 
 Growing a coarse child can leave it poking through its cavity at a saddle vertex; `bulge_where_crossed`
 lifts the cavity there. When the plane through the centre would miss a child or clip only its tip (children
