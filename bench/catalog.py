@@ -23,17 +23,6 @@ def say(line: str) -> None:
     sys.stdout.flush()
 
 
-def step_seconds(result) -> dict[str, float]:
-    """Seconds per Table-2 column from a build's step records (cold: every step ran)."""
-    out: dict[str, float] = {}
-    for r in result.records:
-        out[r.step] = out.get(r.step, 0.0) + r.seconds
-    stability = sum(lv["stability_s"] for lv in result.levels.values())
-    out["cut"] = out.get("cut", 0.0) - stability
-    out["stability"] = stability
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("entries", nargs="*", type=Path)
@@ -44,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from nestcraft.errors import NestcraftError
     from nestcraft.flows.build import build_model
+    from nestcraft.reports import step_seconds
 
     cols = ("approximate", "hierarchy", "viewpoint", "cut", "stability", "unfold")
     say("| model | " + " | ".join(cols) + " | other | total s | warm s | faces per level | pieces | pages |")

@@ -97,7 +97,9 @@ def step_seconds(result) -> dict[str, float]:
     out: dict[str, float] = {}
     for r in result.records:
         out[r.step] = out.get(r.step, 0.0) + r.seconds
-    stability = sum(lv.get("stability_s", 0.0) for lv in result.levels.values())
+    # A level's stability seconds were measured when its cut ran; a cut served from the cache spent none of them.
+    ran = {r.label for r in result.records if r.step == "cut" and not r.cached}
+    stability = sum(lv.get("stability_s", 0.0) for g, lv in result.levels.items() if g in ran)
     if "cut" in out:
         out["cut"] -= stability
         out["stability"] = stability

@@ -25,10 +25,13 @@ def free_port() -> int:
 
 
 @contextmanager
-def prefect_server(home: Path) -> Iterator[str]:
-    """Start a server with its database in `home`; yields its API URL once healthy; stops it after."""
+def prefect_server(home: Path, ui: bool = False) -> Iterator[str]:
+    """Start a server with its database in `home`; yields its API URL once healthy; stops it after. With `ui`,
+    the dashboard served with it talks to this server's port (by default its pages call 127.0.0.1:4200)."""
     port = free_port()
     env = dict(ENV, PREFECT_HOME=str(home))
+    if ui:
+        env["PREFECT_SERVER_UI_API_URL"] = f"http://127.0.0.1:{port}/api"
     env.pop("PREFECT_API_URL", None)
     server = subprocess.Popen([str(BIN / "prefect"), "server", "start", "--host", "127.0.0.1", "--port", str(port)],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)

@@ -129,3 +129,28 @@ def test_warnings_are_collected_per_flow_run():
 def test_artifact_keys_are_valid():
     assert artifact_key("Colin27") == "colin27"
     assert artifact_key("plant_cell", "open-Cyto plasm") == "plant-cell-open-cyto-plasm"
+
+
+def test_table_2_counts_stability_only_for_cuts_that_ran():
+    """A cut served from the cache spent none of the stability seconds its level records (they were measured when
+    it ran): Table 2 gave a negative cut time for a warm build before."""
+    from types import SimpleNamespace
+
+    from nestcraft.reports import table2_row
+    from nestcraft.results import StepRecord
+
+    levels = {"brain": {"stability_s": 3.14, "faces": 150}, "head": {"stability_s": 2.0, "faces": 150}}
+
+    def row(cached_brain: bool, cached_head: bool) -> dict:
+        records = [StepRecord("cut", "brain", cached_brain, 0.19 if cached_brain else 5.0),
+                   StepRecord("cut", "head", cached_head, 0.1 if cached_head else 4.0)]
+        result = SimpleNamespace(entry="m", records=records, levels=levels, groups=levels, seconds=9.0, pieces={},
+                                 files=[], pages=2)
+        return table2_row(result)
+
+    warm = row(True, True)
+    assert warm["cut s"] == 0.29 and warm["stability s"] == 0
+    cold = row(False, False)
+    assert cold["cut s"] == round(9.0 - 5.14, 2) and cold["stability s"] == 5.14
+    mixed = row(True, False)
+    assert mixed["cut s"] == round(0.19 + 4.0 - 2.0, 2) and mixed["stability s"] == 2.0
