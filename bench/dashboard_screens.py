@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         say(f"run {run.name!r}: {run.state_name}; artifacts: {', '.join(sorted(a.key or '?' for a in arts))}")
         for name, url in pages.items():
             png = args.out / f"{name}.png"
-            shoot(url, png)
+            shoot(url, png, size="1600,3400" if name.endswith("-summary") else "1600,1400")  # the whole summary
             say(f"{name}: {url} -> {png}")
     return 0
 
