@@ -16,6 +16,7 @@ import trimesh
 from nestcraft.errors import NestingError
 from nestcraft.meshcheck import edge_lengths, is_closed_genus0, mesh_report
 from nestcraft.tasks.cut.envelope import cavity_gaps, grow_cavities
+from nestcraft.tasks.cut.rim import HUG_SHARE, Limits, Reference, keep_out_floors
 from nestcraft.tasks.nesting import fit
 from nestcraft.tasks.nesting.fit import fit_hierarchy, fit_inside, inside, min_distance
 from nestcraft.tasks.nesting.hierarchy import to_manifold
@@ -153,6 +154,29 @@ def test_an_inner_papermesh_that_really_pokes_out_names_both_and_the_options():
     share = float(msg.split("(")[1].split("%")[0])
     assert 30.0 < share < 70.0
     assert "grow_mm: -" in msg and "options.clearance_mm" in msg
+
+
+def _tri_at(x: float, size: float = 0.5) -> np.ndarray:
+    """(1, 3, 3) a small triangle in the plane x = const, around the x axis."""
+    return np.array([[[x, -size, -size], [x, size, -size], [x, 0.0, size]]])
+
+
+def test_a_surface_that_hugs_a_keep_out_may_keep_a_share_of_its_own_distance():
+    """A cavity grown around a coarse child that touches its parent hugs the child closer than the keep-out
+    distance; the rim repair must still move its vertices there (the fsaverage pial's cavity, 0.10 mm from
+    its child against a 0.125 mm keep-out, kept a 3.7 degree sliver on every plane). Near such a keep-out
+    face the floor is HUG_SHARE of the uncut surface's distance; near the others the full keep-out stays."""
+    V0, F0 = icosphere(2, 10.0)
+    x0 = float(V0[:, 0].max())  # the sphere's vertex on +x; its opposite on -x is at -x0
+    near, far = _tri_at(x0 + 0.1)[0], _tri_at(-x0 - 1.0)[0]
+    KV, KF = np.vstack([near, far]), np.array([[0, 1, 2], [3, 4, 5]])
+    floors = keep_out_floors(V0, F0, KV, KF, 0.25)
+    assert floors[0] == pytest.approx(HUG_SHARE * 0.1) and floors[1] == 0.25
+    ref = Reference(V0, F0, np.array([0.0, 0.0, 1.0]), 0.0, Limits(10.0, 0.1, 1.0, ((KV, KF, 0.25),)))
+    assert ref.clear(_tri_at(x0 + 0.1 - 0.06))  # 0.06 from the hugged face: above its floor of 0.05
+    assert not ref.clear(_tri_at(x0 + 0.1 - 0.04))  # under it
+    assert not ref.clear(_tri_at(-x0 - 1.0 + 0.2))  # 0.2 from the other face: its keep-out (0.25) holds
+    assert ref.clear(_tri_at(-x0 - 1.0 + 0.3))
 
 
 # -- paper thickness ------------------------------------------------------------------------------------------

@@ -13,10 +13,13 @@ import numpy as np
 
 from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.geometry.measure import cross
-from nestcraft.tasks.nesting.proximity import PointMeshQuery, triangle_pair_distance
+from nestcraft.tasks.nesting.proximity import PointMeshQuery, close_face_pairs, triangle_pair_distance
 from nestcraft.tasks.papermesh.quality import EditableMesh
 
 SHIFTS = (1.0, 2.0, 4.0, 8.0)  # outward offsets (in keep-out distances) tried so chords do not cut inward
+HUG_SHARE = 0.5  # where the uncut surface is closer to a keep-out face than the keep-out distance (a cavity
+# grown around a sharp corner of a coarse child, a child touching its parent), repaired faces keep this share of
+# that distance from it instead
 
 
 @dataclass(frozen=True)
@@ -89,10 +92,12 @@ class Reference:
         self.V0, self.F0, self.limits = np.asarray(V0, float), np.asarray(F0, np.int64), limits
         self.n, self.c = np.asarray(normal, float), float(offset)
         self._spheres = []  # bounding spheres (centres, radii) of the keep-out faces
-        for V, G, _ in limits.keep_out:
+        self._floors = []  # per keep-out face, the distance repaired faces keep from it (`keep_out_floors`)
+        for V, G, dist in limits.keep_out:
             t = V[G]
             fc = t.mean(axis=1)
             self._spheres.append((fc, np.linalg.norm(t - fc[:, None], axis=2).max(axis=1)))
+            self._floors.append(keep_out_floors(self.V0, self.F0, V, G, dist))
         self.segments = section_segments(V0, F0, normal, offset)
         self._closest = PointMeshQuery(self.V0, self.F0)  # the uncut surface, queried for every candidate
         self._memo: dict[tuple, object] = {}  # error and on_surface by their arguments' bytes: the repair asks
@@ -124,7 +129,7 @@ class Reference:
         faces that can come that close)."""
         centre = tris.reshape(-1, 3).mean(axis=0)
         radius = float(np.linalg.norm(tris.reshape(-1, 3) - centre, axis=1).max())
-        for (V, G, dist), (fc, fr) in zip(self.limits.keep_out, self._spheres, strict=True):
+        for (V, G, dist), (fc, fr), floor in zip(self.limits.keep_out, self._spheres, self._floors, strict=True):
             near = np.flatnonzero(np.linalg.norm(fc - centre, axis=1) <= radius + fr + dist)
             if len(near) == 0:
                 continue
@@ -133,7 +138,7 @@ class Reference:
             a = np.repeat(np.arange(len(tris)), len(near))
             b = np.tile(near, len(tris))
             close = np.linalg.norm(tc[a] - fc[b], axis=1) - tr[a] - fr[b] < dist  # the others are clear
-            if close.any() and triangle_pair_distance(tris[a[close]], V[G[b[close]]]).min() < dist:
+            if close.any() and (triangle_pair_distance(tris[a[close]], V[G[b[close]]]) < floor[b[close]]).any():
                 return False
         return True
 
@@ -150,6 +155,22 @@ class Reference:
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
         q = a + t[:, None] * ab
         return q[np.argmin(np.linalg.norm(q - p, axis=1))]
+
+
+def keep_out_floors(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, G: np.ndarray, dist: float) -> np.ndarray:
+    """(K,) float64: how close repaired faces may come to each face of a keep-out mesh (V, G): `dist`, or
+    HUG_SHARE of the uncut surface's (V0, F0) own distance to that face where it is closer than `dist`.
+
+    A fixed distance would freeze the repair wherever the uncut surface already breaks it: the cavity of a
+    coarse child that touches its parent is grown by a halved gap and hugs the child's sharp corners closer
+    than the keep-out, so every move of a nearby rim vertex (whose faces span that corner) was refused, and the
+    plane's slivers stayed. Elsewhere the keep-out is unchanged; a floor is zero only where the uncut surface
+    already touches the keep-out (the cut refuses such cavities before)."""
+    floor = np.full(len(G), float(dist))
+    if dist > 0 and len(G):
+        _, face, d, _, _ = close_face_pairs(V0, F0, V, G, dist)
+        np.minimum.at(floor, face, np.minimum(dist, HUG_SHARE * d))
+    return floor
 
 
 def face_samples(tris: np.ndarray) -> np.ndarray:
