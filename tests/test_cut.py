@@ -181,6 +181,7 @@ def test_two_children(outer, two_children):
         assert cap.holes == 3  # the outer rim and one rim per cavity
 
 
+@pytest.mark.slow  # fast: test_cavities' convex-cavity flips and Colin27 hull cut
 def test_convex_cavities(outer):
     """With `hull_cavities`, a coarse bean bent by 150 degrees gets its convex hull grown by the gap as its
     cavity: convex (its volume is that of its own hull, 10 % more than the bean's grown cavity), clear of the
