@@ -133,6 +133,7 @@ def test_small_print_scale_gives_fewer_faces_with_long_enough_edges():
     assert any("fewer" in n or "decimating" in n for n in a.stats.notes)
 
 
+@pytest.mark.slow  # fast: test_both_candidates_honour_the_groups_own_minimum_edge_at_print_scale
 def test_shorter_minimum_edge_keeps_a_thin_structure_finer():
     V, F = icosphere(5)
     V = V * [12.0, 3.0, 2.5]  # a hippocampus-like spindle, 24 x 6 x 5 mm at print scale
@@ -173,6 +174,7 @@ def test_budget_errors():
         approximate(V, F, 150, 3.0 / np.ptp(V, axis=0).max())  # the whole ball spans ~3-4 mm
 
 
+@pytest.mark.slow  # fast: test_build_flow's deleted papermesh is rebuilt with the same content
 def test_deterministic_for_a_seed():
     V, F = bean(4)
     mpu = 200.0 / np.ptp(V, axis=0).max()
