@@ -136,6 +136,7 @@ def test_cut_pieces_are_closed_and_clear_of_the_inner_level(model):
     assert [b["name"] for b in stab["poses"]["opened"]] == ["bottom", "core"]
 
 
+@pytest.mark.slow  # fast: the colour and clearance reruns, test_cut's start
 def test_forcing_the_second_view_reruns_only_the_cut_and_what_follows(model, tmp_path):
     root, entry, store_url, first = model
     # attempts list every distinct plane up to the chosen one: start just after it
