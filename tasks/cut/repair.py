@@ -28,6 +28,10 @@ AWAY = 2.0  # vertices closer than this many min edges to a neighbour also try m
 STEPS = (1.0, 0.5, 0.25)  # shares of the way to a move's target that are tried
 MAX_TRIALS = 10  # candidates per step that get the (costly) distance checks, best first
 COLLAPSE_FLOOR = 0.5  # a collapse may leave angles down to this share of the limit (later steps raise them)
+STALL_ROUNDS = 3  # a pass gives up when, over this many rounds, it fixed under STALL_FIXED of its bad faces,
+STALL_FIXED = 0.1  # raised the worst face's share of the limits by under STALL_GAIN, and that share is still
+STALL_GAIN = 0.05  # under STALL_FAR: the limits are out of reach (an edge limit longer than the surface allows:
+STALL_FAR = 0.8  # faces all over it bad, each round moving vertices a little), so the rounds left are wasted
 
 
 def rim_problems(m: RimMesh, vertices=None) -> list[int]:
@@ -51,18 +55,19 @@ def rim_problems(m: RimMesh, vertices=None) -> list[int]:
 
 
 def repair(m: RimMesh, ref: Reference) -> dict[str, int]:
-    """Flip, collapse and move until every angle and edge meets the limits or nothing changes.
+    """Flip, collapse and move until every angle and edge meets the limits, nothing changes, or the rounds
+    show the limits out of reach (`_stalled`: then the second order below is not tried either).
 
     Vertex moves try their candidates in a fixed order first; if faces stay bad the repair starts over
     with the candidates in order of their local score, and keeps the better of the two (in place)."""
     start = m.snapshot()
-    counts = _repair(m, ref, by_score=False)
+    counts, stalled = _repair(m, ref, by_score=False)
     first_bad = _bad_faces(m, ref.limits)
-    if not first_bad:
-        return counts
+    if not first_bad or stalled:
+        return counts  # met, or out of reach: the second order of moves cannot close such a gap
     first = m.snapshot()
     m.restore(start)
-    second = _repair(m, ref, by_score=True)
+    second, _ = _repair(m, ref, by_score=True)
     second_bad = _bad_faces(m, ref.limits)
     if (len(second_bad), -second_bad[0][0] if second_bad else 0) < (len(first_bad), -first_bad[0][0]):
         return second
@@ -70,14 +75,18 @@ def repair(m: RimMesh, ref: Reference) -> dict[str, int]:
     return counts
 
 
-def _repair(m: RimMesh, ref: Reference, by_score: bool) -> dict[str, int]:
+def _repair(m: RimMesh, ref: Reference, by_score: bool) -> tuple[dict[str, int], bool]:
+    """One pass of rounds; returns the counts and whether it gave up with the limits out of reach."""
     lim = ref.limits
     counts = dict(flips=0, collapses=0, moves=0, rounds=0)
-    best, stale = None, 0
+    best, stale, seen = None, 0, []
     for _ in range(MAX_ROUNDS):
         bad = _bad_faces(m, lim)
         if not bad:
             break
+        seen.append((len(bad), bad[0][0]))
+        if _stalled(seen):
+            return counts, True
         progress = (-len(bad), round(bad[0][0], 3))
         stale = 0 if best is None or progress > best else stale + 1
         best = progress if best is None else max(best, progress)
@@ -91,7 +100,15 @@ def _repair(m: RimMesh, ref: Reference, by_score: bool) -> dict[str, int]:
             changed += k
         if not changed:
             break
-    return counts
+    return counts, False
+
+
+def _stalled(seen: list[tuple[int, float]]) -> bool:
+    """Whether the (bad faces, worst share) of the rounds so far show the limits out of reach (STALL_*)."""
+    if len(seen) <= STALL_ROUNDS:
+        return False
+    (n0, w0), (n, w) = seen[-1 - STALL_ROUNDS], seen[-1]
+    return n > (1 - STALL_FIXED) * n0 and w < min(w0 + STALL_GAIN, STALL_FAR)
 
 
 def _bad_faces(m: RimMesh, lim: Limits) -> list[tuple[float, int]]:
