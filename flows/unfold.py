@@ -4,24 +4,24 @@ load -> (approximate, when a face budget is given) -> unfold -> layout -> pdf ->
 at a reference print size (`--size-mm`, else 200 mm for its largest dimension); the layout then scales the
 patch to the asked size, or to the largest size at which it fits one page.
 
-`unfold_mesh` is the Prefect flow (a run in the dashboard, on the ephemeral server unless one is configured);
+`unfold_mesh` runs the Prefect flow (a run in the dashboard, on the ephemeral server unless one is configured);
 `unfold_direct` calls the same cached step tasks through Prefect's result store without a flow run, so a
-small mesh is unfolded in seconds instead of waiting for a server to start. Both share one cache.
+small mesh is unfolded in seconds instead of waiting for a server to start. Both share one cache. This module
+does not import Prefect itself (the flow is built at its first run), nor the approximation unless a face
+budget asks for it: what a direct run imports is what its steps need.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-
-from prefect import flow
 
 from nestcraft.caching import Journal, StepRecord
 from nestcraft.settings import default_store
 from nestcraft.store import Store
 from nestcraft.tasks.input.load import load_structure
-from nestcraft.tasks.papermesh.approximate import approximate_group
 from nestcraft.tasks.print.export import export_print
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
@@ -44,14 +44,30 @@ class UnfoldRun:
     seconds: float = 0.0
 
 
-@flow(name="unfold-mesh")
 def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
                 size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
                 net_path: str | None = None, allow_open: bool = False, store_url: str | None = None,
                 margin_mm: float = 10.0) -> UnfoldRun:
-    """Unfold a mesh file into a duplex PDF (plus SVG sheets and the net export)."""
-    return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url,
-                   margin_mm=margin_mm)
+    """Unfold a mesh file into a duplex PDF (plus SVG sheets and the net export), as a Prefect flow run."""
+    return unfold_flow()(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open, store_url,
+                         margin_mm)
+
+
+@functools.cache
+def unfold_flow():
+    """The Prefect flow `unfold-mesh`, built at its first use (so a direct run never imports Prefect)."""
+    from prefect import flow
+
+    @flow(name="unfold-mesh")
+    def unfold_mesh_flow(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
+                         size_mm: float | None = None, seed: int = 0, svg_dir: str | None = None,
+                         net_path: str | None = None, allow_open: bool = False, store_url: str | None = None,
+                         margin_mm: float = 10.0) -> UnfoldRun:
+        """Unfold a mesh file into a duplex PDF (plus SVG sheets and the net export)."""
+        return _unfold(mesh_path, out_pdf, faces, paper, size_mm, seed, svg_dir, net_path, allow_open,
+                       store_url, margin_mm=margin_mm)
+
+    return unfold_mesh_flow
 
 
 def unfold_direct(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
@@ -77,6 +93,8 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
         mm_per_unit = (size_mm or REFERENCE_SIZE_MM) / extent
         mesh_ref = surface["ref"]
         if faces is not None:
+            from nestcraft.tasks.papermesh.approximate import approximate_group  # pymeshlab: only when asked
+
             mesh_ref = journal.run(approximate_group, name, name=name, surface_refs=[surface["ref"]],
                                    face_budget=faces, mm_per_unit=mm_per_unit, seed=seed,
                                    store_url=store.url)["ref"]
