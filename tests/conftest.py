@@ -38,14 +38,16 @@ def pytest_collection_modifyitems(config, items):
         first.setdefault(item.path.name, order[id(item)])
     items.sort(key=lambda i: (rank[i.path.name], first[i.path.name], order[id(i)]))
 TAKAHASHI = sorted((DATA / "takahashi").glob("*.off"))
+STARTUP_TIMEOUT_S = 600  # Prefect test server start-up (a bound on waiting, not a measured budget)
 
 
 @pytest.fixture(scope="session")
 def prefect_harness():
-    """A real Prefect server with a temporary database, shared by every flow test of the session."""
+    """A real Prefect server with a temporary database, shared by every flow test of the session. It may take
+    minutes to start on a machine shared by several sessions (120 s timed out at a load of 14 on 2 cores)."""
     from prefect.testing.utilities import prefect_test_harness
 
-    with prefect_test_harness(server_startup_timeout=120):
+    with prefect_test_harness(server_startup_timeout=STARTUP_TIMEOUT_S):
         yield
 
 
