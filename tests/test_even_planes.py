@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nestcraft.tasks.cut.envelope import EVEN_SHARE, cut_shares, even_first, plane_point
+from nestcraft.tasks.cut.envelope import plane_point
+from nestcraft.tasks.cut.even_planes import EVEN_SHARE, cut_shares, even_first
 
 from .conftest import icosphere
 

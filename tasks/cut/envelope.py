@@ -57,6 +57,7 @@ from nestcraft.geometry.measure import face_normals, triangle_angles
 from nestcraft.geometry.solids import to_manifold
 from nestcraft.meshcheck import MeshReport, mesh_report, papermesh_problems
 from nestcraft.tasks.cut.cap import plane_basis, triangle_quality, triangulate_cap
+from nestcraft.tasks.cut.even_planes import even_first
 from nestcraft.tasks.cut.rim import Limits, Reference
 from nestcraft.tasks.cut.section import Section, insert_section, repair_section, slide_rim_vertex, split_rim_edge
 from nestcraft.tasks.cut.shared_cavity import share_cavities
@@ -89,7 +90,6 @@ HULL_ROOM = (0.0, 1 / 6, 1 / 3)  # extra growth of a convex cavity that its repa
 # cavity fidelity (at most 0.5 mm of the 1.5 mm), tried in turn
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
-EVEN_SHARE = 0.3  # planes that leave this share of every child on each side are tried first (`even_first`)
 
 
 @dataclass(frozen=True)
@@ -650,28 +650,6 @@ def plane_point(children: list[tuple[np.ndarray, np.ndarray]], normal: np.ndarra
     shares = worst(offsets)
     best = int(np.argmax(shares))
     return centre if shares[best] <= here else centre + (offsets[best] - c0) * n
-
-
-def cut_shares(children: list[tuple[np.ndarray, np.ndarray]], normal: np.ndarray, point: np.ndarray) -> float:
-    """The smallest share of a child's extent along `normal` on either side of the plane through `point`."""
-    n = np.asarray(normal, float) / np.linalg.norm(normal)
-    c = float(n @ np.asarray(point, float))
-    spans = np.array([[float((v @ n).min()), float((v @ n).max())] for v, _ in children])
-    return float((np.minimum(c - spans[:, 0], spans[:, 1] - c) / np.maximum(np.ptp(spans, axis=1), 1e-300)).min())
-
-
-def even_first(D: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
-               point: np.ndarray | Callable[[np.ndarray], np.ndarray], share: float = EVEN_SHARE) -> list[int]:
-    """Indices of the ranked directions in rank order, except that planes cutting some child by less than `share`
-    of its extent on one side come after all others (a plane that misses a child keeps its place: it fails at
-    once). A child cut near its tip rests in a shallow bowl of the bottom piece once the lid is lifted, and
-    tilts or rolls out of it (Colin27's thalamus at 180 mm: 15 % of it in the bowl, tilted 12 to 24 degrees;
-    the best planes cut all five children at 33 % or more)."""
-    later = []
-    for d in D:
-        s = cut_shares(children, d, point(d) if callable(point) else point) if np.linalg.norm(d) > 0 else 0.0
-        later.append(0.0 < s < share)
-    return sorted(range(len(D)), key=lambda i: later[i])
 
 
 @dataclass(frozen=True)
