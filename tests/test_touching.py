@@ -318,3 +318,50 @@ def test_fsaverage_inner_skull_and_left_pial_papermeshes_nest(tmp_path):
     assert_valid_papermesh(X, F, V)
     m = moves["cortex-left"]
     assert m["method"] != "none" and 0 < m["moved_share"] < 1  # a local fix, not the whole papermesh
+
+
+SKULL_PIAL = """
+name: skull-pial
+title: Inner skull and left pial
+provenance: fsaverage (mne 1.13.2 and nilearn 0.14.1 wheels)
+licence: FreeSurfer licence (fsaverage)
+options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 10, paper: A3, stability: false}
+structures:
+  - name: inner-skull
+    source: {mesh: "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif", flat_base_mm: 20}
+    colour: "#efe6cf"
+  - name: cortex-left
+    source: {mesh: "pypi:nilearn/nilearn/datasets/data/fsaverage5/pial_left.gii.gz", closing_mm: 6}
+    colour: "#00b7eb"
+groups:
+  cortex-left: {faces: 80}
+"""
+
+
+@pytest.mark.slow
+def test_fsaverage_inner_skull_and_left_pial_build_end_to_end(tmp_path, prefect_harness):
+    """The real nearly touching pair, end to end at the default 1 mm clearance: fsaverage's inner skull holding
+    the left pial (sulci closed by 6 mm, not eroded; 0.45 mm apart at the closest). The fit pushes the pial's
+    papermesh in locally; its cavity, grown by a halved gap, hugs it closer than the repair's keep-out, which
+    the rim repair now allows (rim.keep_out_floors): 4 of the 10 planes tried then cut validly (none before).
+    The skull, alone on the table, gets a flat base 20 mm above its lowest point (4 mm below the pial), on
+    which the model stands within 4-6 degrees; the stability test (2 degrees after settling) still refuses
+    every plane that cuts (the lid and the pial rock on their convex slabs), so this entry switches it off
+    (`stability: false`) to build the rest. Every net passes the checker; every papermesh and piece is closed,
+    genus 0, and each papermesh lies inside its parent with the clearance."""
+    from nestcraft.store import Store
+
+    entry = tmp_path / "skull-pial.yaml"
+    entry.write_text(SKULL_PIAL)
+    store_url = str(tmp_path / "store.zarr")
+    result, fit_rec, gaps = _build_and_check(entry, tmp_path / "out", store_url, 1.0)
+    assert result.parents == {"inner-skull": None, "cortex-left": "inner-skull"}
+    moves = fit_rec.result["moves"]["cortex-left"]
+    assert moves["fit"] != "none" and moves["max_move_mm"] > 0 and 0 < moves["moved_share"] < 1
+    assert gaps["cortex-left"] >= 1.0 * (1 - 1e-9)
+    cut = next(r for r in result.records if r.step == "cut")
+    store = Store(store_url)
+    assert {p.split(".")[0] for p in cut.result["refs"]} == {"top", "bottom"}
+    for ref in cut.result["refs"].values():
+        assert is_closed_genus0(mesh_report(*store.get_mesh(ref)))
+    assert set(result.pieces) == {f"inner-skull/{p}" for p in cut.result["refs"]} | {"cortex-left"}
