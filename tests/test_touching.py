@@ -1,8 +1,9 @@
 """Touching and nearly touching nests: an inner papermesh that shares a wall with its parent (zero thickness,
 or a little overlap) is pushed in locally and smoothly, keeps the clearance everywhere, and reports its move;
 a real intersection is refused naming who pokes out of whom. Paper thickness sets the cavity gap and the
-clearance. End to end: a shell and an inner surface sharing a flat wall (STL files) builds and passes the net
-checks; fsaverage's inner skull and left pial (0.45 mm apart at the closest) nest through the fit."""
+clearance. The cut's rim repair keeps a share of a hugging surface's own distance to its keep-outs. End to end:
+a shell and an inner surface sharing a flat wall (STL files), and fsaverage's inner skull holding the left pial
+(0.45 mm apart at the closest), build and pass the net checks."""
 
 from __future__ import annotations
 
