@@ -191,7 +191,8 @@ def test_surface_distance_of_concentric_spheres():
     assert same[0] < 1e-12 and same[1] < 1e-12
 
 
-@pytest.mark.parametrize("over", [True, False])
+@pytest.mark.parametrize("over", [True, pytest.param(False, marks=pytest.mark.slow)])  # fast: over, and the
+# case fixture's papermeshes (the direct candidate under the default limit) valid and within the tolerances
 def test_an_input_over_the_direct_limit_gets_the_wrap_only_and_stays_within_tolerance(monkeypatch, over):
     """Inputs over DIRECT_MAX_FACES (1 M; a 3 M-face one in bench/approximate_memory.py) skip the direct
     candidate, whose decimation of the whole input dominates time and memory there; the shrink-wrap's papermesh
