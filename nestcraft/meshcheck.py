@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 # `x as x` names are re-exported for callers not yet switched to nestcraft.geometry
 # (tasks/papermesh/approximate.py, the cli's `check`, tests)
-from nestcraft.geometry.measure import edge_lengths, face_cross, signed_volume, triangle_angles
+from nestcraft.geometry.measure import cross, edge_lengths, face_cross, signed_volume, triangle_angles
 from nestcraft.geometry.measure import face_normals as face_normals
 from nestcraft.geometry.topology import face_components, unique_edges
 from nestcraft.geometry.topology import join_meshes as join_meshes
@@ -264,7 +264,7 @@ def _exact_self_intersections(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def _orient(a, b, c, d):
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+    return np.einsum("ij,ij->i", cross(b - a, c - a), d - a)
 
 
 def triangles_intersect(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
@@ -293,7 +293,7 @@ def _seg_tri(p: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _seg_tri_2d(p, q, t):
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    n = cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     drop = np.abs(n).argmax(axis=1)
     keep = np.array([[1, 2], [0, 2], [0, 1]])[drop]
     rows = np.arange(len(p))[:, None]
