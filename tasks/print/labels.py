@@ -33,18 +33,36 @@ NEAR_FACES = 24  # a label that does not fit its home moves to one of its this m
 SMALL_PT = (7.0, 6.0, 5.0, 4.0)  # last resort, under the floor: sizes tried at home before any overlap
 
 
+class _Boxes:
+    """Glyph ink boxes (x0, y0, x1, y1) in font units, or None for an empty glyph, read on first use: decompiling
+    all 6,253 glyphs of a DejaVu face up front cost ~1 s of every command's start-up (sheet.py measures caps at
+    import)."""
+
+    def __init__(self, glyf) -> None:
+        self._glyf, self._seen = glyf, {}
+
+    def get(self, name: str, default=None):
+        if name not in self._seen:
+            if name not in self._glyf:
+                return default
+            g = self._glyf[name]
+            self._seen[name] = (g.xMin, g.yMin, g.xMax, g.yMax) if hasattr(g, "xMin") else None
+        return self._seen[name]
+
+    def __getitem__(self, name: str):
+        if name not in self._glyf:
+            raise KeyError(name)
+        return self.get(name)
+
+
 @lru_cache(maxsize=2)
 def _font(bold: bool):
     """(cmap, advances, glyph boxes (x0, y0, x1, y1) or None, units per em) of DejaVu Sans (Bold)."""
     from fontTools.ttLib import TTFont
 
-    font = TTFont(BOLD_PATH if bold else FONT_PATH)
-    glyf = font["glyf"]
-    boxes = {name: (None if not hasattr(glyf[name], "xMin") else
-                    (glyf[name].xMin, glyf[name].yMin, glyf[name].xMax, glyf[name].yMax))
-             for name in font.getGlyphOrder()}
+    font = TTFont(BOLD_PATH if bold else FONT_PATH, lazy=True)
     advances = {name: adv for name, (adv, _) in font["hmtx"].metrics.items()}
-    return font.getBestCmap(), advances, boxes, float(font["head"].unitsPerEm)
+    return font.getBestCmap(), advances, _Boxes(font["glyf"]), float(font["head"].unitsPerEm)
 
 
 def cap_em(bold: bool = False) -> float:
