@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     say("| model | " + " | ".join(cols) + " | other | total s | warm s | faces per level | pieces | pages |")
     say("|---" * (len(cols) + 7) + "|")
     failed = 0
-    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=120):
+    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=600):
         for entry in entries:
             store = str(Path(tmp) / f"{entry.stem}.zarr")
             out = str((args.out or Path(tmp)) / entry.stem)

@@ -75,7 +75,7 @@ def main(argv: list[str]) -> int:
     from nestcraft.flows.build import build_model
 
     doc = yaml.safe_load(args.entry.read_text())
-    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=120):
+    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=600):
         root = Path(tmp)
         off = root / "off" / args.entry.name
         off.parent.mkdir()

@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         "| wall s | steps that ran (s) |")
     say("|---" * 11 + "|")
     failed = 0
-    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=120):
+    with tempfile.TemporaryDirectory() as tmp, prefect_test_harness(server_startup_timeout=600):
         root = args.out or Path(tmp)
         for path in entries:
             entry = load_entry(path)
