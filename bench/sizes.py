@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size-mm", type=float, default=180.0, help="the chosen size (default 180)")
     parser.add_argument("--papers", default="A4,Letter", help="papers for the chosen size (default A4,Letter)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: a temporary one)")
+    parser.add_argument("--skip-catalog-size", action="store_true",
+                        help="build only the chosen size (the catalog size is built by the shipped-catalog tests)")
     parser.add_argument("--store", default=None,
                         help="one store for every entry, e.g. a warm one (default: a fresh one per entry)")
     args = parser.parse_args(argv)
@@ -72,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         for path in entries:
             entry = load_entry(path)
             store = args.store or str(Path(tmp) / f"{path.stem}.zarr")
-            runs = [(None, entry.options.size_mm, entry.options.paper)]
+            runs = [] if args.skip_catalog_size else [(None, entry.options.size_mm, entry.options.paper)]
             runs += [({"size_mm": args.size_mm, "paper": p}, args.size_mm, p) for p in args.papers.split(",")]
             for overrides, size, paper in runs:
                 out = root / f"{path.stem}-{size:g}-{paper}"
