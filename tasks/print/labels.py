@@ -13,8 +13,10 @@ Everything is deterministic: candidates are tried in a fixed order and the first
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -60,7 +62,8 @@ def _font(bold: bool):
     """(cmap, advances, glyph boxes (x0, y0, x1, y1) or None, units per em) of DejaVu Sans (Bold)."""
     from fontTools.ttLib import TTFont
 
-    font = TTFont(BOLD_PATH if bold else FONT_PATH, lazy=True)
+    # From memory: a lazy font reads its file on demand, and an open handle left to the garbage collector warns.
+    font = TTFont(io.BytesIO(Path(BOLD_PATH if bold else FONT_PATH).read_bytes()), lazy=True)
     advances = {name: adv for name, (adv, _) in font["hmtx"].metrics.items()}
     return font.getBestCmap(), advances, _Boxes(font["glyf"]), float(font["head"].unitsPerEm)
 
