@@ -165,3 +165,21 @@ def test_a_long_name_fits_a_thin_patch_away_from_its_faces_centres():
     assert ok and label.text == "CHLOROPLASTXX" and cap_mm(label.size_pt, bold=True) >= MIN_CAP_MM
     room = shapely.Polygon([(0, 0), (w, 0), (w, h), (0, h)]).buffer(-0.3, join_style="mitre")
     assert room.contains(shapely.Polygon(label.corners()))
+
+
+def test_glyph_boxes_read_on_first_use_equal_the_whole_glyph_table():
+    """The labels' font boxes are read glyph by glyph when first asked for (start-up): every one equals the box
+    of the eagerly decompiled table, and an unknown glyph has none."""
+    from fontTools.ttLib import TTFont
+
+    from nestcraft.tasks.print import labels
+
+    for bold in (False, True):
+        font = TTFont(labels.BOLD_PATH if bold else labels.FONT_PATH)
+        glyf = font["glyf"]
+        lazy = labels._font(bold)[2]
+        for name in font.getGlyphOrder():
+            g = glyf[name]
+            assert lazy.get(name) == ((g.xMin, g.yMin, g.xMax, g.yMax) if hasattr(g, "xMin") else None), name
+        assert lazy.get("no-such-glyph") is None
+        font.close()
