@@ -273,7 +273,7 @@ def unfold(
     seed: int = typer.Option(0, "--seed", help="Seed of the cut-tree search (same seed, same PDF)."),
     svg: Path | None = typer.Option(None, "--svg", help="Also write one SVG per sheet (cut, mountain, valley "
                                     "layers for cutting plotters) into this folder."),
-    net: Path | None = typer.Option(None, "--net", help="Also write the net as nestcraft-net/1 JSON."),
+    net: Path | None = typer.Option(None, "--net", help="Also write the net as nestcraft-net/2 JSON."),
     allow_open: bool = typer.Option(False, "--allow-open", help="Unfold a mesh with holes instead of refusing."),
     store: str | None = typer.Option(None, "--store", help=STORE_HELP),
     as_flow: bool | None = typer.Option(None, "--flow/--no-flow", help="Run as a Prefect flow (a run in the "
