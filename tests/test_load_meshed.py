@@ -76,3 +76,18 @@ def test_meshed_volume_surfaces_are_prepared_the_same_without_weld_and_winding_r
 ])
 def test_which_sources_come_meshed_from_a_volume(source, meshed):
     assert meshed_from_volume(source) is meshed
+
+
+def test_a_surface_wrongly_said_meshed_is_prepared_in_full():
+    """`meshed=True` skips the weld and the winding repair only when the surface is what it promises: an
+    inward-wound ball and one with duplicated (unwelded) vertices come out as the full preparation makes them."""
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=20.0)
+    V, F = np.asarray(ball.vertices, float), np.asarray(ball.faces, np.int64)
+    inward = (V, F[:, ::-1])
+    soup = (V[F].reshape(-1, 3), np.arange(3 * len(F)).reshape(-1, 3))  # every face with its own corners
+    for case in (inward, soup):
+        full = prepare_surface(*case, "ball.off")
+        fast = prepare_surface(*case, "ball.off", meshed=True)
+        assert np.array_equal(full.vertices, fast.vertices) and np.array_equal(full.faces, fast.faces)
+        assert full.repairs == fast.repairs and dataclasses.asdict(full.report) == dataclasses.asdict(fast.report)
+        assert fast.report.volume > 0 and fast.report.genus == 0

@@ -301,7 +301,8 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_
     `meshed`: the surface is `volume_surface`'s as it returned it (welded at the default tolerance of a box
     at least as large, closed, oriented, 2-manifold, positive volume), so the weld and the winding repairs,
     which would leave it unchanged, are skipped (0.35 + 0.37 CPU s on Colin27's 372 k-face head); the checks
-    and the report are the same."""
+    and the report are the same. A surface that turns out not closed, consistently wound and outward is
+    prepared in full after all, so a wrong `meshed` costs time, never a wrong surface."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
@@ -327,6 +328,7 @@ def meshed_from_volume(source: dict) -> bool:
 
 def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: bool, meshed: bool = False
              ) -> LoadedSurface:
+    given = (vertices, faces)
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not diag > 0:
         raise MeshError("mesh is degenerate (all vertices coincide)", source)
@@ -362,6 +364,8 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     if not meshed:  # a meshed volume is oriented, closed and wound outward already
         vertices, faces = _orient_outward(vertices, faces, repairs)
     report = mesh_report(vertices, faces)
+    if meshed and not (report.closed_manifold and report.consistently_oriented and report.volume > 0):
+        return _prepare(*given, source, allow_open)  # not as `meshed` promised: weld and orient after all
     if (report.boundary_edges and not allow_open) or report.non_manifold_edges:
         raise MeshError(f"mesh is not closed and 2-manifold after repair ({report.boundary_edges} boundary, "
                         f"{report.non_manifold_edges} non-manifold edges)", source)
