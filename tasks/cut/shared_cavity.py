@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from nestcraft.errors import NestingError
 from nestcraft.tasks.nesting.fit import min_distance
@@ -23,21 +25,12 @@ Mesh = tuple[np.ndarray, np.ndarray]
 def close_groups(cavities: list[Mesh], reach: float) -> list[list[int]]:
     """Children whose cavities come closer than `reach` (transitively), each group in index order; a child
     alone is a group of one. Groups are ordered by their first child."""
-    parent = list(range(len(cavities)))
-
-    def root(k: int) -> int:
-        while parent[k] != k:
-            k = parent[k]
-        return k
-
-    for k in range(len(cavities)):
-        for j in range(k):
-            if root(j) != root(k) and min_distance(*cavities[k], *cavities[j]) < reach:
-                parent[max(root(j), root(k))] = min(root(j), root(k))
-    groups: dict[int, list[int]] = {}
-    for k in range(len(cavities)):
-        groups.setdefault(root(k), []).append(k)
-    return [groups[r] for r in sorted(groups)]
+    n = len(cavities)
+    pairs = [(j, k) for k in range(n) for j in range(k) if min_distance(*cavities[k], *cavities[j]) < reach]
+    rows, cols = (np.array(x, np.int64) for x in zip(*pairs, strict=True)) if pairs else (np.zeros(0, np.int64),) * 2
+    _, label = connected_components(sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False)
+    groups = [np.flatnonzero(label == c).tolist() for c in range(label.max() + 1 if n else 0)]
+    return sorted(groups, key=lambda g: g[0])
 
 
 def share_cavities(outer: Mesh, kids: list[Mesh], gaps: list[float], cavities: list[Mesh],
