@@ -369,3 +369,17 @@ def test_sealed_handle_is_rejected():
     _assert_nested(outer, kids)
     with pytest.raises(NestingError, match="genus"):
         cut_level(*outer, kids, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -0.4]), 60.0, BUDGET)
+
+
+def test_a_failed_cut_names_the_children_not_their_numbers():
+    """The geometry numbers a level's children; the level's error says which structures they are."""
+    from nestcraft.tasks.cut.level_cut import child_names
+
+    names = ["thalamus", "striatum-left", "striatum-right"]
+    said = child_names("[1] cut: cavity 0 meets its child; with shared cavities: children 1, 2 are too close; "
+                       "children 0 and 2 are closer than the clearance; cavity 1+2 reached min angle 8.81 deg and "
+                       "min edge 2.31 mm; the plane misses child 'thalamus'; 12 attempts", names)
+    assert said == ("[1] cut: cavity 'thalamus' meets its child; with shared cavities: children 'striatum-left', "
+                    "'striatum-right' are too close; children 'thalamus' and 'striatum-right' are closer than the "
+                    "clearance; cavity 'striatum-left'+'striatum-right' reached min angle 8.81 deg and min edge "
+                    "2.31 mm; the plane misses child 'thalamus'; 12 attempts")

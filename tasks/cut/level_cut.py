@@ -17,6 +17,7 @@ paper, so counted twice; caps are left out).
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 from dataclasses import dataclass
 
@@ -149,11 +150,22 @@ def open_level(
                                              time_budget_s=time_budget_s,
                                              min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
     except NestingError as exc:
-        raise NestingError(f"cannot open level {name!r}: {exc.args[0]}. To go on: try more planes "
+        why = child_names(exc.args[0], list(children))
+        raise NestingError(f"cannot open level {name!r}: {why}. To go on: try more planes "
                            f"(options.cut_attempts, now {max_attempts}), start at another view "
                            f"(groups.{name}.view), or give the children more room (clearance_mm, a source's "
                            f"grow_mm, a group's faces or min_edge_mm)", name) from None
     return LevelCut(result, checked.get(id(result)), tuple(attempts), time.perf_counter() - t0)
+
+
+def child_names(message: str, names: list[str]) -> str:
+    """`message` of the geometry below (which numbers a level's children: `child 2`, `cavity 0+1`, `children 0,
+    1`, `children 0 and 2`) with each number replaced by that child's name, so the user reads which structure."""
+    def named(m: re.Match) -> str:
+        return re.sub(r"\d+", lambda d: repr(names[int(d.group())]) if int(d.group()) < len(names) else d.group(),
+                      m.group())
+
+    return re.sub(r"\b(?:child|cavity) \d+(?:\+\d+)*|\bchildren \d+(?:(?:, | and )\d+)*", named, message)
 
 
 # -- Prefect task ---------------------------------------------------------------------------------------------
