@@ -22,7 +22,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
@@ -34,6 +33,7 @@ from nestcraft.tasks.nesting.paper import cavity_gap_mm
 from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
 from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
+from nestcraft.workers import run_logger
 
 ON_TABLE_MM = 0.5  # a piece whose lowest point is this close to the table stands on it
 
@@ -179,7 +179,7 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     """Cut one level along the best view that stands (an inner level standing in `support_refs`, its opened
     parent's bottom pieces), its cavities at least the paper's gap (`paper_mm`, None: as before); store each
     piece as a papermesh."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
 
     mesh = store.get_mesh

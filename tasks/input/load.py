@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import trimesh
 import xarray as xr
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, MeshError
@@ -26,6 +25,7 @@ from nestcraft.meshcheck import MeshReport, mesh_report
 from nestcraft.store import Store, canonical_json
 from nestcraft.tasks.input.sniff import check_binary_stl, check_not_other_format, check_off_counts
 from nestcraft.tolerances import TOL
+from nestcraft.workers import run_logger
 
 MESH_SUFFIXES = {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".gii", ".gii.gz", ".fif"}
 SMALL_HOLE_FRAC = 0.15  # a hole is "small" (closed automatically) if its perimeter is under 15 % of the diagonal
@@ -414,7 +414,7 @@ def surface_dataset(surface: LoadedSurface, name: str, source_sha256: str) -> xr
 def load_structure(name: str, path: str | None, source: dict, store_url: str, allow_open: bool = False) -> dict:
     """Read one catalog structure (mesh file, volume selection or procedural shape) and store its checked
     surface. A procedural source has no file: `path` is None (not hashed; the cache key covers `source`)."""
-    logger = get_run_logger()
+    logger = run_logger()
     vertices, faces, notes = read_structure(path, source)
     label = path or f"{name} (procedural {source.get('procedural')})"
     surface = prepare_surface(vertices, faces, source=label, allow_open=allow_open, meshed=meshed_from_volume(source))

@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
@@ -37,6 +36,7 @@ from nestcraft.tasks.nesting.local_push import outside_figures, smooth_push
 from nestcraft.tasks.nesting.paper import nesting_clearance_mm, sibling_gap_mm
 from nestcraft.tasks.nesting.proximity import close_face_pairs, point_mesh_distance, surface_gap, winding_number
 from nestcraft.tolerances import TOL
+from nestcraft.workers import run_logger
 
 MARGIN = 1.05  # pushes aim at this multiple of the clearance, so rounding never leaves it short
 MAX_ITERATIONS = 40
@@ -527,7 +527,7 @@ def fit_nesting(papermesh_refs: dict[str, str], parents: dict[str, str | None], 
     `paper_mm` (paper thickness) raises the clearance to what the paper needs (`paper.nesting_clearance_mm`,
     the catalog's `clearance_mm` a floor; None: `clearance_mm` alone) and parts siblings by the sibling gap
     (`paper.sibling_gap_mm`) where they can be."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     meshes = {g: store.get_mesh(ref) for g, ref in papermesh_refs.items()}
     edges = {g: (min_edge_mm or {}).get(g, TOL.min_edge_mm) / mm_per_unit for g in meshes}

@@ -20,13 +20,13 @@ from dataclasses import dataclass
 
 import manifold3d as m3d
 import numpy as np
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import NestingError
 from nestcraft.geometry.solids import to_manifold
 from nestcraft.store import Store
 from nestcraft.tasks.nesting.proximity import point_mesh_distance
+from nestcraft.workers import run_logger
 
 INSIDE_FRAC = 1e-4  # residual volume fraction below which A counts as inside B
 DISJOINT_FRAC = 1e-4  # A minus B may lose at most this fraction of A for A and B to count as disjoint
@@ -147,7 +147,7 @@ def depth_order(parent: dict[str, str | None]) -> list[str]:
 @step_task("hierarchy", version="1")
 def detect_hierarchy(group_refs: dict[str, list[str]], store_url: str) -> dict:
     """Tree of groups (each the union of its shell structures) from exact containment, plus model extent."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     solids, lo, hi = {}, [], []
     for group, refs in group_refs.items():

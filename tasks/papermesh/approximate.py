@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 import pymeshlab
 import xarray as xr
-from prefect import get_run_logger
 from scipy.spatial import cKDTree
 
 from nestcraft.caching import step_task
@@ -37,6 +36,7 @@ from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import refine_fit, untangle
 from nestcraft.tasks.papermesh.shrinkwrap import sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
+from nestcraft.workers import run_logger
 
 DENSE_SAMPLES = 100_000  # closest-point sample of the structure
 ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
@@ -402,7 +402,7 @@ def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_p
                       store_url: str, min_edge_mm: float = TOL.min_edge_mm) -> dict:
     """Approximate one group (its shell structures together) by a papermesh and store it (edges of at least
     `min_edge_mm` at print scale: a group may go below the default, to what a cut piece may have)."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     parts = [store.get(ref) for ref in surface_refs]
     vertices, faces = join_meshes((p["vertices"].values, p["faces"].values) for p in parts)

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import UnfoldError
@@ -50,6 +49,7 @@ from nestcraft.tasks.print.paper import (  # noqa: F401  (re-exported: pdf.py, s
     PageFrame,
     page_frame,
 )
+from nestcraft.workers import run_logger
 
 PAPER_MM = {name: p.size for name, p in PAPERS.items()}  # portrait width, height of the named papers
 GAP_MM = 3.0  # space between two packed pieces
@@ -395,7 +395,7 @@ def layout_pieces(unfold_refs: list[str], paper: str, size_mm: float | None, mod
                   store_url: str, allow_open: bool = False, margin_mm: float = DEFAULT_MARGIN_MM) -> dict:
     """Lay the unfolded pieces out on sheets at real size (split where a page is too small), verify the net
     independently, store it; reports sheets, patches and the share of the printable area used."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     pieces = [p for ref in unfold_refs for p in net_from_dataset(store.get(ref)).pieces]
     net = layout(pieces, paper, size_mm, model_extent, margin_mm=margin_mm, seed=seed)

@@ -25,7 +25,6 @@ import numpy as np
 import xarray as xr
 from fpdf import FPDF
 from fpdf.drawing import DeviceRGB
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, UnfoldError
@@ -38,6 +37,7 @@ from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK
 from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
 from nestcraft.tasks.projection.colour import FILTER_OF_INK, INKS, MAX_INK
+from nestcraft.workers import run_logger
 
 FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
 PALETTE = ((0.90, 0.94, 1.00), (1.00, 0.93, 0.86), (0.89, 0.97, 0.89), (1.00, 0.91, 0.95),
@@ -482,7 +482,7 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
     with `texture_refs`). `parents` (level -> enclosing level) and `guide`: the assembly guide pages (see
     `write_pdf`).
     """
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     net = net_from_dataset(store.get(net_ref))
     textures = {}

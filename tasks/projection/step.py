@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError
@@ -29,6 +28,7 @@ from nestcraft.store import Store
 from nestcraft.tasks.projection.colour import depth_range, ink_layer, ink_strength, mix, to_uint8
 from nestcraft.tasks.projection.raster import Raster, rasterize
 from nestcraft.tasks.projection.rays import BACK_MM, MODES, Caster, back_mm, cast, depth_window, mode_rays
+from nestcraft.workers import run_logger
 
 DEFAULT_DPI = 300
 BLEED_MM = 1.0  # texture past the cut lines
@@ -138,7 +138,7 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
         the next step's).
     frames : group -> [papermesh ref, fitted ref]: the fit's move of that group, applied to its textures.
     """
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     net = net_from_dataset(store.get(net_ref))
     t0 = time.perf_counter()
@@ -185,7 +185,7 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
 def colour_textures(projection_refs: dict[str, str], inks: dict[str, str], store_url: str) -> dict:
     """Colour the raw projections: each texture's depths on its ink's ramp (normalised per texture over all
     pieces), inks multiplied; one RGB image per piece, covering the patch and its bleed."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     raws = {p: store.get(r) for p, r in sorted(projection_refs.items())}
     depths: dict[str, list[np.ndarray]] = {}

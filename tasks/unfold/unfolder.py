@@ -30,7 +30,6 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.errors import UnfoldError
@@ -43,6 +42,7 @@ from nestcraft.tasks.unfold.meshgraph import MeshGraph, mesh_graph
 from nestcraft.tasks.unfold.overlap import as_quads, touch_depth
 from nestcraft.tasks.unfold.search import CutTreeSearch, SearchParams
 from nestcraft.tasks.unfold.tabs import TabShaper, TabSpec, leaf_fit
+from nestcraft.workers import run_logger
 
 NOISE = 0.25  # seeded noise on the fold weights, relative to the mean edge length
 SOLO_ITERATIONS = 60  # stream 0 runs alone this long; if it succeeds, the other streams never run
@@ -330,7 +330,7 @@ def prefix_labels(piece: Piece, prefix: str) -> Piece:
 def unfold_papermesh(name: str, mesh_ref: str, mm_per_unit: float, seed: int, store_url: str,
                      allow_open: bool = False) -> dict:
     """Unfold one papermesh (scaled to print size) into one patch with tabs; store the piece(s)."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     ds = store.get(mesh_ref)
     result = unfold(ds["vertices"].values * mm_per_unit, ds["faces"].values, name=name, seed=seed,

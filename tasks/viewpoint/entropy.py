@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
-from prefect import get_run_logger
 
 from nestcraft.caching import step_task
 from nestcraft.geometry.measure import face_areas
 from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
+from nestcraft.workers import run_logger
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -162,7 +162,7 @@ def rank_views(vertices: np.ndarray, faces: np.ndarray, n_views: int = 256, size
 @step_task("viewpoint", version="1")
 def rank_level_views(name: str, child_refs: list[str], n_views: int, store_url: str, size: int = 256) -> dict:
     """Rank the views of a level's children (together) by viewpoint entropy; store the ranking."""
-    logger = get_run_logger()
+    logger = run_logger()
     store = Store(store_url)
     V, F = join_meshes(map(store.get_mesh, child_refs))
     t0 = time.perf_counter()
