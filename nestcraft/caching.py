@@ -20,6 +20,7 @@ import functools
 import hashlib
 import importlib.util
 import inspect
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -27,23 +28,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from prefect import task
-
 from nestcraft.hashing import canonical_json, file_digest
 from nestcraft.progress import report
+from nestcraft.records import PrefectEncoded, read_record, write_record
 from nestcraft.results import StepRecord
 from nestcraft.settings import results_dir
 from nestcraft.workers import parallel, pop_seconds, run_step
 
-__all__ = ["Journal", "StepRecord", "call_cached", "code_version", "result_refs", "result_storage", "step_key",
-           "step_task"]
+__all__ = ["Journal", "Step", "StepRecord", "call_cached", "code_version", "result_refs", "result_storage",
+           "step_key", "step_task"]
 
 if TYPE_CHECKING:
     from nestcraft.store import Store
 
 # Modules that decide when and where a step runs, never what it computes: left out of code versions, so
 # editing the scheduling or the progress display re-runs nothing.
-ORCHESTRATION = frozenset({"nestcraft.caching", "nestcraft.progress", "nestcraft.settings", "nestcraft.workers"})
+ORCHESTRATION = frozenset({"nestcraft.caching", "nestcraft.progress", "nestcraft.records", "nestcraft.settings",
+                           "nestcraft.workers"})
 
 
 # CPython 3.11's `ast.parse` is not thread-safe ("SystemError: AST constructor recursion depth mismatch"):
@@ -124,44 +125,108 @@ def step_key(step: str, code: str, params: dict, file_params: Iterable[str] = ()
 
 
 def step_task(step: str, version: str, file_params: Iterable[str] = (), **task_options):
-    """Decorate a step function as a Prefect task cached by content hash with JSON-persisted results.
+    """Decorate a step function as a `Step`: cached by content hash, with JSON result records; a Prefect task
+    in a flow (made at its first use there, so importing a step module imports no Prefect).
 
     The function must return a JSON-able dict; by convention refs to store artifacts sit under keys ending
     in `ref` / `refs`, and `created` lists the refs this call wrote (used for rollback and summaries). The
     task's body runs the function in a worker process when the build has several (`nestcraft.workers`),
-    else in the calling thread; `task.fn(...)` runs it here.
+    else in the calling thread; `step.fn(...)` runs it here.
     """
     file_params = tuple(file_params)
 
-    def decorate(fn: Callable) -> Callable:
-        code: list[str] = []  # computed at the first call, when every module it imports is loaded
-        signature = inspect.signature(fn)
+    def decorate(fn: Callable) -> Step:
+        return Step(fn, step, version, file_params, task_options)
 
-        def key_fn(context, parameters: dict) -> str:
-            if not code:  # several threads may get here at once: each computes the same version
-                version_now = code_version(fn, version)
-                code[:] = [version_now]
-            return step_key(step, code[0], parameters, file_params)
+    return decorate
+
+
+class Step:
+    """A step function, its cache key, and the Prefect task that runs it in a flow.
+
+    `key(parameters)` is the cache key of a call (the one the task's `cache_key_fn` computes), `fn` the
+    task's body, and `task` the Prefect task, built at first use; any other attribute (`with_options`,
+    `submit`, ...) and a call are the task's. `call_cached` runs a step through the same key and the same
+    result record with no task run, no server and no Prefect import.
+    """
+
+    def __init__(self, fn: Callable, step: str, version: str, file_params: tuple[str, ...], task_options: dict):
+        self.name = step
+        self.version = version
+        self.file_params = file_params
+        self.raw = fn
+        self.signature = inspect.signature(fn)
+        self.task_options = task_options
+        self._code: list[str] = []  # computed at the first key, when every module it imports is loaded
+        self._task: list = []
+        self._lock = threading.Lock()
+        functools.update_wrapper(self, fn)
+        signature = self.signature
 
         @functools.wraps(fn)
         def body(*args, **kwargs):
-            from prefect.context import TaskRunContext
+            run_id = None
+            if "prefect" in sys.modules:  # a task run needs Prefect loaded; a plain `.fn(...)` call does not
+                from prefect.context import TaskRunContext
 
-            context = TaskRunContext.get()
-            run_id = str(context.task_run.id) if context else None
+                context = TaskRunContext.get()
+                run_id = str(context.task_run.id) if context else None
             return run_step(fn, dict(signature.bind(*args, **kwargs).arguments), run_id)
 
-        return task(
-            body,
-            name=step,
-            cache_key_fn=key_fn,
-            persist_result=True,
-            result_serializer="json",
-            result_storage=result_storage(results_dir()),  # a build sets its store's (`Journal`)
-            **task_options,
-        )
+        self.fn = body
 
-    return decorate
+    def __repr__(self) -> str:
+        return f"Step({self.name!r}, {self.raw.__module__}.{self.raw.__qualname__})"
+
+    def __reduce__(self):  # by name, as a function is pickled: the module's attribute is this object
+        return _step_named, (self.raw.__module__, self.raw.__name__)
+
+    def code(self) -> str:
+        """The step's code version (computed once; several threads may get here at once: each computes the
+        same version)."""
+        if not self._code:
+            self._code[:] = [code_version(self.raw, self.version)]
+        return self._code[0]
+
+    def bind(self, kwargs: dict) -> dict:
+        """The parameters of a call as Prefect binds them for a task run: keyword arguments plus defaults."""
+        bound = self.signature.bind(**kwargs)
+        bound.apply_defaults()
+        return dict(bound.arguments)
+
+    def key(self, parameters: dict) -> str:
+        """The cache key of a call with these (bound) parameters."""
+        return step_key(self.name, self.code(), parameters, self.file_params)
+
+    @property
+    def task(self):
+        """The Prefect task of this step, made at first use (the import of Prefect with it)."""
+        with self._lock:
+            if not self._task:
+                from prefect import task
+
+                self._task.append(task(
+                    self.fn,
+                    name=self.name,
+                    cache_key_fn=lambda context, parameters: self.key(parameters),
+                    persist_result=True,
+                    result_serializer="json",
+                    result_storage=result_storage(results_dir()),  # a build sets its store's (`Journal`)
+                    **self.task_options,
+                ))
+            return self._task[0]
+
+    def __getattr__(self, name: str):
+        if name.startswith("__") or "_task" not in self.__dict__:  # copies and pickles: no task for them
+            raise AttributeError(name)
+        return getattr(self.task, name)
+
+    def __call__(self, *args, **kwargs):
+        return self.task(*args, **kwargs)
+
+
+def _step_named(module: str, name: str) -> Step:
+    return getattr(importlib.import_module(module), name)
 
 
 def result_storage(location: str | Path):
@@ -174,28 +239,47 @@ def result_storage(location: str | Path):
     return Path(text.removeprefix("file://"))
 
 
-def call_cached(step_fn, kwargs: dict, refresh: bool = False, storage=None) -> tuple[dict, bool]:
-    """Call a step task's function through Prefect's result store alone: the key the task run would
-    compute, the record it would read or write (so task runs and direct calls share one cache), but no
-    task run, hence no API and no server (`storage`: the result storage, default the task's). Returns
-    (result, cached). The step's run logger is silent."""
+def call_cached(step_fn: Step, kwargs: dict, refresh: bool = False, storage=None) -> tuple[dict, bool]:
+    """Call a step without a task run: the key the task run would compute, the record it would read or
+    write (so task runs and direct calls share one cache), but no API, no server and, for a local folder,
+    no Prefect (`nestcraft.records`; `storage`: the result storage, default the step task's default).
+    Returns (result, cached). The body runs as a task's would: in a worker when a parallel pool is open."""
+    inputs = step_fn.bind(kwargs)
+    key = step_fn.key(inputs)
+    storage = storage if storage is not None else result_storage(results_dir())
+    if isinstance(storage, Path):
+        try:
+            cached = None if refresh else read_record(storage, key)
+        except PrefectEncoded:
+            return _call_through_prefect(step_fn, inputs, key, refresh, storage)
+        if cached is not None:
+            return cached, True
+        result = run_step(step_fn.raw, inputs)
+        try:
+            write_record(storage, key, result)
+        except TypeError:  # not plain JSON: Prefect's encoder writes it (and its decoder reads it)
+            _prefect_records(storage).write(obj=result, key=key)
+        return result, False
+    return _call_through_prefect(step_fn, inputs, key, refresh, storage)
+
+
+def _prefect_records(storage):
+    """Prefect's result store over `storage`, as `ResultStore.update_for_task` builds it, minus the API
+    client it opens to resolve storage blocks."""
     from prefect.filesystems import LocalFileSystem
-    from prefect.logging import disable_run_logger
     from prefect.results import ResultStore, resolve_serializer
 
-    params = inspect.signature(step_fn.fn).bind(**kwargs)
-    params.apply_defaults()
-    inputs = dict(params.arguments)
-    key = step_fn.cache_policy.compute_key(task_ctx=None, inputs=inputs, flow_parameters={})
-    # As `ResultStore.update_for_task` builds it, minus the API client it opens to resolve storage blocks.
-    storage = storage if storage is not None else step_fn.result_storage
     if isinstance(storage, str | Path):
         storage = LocalFileSystem(basepath=str(storage))
-    records = ResultStore(result_storage=storage, serializer=resolve_serializer(step_fn.result_serializer))
+    return ResultStore(result_storage=storage, serializer=resolve_serializer("json"))
+
+
+def _call_through_prefect(step_fn: Step, inputs: dict, key: str, refresh: bool, storage) -> tuple[dict, bool]:
+    """`call_cached` through Prefect's result store: remote storage, or results only Prefect encodes."""
+    records = _prefect_records(storage)
     if not refresh and records.exists(key):
         return records.read(key).result, True
-    with disable_run_logger():
-        result = step_fn.fn(**inputs)
+    result = run_step(step_fn.raw, inputs)
     records.write(obj=result, key=key)
     return result, False
 

@@ -148,7 +148,10 @@ def pop_seconds(run_id: str) -> float | None:
 
 
 def run_logger() -> logging.Logger | logging.LoggerAdapter:
-    """Prefect's run logger inside a flow or task run, else the stdlib `nestcraft` logger."""
+    """Prefect's run logger inside a flow or task run, else the stdlib `nestcraft` logger (without importing
+    Prefect when nothing has: then no run can be open)."""
+    if "prefect" not in sys.modules:
+        return logging.getLogger("nestcraft")
     from prefect.exceptions import MissingContextError
     from prefect.logging import get_run_logger
 

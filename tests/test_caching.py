@@ -1,14 +1,18 @@
-"""Cache keys: code versions cover every nestcraft module a step uses; file parameters count by content."""
+"""Cache keys: code versions cover every nestcraft module a step uses; file parameters count by content; a
+direct call and a task run share one key and one record."""
 
 from __future__ import annotations
 
 import ast
 import importlib.util
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from nestcraft import caching
-from nestcraft.caching import ORCHESTRATION, _nestcraft_imports, code_version, step_key
+from nestcraft.caching import ORCHESTRATION, _nestcraft_imports, call_cached, code_version, step_key, step_task
 from nestcraft.tasks.cut.level_cut import cut_level_step
 from nestcraft.tasks.print.pdf import print_pdf
 
@@ -126,3 +130,67 @@ def test_results_live_with_the_store_unless_configured(monkeypatch, tmp_path):
     assert results_dir("s3://bucket/s.zarr") == "s3://bucket/s.zarr/_results"
     monkeypatch.setenv("NESTCRAFT_RESULTS", str(tmp_path / "shared"))
     assert results_dir("s.zarr") == str(tmp_path / "shared")
+
+
+@step_task("double", version="1")
+def double(x: int, scale: int = 2) -> dict:
+    """A step whose result is plain JSON."""
+    return {"x": x * scale, "created": []}
+
+
+@step_task("where", version="1")
+def where(name: str) -> dict:
+    """A step whose result holds an object only Prefect's JSON encoder writes (a path)."""
+    return {"path": Path("/tmp") / name}
+
+
+def test_a_steps_key_is_its_prefect_tasks_key():
+    """The direct call path and a task run compute one key: inputs with defaults, parameters, code version."""
+    inputs = double.bind({"x": 3})
+    assert inputs == {"x": 3, "scale": 2}
+    key = double.key(inputs)
+    assert key == double.task.cache_policy.compute_key(task_ctx=None, inputs=inputs, flow_parameters={})
+    assert key == step_key("double", code_version(double.raw, "1"), {"x": 3, "scale": 2})
+    assert key.startswith("double-") and key != double.key(double.bind({"x": 3, "scale": 3}))
+    assert double.code().startswith("1:") and double.name == "double" and double.fn(x=4) == {"x": 8, "created": []}
+
+
+def test_direct_calls_write_the_records_prefect_reads(tmp_path):
+    from prefect.filesystems import LocalFileSystem
+    from prefect.results import ResultStore, resolve_serializer
+
+    assert call_cached(double, {"x": 5}, storage=tmp_path) == ({"x": 10, "created": []}, False)
+    assert call_cached(double, {"x": 5}, storage=tmp_path) == ({"x": 10, "created": []}, True)
+    prefect_records = ResultStore(result_storage=LocalFileSystem(basepath=str(tmp_path)),
+                                  serializer=resolve_serializer("json"))
+    key = double.key(double.bind({"x": 5}))
+    assert prefect_records.read(key).result == {"x": 10, "created": []}
+    prefect_records.write(obj={"x": -1, "created": []}, key=key)  # what a task run would have left
+    assert call_cached(double, {"x": 5}, storage=tmp_path) == ({"x": -1, "created": []}, True)
+    assert call_cached(double, {"x": 5}, refresh=True, storage=tmp_path) == ({"x": 10, "created": []}, False)
+
+
+def test_results_only_prefect_encodes_go_through_prefect(tmp_path):
+    first, cached = call_cached(where, {"name": "a"}, storage=tmp_path)
+    assert not cached and first == {"path": Path("/tmp/a")}
+    again, cached = call_cached(where, {"name": "a"}, storage=tmp_path)
+    assert cached and again == first and isinstance(again["path"], Path)  # decoded by Prefect, not left a dict
+
+
+def test_step_modules_import_no_prefect_until_a_task_is_needed():
+    code = ("import sys\n"
+            "import nestcraft.flows.unfold\n"
+            "from nestcraft.tasks.print.pdf import print_pdf\n"
+            "import nestcraft.tasks.cut.level_cut, nestcraft.tasks.viewpoint.entropy\n"
+            "assert 'prefect' not in sys.modules, 'imported'\n"
+            "from prefect import Task\n"
+            "assert isinstance(print_pdf.task, Task) and print_pdf.task.name == 'pdf'\n"
+            "assert print_pdf.with_options(task_run_name='pdf[x]').task_run_name == 'pdf[x]'\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
+def test_steps_pickle_by_name():
+    import pickle
+
+    assert pickle.loads(pickle.dumps(print_pdf)) is print_pdf

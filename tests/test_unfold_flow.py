@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -65,17 +68,47 @@ def test_without_a_server_the_steps_run_directly_and_share_the_flows_cache(unfol
     def no_api(*args, **kwargs):
         raise AssertionError("a Prefect API client was opened")
 
-    args = ["unfold", str(BUNNY), "-o", str(tmp_path / "direct.pdf"), "--store", str(tmp_path / "s.zarr")]
+    args = ["unfold", str(BUNNY), "-o", str(tmp_path / "direct.pdf"), "--store", str(tmp_path / "s.zarr"),
+            "--net", str(tmp_path / "direct.net.json")]
     with monkeypatch.context() as m:
         m.delenv("PREFECT_API_URL", raising=False)
         m.setattr(prefect.client.orchestration, "get_client", no_api)
         m.setattr(prefect.context, "get_client", no_api)
         direct = _cli(args)
     assert direct.exit_code == 0 and "0/4" in direct.output, direct.output
-    as_flow = _cli(args[:3] + [str(tmp_path / "flow.pdf")] + args[4:] + ["--flow"])
+    as_flow = _cli(args[:3] + [str(tmp_path / "flow.pdf")] + args[4:6] + ["--flow"])
     assert as_flow.exit_code == 0 and "4/4" in as_flow.output, as_flow.output
     assert (tmp_path / "direct.pdf").read_bytes() == (tmp_path / "flow.pdf").read_bytes()
     assert (tmp_path / "direct.pdf").read_bytes() == (unfolded[0] / "bunny.pdf").read_bytes()
+    assert (tmp_path / "direct.net.json").read_bytes() == (unfolded[0] / "bunny.net.json").read_bytes()
+
+
+OCTA = next(p for p in TAKAHASHI if p.name == "octa-008.off")
+NO_PREFECT = ("import atexit, sys\n"
+              "atexit.register(lambda: print('prefect loaded:', 'prefect' in sys.modules))\n"  # after the app's hooks
+              "from nestcraft.cli import app\n"
+              "app()\n")
+
+
+def test_a_direct_unfold_imports_no_prefect_and_a_flow_reuses_its_work(prefect_harness, tmp_path):
+    """`nestcraft unfold` of a small mesh, a fresh process and a fresh store: Prefect is never imported; a
+    flow run on the same store then finds all four steps cached, and a flow run on a fresh store writes the
+    same net, byte for byte."""
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect-home")}
+    env.pop("PREFECT_API_URL", None)
+    store = str(tmp_path / "s.zarr")
+    run = subprocess.run([sys.executable, "-c", NO_PREFECT, "unfold", str(OCTA), "-o", str(tmp_path / "d.pdf"),
+                          "--net", str(tmp_path / "d.json"), "--store", store], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert "prefect loaded: False" in run.stdout and "0/4" in run.stdout, run.stdout
+    again = _cli(["unfold", str(OCTA), "-o", str(tmp_path / "f.pdf"), "--store", store, "--flow"])
+    assert again.exit_code == 0 and "4/4" in again.output, again.output
+    fresh = _cli(["unfold", str(OCTA), "-o", str(tmp_path / "g.pdf"), "--net", str(tmp_path / "g.json"),
+                  "--store", str(tmp_path / "fresh.zarr"), "--flow"])
+    assert fresh.exit_code == 0 and "0/4" in fresh.output, fresh.output
+    assert (tmp_path / "g.json").read_bytes() == (tmp_path / "d.json").read_bytes()
+    assert (tmp_path / "g.pdf").read_bytes() == (tmp_path / "d.pdf").read_bytes()
 
 
 def test_faces_option_approximates_first(unfolded, tmp_path):
