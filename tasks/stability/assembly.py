@@ -3,7 +3,10 @@
 Each piece is a hollow paper shell (mass = area x grammage; thin-shell centre of mass and inertia from
 `tasks.physics.shell_inertia`); concave pieces collide as the convex slabs of `tasks.convex_parts`. The
 bodies stand on a table under the lowest point of the assembly in a deterministic pybullet world (DIRECT
-mode, fixed 240 Hz step, fixed solver iterations, one fresh client per check). Bodies first settle for
+mode, fixed 240 Hz step, fixed solver iterations, one fresh client per check). A model standing on the table
+is first set down, as one rigid whole, on the facet of its convex hull it rests on (`tasks.resting`), if
+that facet is at most REST_TILT_DEG off level: a papermesh's flat base is seldom exactly level, and the
+whole model tipping onto it is no piece moving. Bodies then settle for
 SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); the limits below are measured from the settled
 pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife edge, which an
 exact simulation keeps balanced forever, falls as on a real table, while a body that stands is held by
@@ -31,6 +34,7 @@ import numpy as np
 from nestcraft.errors import InputError, MeshError, NestingError
 from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
 from nestcraft.tasks.stability.physics import quiet_stdout, shell_inertia, shrink_hull, vertex_normals, write_hulls_obj
+from nestcraft.tasks.stability.resting import resting_rotation
 
 UNIT_MM = 100.0  # millimetres per simulation length unit: models of 1-2.5 units suit Bullet best
 STEP_HZ = 240  # fixed time step
@@ -48,6 +52,8 @@ SETTLE_TURN_DEG = 8.0  # ... and turn by at most this while settling (toppling i
 REST_S = 0.25  # simulated time every body must stay below these speeds for the world to be at rest
 REST_SPEED_MM_S = 0.015
 REST_SPIN_DEG_S = 0.015
+REST_TILT_DEG = 8.0  # a model is set down on a hull facet at most this far off level (as far as it may settle)
+ON_TABLE_MM = 0.5  # a model whose lowest point is this close to the table stands on it (and is set down)
 SUPPORT_STEPS = 12  # steps over which the contact forces that name a body's support are summed
 TABLE = "the table"
 
@@ -104,6 +110,7 @@ class StabilityResult:
     steps: int  # steps simulated
     parts: int  # convex hulls simulated in total
     wall_s: float = field(compare=False)
+    set_down_deg: float = 0.0  # how far the display pose was turned to rest on its hull facet before the run
 
     @property
     def failures(self) -> tuple[str, ...]:
@@ -214,6 +221,7 @@ def check_stability(
     settle_move_mm: float = SETTLE_MOVE_MM,
     settle_turn_deg: float = SETTLE_TURN_DEG,
     hull_cache: dict | None = None,
+    rest_tilt_deg: float = REST_TILT_DEG,
 ) -> StabilityResult:
     """Simulate bodies standing on a table and report which of them moved or turned too far.
 
@@ -232,6 +240,9 @@ def check_stability(
         measured from the settled pose over the rest of the run
     hull_cache : a dict kept by the caller across checks of the same Body objects (both poses of a level,
         its children in every attempt): each body's convex parts and shrunk hulls are computed once
+    rest_tilt_deg : bodies standing on the table (none fixed, the lowest within ON_TABLE_MM of it) are first
+        set down together on the hull facet under their centre of mass if it is at most this far off level
+        (0: never); the move and turn figures are measured from that pose, `set_down_deg` says by how much
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -244,6 +255,7 @@ def check_stability(
     cache = {} if hull_cache is None else hull_cache
     hulls = [None if b.fixed else _hulls(b, s, split, decomposition, cache) for b, s in zip(bodies, shell, strict=True)]
     parts = [None if h is None else h[0] for h in hulls]
+    pose_rt = _set_down(bodies, shell, lowest, ground, rest_tilt_deg)
     steps = int(round(seconds * STEP_HZ))
     mu = math.sqrt(friction)  # Bullet multiplies the two bodies' coefficients
     with tempfile.TemporaryDirectory(prefix="nestcraft-stability-") as tmp, quiet_stdout():
@@ -251,7 +263,7 @@ def check_stability(
 
         client = pb.connect(pb.DIRECT)
         try:
-            ids = _build_world(pb, client, bodies, shell, hulls, ground, mu, Path(tmp))
+            ids = _build_world(pb, client, bodies, shell, hulls, ground, mu, Path(tmp), pose_rt)
             tilt, azimuth = math.radians(tilt_deg), TILT_AZIMUTH_RAD
             down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
@@ -284,7 +296,28 @@ def check_stability(
         simulated,
         n_parts,
         time.perf_counter() - start,
+        pose_rt[2],
     )
+
+
+def _set_down(bodies: list[Body], shell, lowest: float, ground: float, max_tilt_deg: float):
+    """The rigid motion x -> R (x - c) + c + t that sets the bodies down on their hull facet, and its tilt.
+
+    Only for free bodies on the table: with a fixed body (a support) or a model above the table, the pose is
+    kept (rotation identity, tilt 0). The pivot c is the bodies' common centre of mass; t lowers or lifts
+    them so that their lowest point stays at its height.
+    """
+    identity = (np.eye(3), np.zeros(3), 0.0, np.zeros(3))
+    if max_tilt_deg <= 0 or any(b.fixed for b in bodies) or lowest > ground + ON_TABLE_MM:
+        return identity
+    mass = np.array([s.mass_g for s in shell])
+    centre = (mass[:, None] * np.array([s.centre for s in shell])).sum(axis=0) / mass.sum()
+    points = np.vstack([np.asarray(b.vertices, np.float64)[np.unique(b.faces)] for b in bodies])
+    rotation, tilt = resting_rotation(points, centre, max_tilt_deg)
+    if tilt > max_tilt_deg or not np.isfinite(tilt):
+        return identity
+    z = (points - centre) @ rotation[2] + centre[2]
+    return rotation, np.array([0.0, 0.0, lowest - float(z.min())]), tilt, centre
 
 
 def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
@@ -298,7 +331,9 @@ def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np
     return cache[key][1:]
 
 
-def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path) -> list[int]:
+def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_rt) -> list[int]:
+    """The table and the bodies, the free ones moved by `pose_rt` (rotation, shift, tilt, pivot)."""
+    rotation, shift, _, pivot = pose_rt
     pb.setPhysicsEngineParameter(
         fixedTimeStep=1.0 / STEP_HZ,
         numSolverIterations=SOLVER_ITERATIONS,
@@ -340,8 +375,8 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path) -> lis
             body = pb.createMultiBody(
                 s.mass_g * 1e-3,
                 shape,
-                basePosition=(s.centre / UNIT_MM).tolist(),
-                baseOrientation=_quaternion(s.axes),
+                basePosition=((rotation @ (s.centre - pivot) + pivot + shift) / UNIT_MM).tolist(),
+                baseOrientation=_quaternion(rotation @ s.axes),
                 physicsClientId=client,
             )
             pb.changeDynamics(
