@@ -262,3 +262,56 @@ def test_inner_level_that_rolls_on_the_table_stands_in_its_opened_parent():
         assert b.rest_move_mm < 2.0 and b.rest_turn_deg < 2.0
     with pytest.raises(NestingError, match="name the top pieces"):
         check_assembly(pieces, inner, support=[_body("parent/bottom", cup)])
+
+
+def _tilted(bodies: list[Body], deg: float) -> list[Body]:
+    """The bodies turned together by `deg` about the x axis (a display pose whose base is `deg` off level)."""
+    a = np.radians(deg)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    return [Body(b.name, b.vertices @ R.T, b.faces, b.density, b.fixed) for b in bodies]
+
+
+def test_resting_rotation_levels_the_facet_under_the_centre_of_mass():
+    from nestcraft.tasks.stability.resting import resting_rotation, stable_facets
+
+    V, F = _mesh(m3d.Manifold.cube((60.0, 60.0, 100.0), center=True))
+    P = _tilted([Body("box", V, F)], 4.0)[0].vertices
+    R, tilt = resting_rotation(P, np.zeros(3), 8.0)
+    assert tilt == pytest.approx(4.0, abs=1e-9)
+    turned = P @ R.T
+    base = np.sort(turned[:, 2])[:4]
+    assert np.ptp(base) < 1e-9  # the four base corners level again
+    assert np.linalg.det(R) == pytest.approx(1.0) and np.allclose(R @ R.T, np.eye(3))
+    normals, margins = stable_facets(P, np.zeros(3))
+    assert len(normals) == 12 and np.allclose(margins, 0.0)  # over every face's centre, on its triangles' diagonal
+    R12, tilt12 = resting_rotation(_tilted([Body("box", V, F)], 12.0)[0].vertices, np.zeros(3), 8.0)
+    assert tilt12 == pytest.approx(12.0, abs=1e-9) and np.array_equal(R12, np.eye(3))  # too steep: a fall, kept
+    R_off, off = resting_rotation(P, np.array([35.0, 0.0, 0.0]), 8.0)
+    assert off > 45.0 and np.array_equal(R_off, np.eye(3))  # a centre beyond the base's edge: it cannot rest on it
+
+
+def test_a_model_on_a_base_off_level_is_set_down_on_it_and_stands():
+    """The box, lid and inner box turned 4 degrees (a papermesh's flat base off level, as the fsaverage inner
+    skull's is by 3.9 degrees) are set down on the base first and stand. Without the set-down the whole model
+    tips 4 degrees while settling and the lid's centre, 90 mm above the base edge, moves over 3 mm: a fall."""
+    bodies = _tilted(hollow_box() + [inner_box()], 4.0)
+    r = check_stability(bodies)
+    assert r.stable, r.failures
+    assert r.set_down_deg == pytest.approx(4.0, abs=1e-6)
+    for b in r.bodies:
+        assert b.max_move_mm < 0.3 and b.max_turn_deg < 0.3, b
+    old = check_stability(bodies, rest_tilt_deg=0.0)
+    assert not old.stable and old.set_down_deg == 0.0
+    lid = old.body("box/top")
+    assert lid.settle_move_mm > 3.0 and 3.5 < lid.settle_turn_deg < 5.0 and lid.rest_turn_deg < 0.5
+
+
+def test_setting_down_keeps_a_real_fall_a_fall():
+    """An off-centre lid on the 4-degree box still topples once set down; a box 12 degrees off its base (past
+    REST_TILT_DEG) is not set down and fails as it tips."""
+    shifted = check_stability(_tilted(hollow_box(lid_shift=(60.0, 0.0, 0.0)) + [inner_box()], 4.0))
+    assert not shifted.stable and shifted.set_down_deg > 0.0
+    assert [b.name for b in shifted.bodies if b.failed] == ["box/top"] and shifted.body("box/top").max_turn_deg > 45
+    steep = check_stability(_tilted(hollow_box() + [inner_box()], 12.0))
+    assert not steep.stable and steep.set_down_deg == 0.0
+    assert all(b.settle_turn_deg > 8.0 for b in steep.bodies)
