@@ -7,10 +7,13 @@ For each mesh (a Takahashi benchmark name or a path), runs `nestcraft unfold` in
 Prefect home, `--repeat` times, under `python -X importtime`, and prints one markdown row: the median wall
 seconds of the process, the seconds of imports (the sum of the top-level entries of `-X importtime`, which
 counts every module the command loads, however late), the work (the command's own `total s`: from the
-options being checked to the table, the step bodies and the store writes), and whether Prefect, trimesh,
+options being checked to the table), split into the steps (the sum of the per-step seconds it prints: step
+bodies, cache look-ups, store writes) and the orchestration around them (a `--flow` run's Prefect server
+start-up and flow and task runs; a direct run's store opening and export), and whether Prefect, trimesh,
 pymeshlab and pyrender were imported. `--modules` also lists, for the last run, the third-party packages
 costing over 50 ms with the nestcraft module that imported them. `--flow` times `--flow` runs instead.
-The rest of the wall time (interpreter start-up, exit, atexit hooks) is wall - imports - work.
+The rest of the wall time (interpreter start-up, exit, atexit hooks) is wall - imports - work. The load
+averages (1, 5, 15 min) are printed before and after: the figures mean little on a busy machine.
 """
 
 from __future__ import annotations
@@ -69,8 +72,16 @@ def costly_packages(rows: list[tuple[int, int, int, str]], floor_us: int = 50_00
     return sorted(out, reverse=True)
 
 
-def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, set[str], list]:
-    """Wall, import and work seconds of one `nestcraft unfold` process, and the watched packages it loaded."""
+STEP_LINE = re.compile(r"^\[\d+/\d+\] \S+: .*, ([0-9.]+) s$", re.MULTILINE)  # one per step (no terminal)
+
+
+def load() -> str:
+    return " / ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, set[str], list]:
+    """Wall, import, work and step seconds of one `nestcraft unfold` process, and the watched packages it
+    loaded."""
     with tempfile.TemporaryDirectory(prefix="nestcraft-startup-") as tmp:
         env = {**os.environ, **ENV, "PREFECT_HOME": str(Path(tmp) / "prefect")}
         env.pop("PREFECT_API_URL", None)
@@ -86,8 +97,9 @@ def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, set[str], list
     top = sum(cum for depth, _, cum, _ in rows if depth == 0) / 1e6
     m = re.search(r"│\s*([0-9.]+)\s*│\s*\d+/\d+\s*│", proc.stdout)  # the table's `total s` column
     work = float(m.group(1)) if m else float("nan")
+    steps = sum(float(x) for x in STEP_LINE.findall(proc.stdout))
     loaded = {name.split(".")[0] for _, _, _, name in rows} & set(WATCHED)
-    return wall, top, work, loaded, rows
+    return wall, top, work, steps, loaded, rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,17 +110,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modules", action="store_true", help="list the costly third-party imports")
     args = parser.parse_args(argv)
     meshes = [Path(m) if Path(m).exists() else DATA / f"{m}.off" for m in (args.mesh or ["octa-008", "bunny-128"])]
-    say(f"load {os.getloadavg()[0]:.2f}; median of {args.repeat} {'--flow ' if args.flow else ''}runs, fresh store")
-    say("| mesh | wall s | imports s | work s | other s | loaded |")
-    say("|---|---:|---:|---:|---:|---|")
+    say(f"load {load()}; median of {args.repeat} {'--flow ' if args.flow else ''}runs, fresh store")
+    say("| mesh | wall s | imports s | work s | steps s | orchestration s | other s | loaded |")
+    say("|---|---:|---:|---:|---:|---:|---:|---|")
     for mesh in meshes:
         runs = [one_run(mesh, args.flow) for _ in range(args.repeat)]
-        wall, imp, work = (statistics.median(r[k] for r in runs) for k in range(3))
-        say(f"| {mesh.stem} | {wall:.2f} | {imp:.2f} | {work:.2f} | {wall - imp - work:.2f} | "
-            f"{', '.join(sorted(runs[-1][3])) or '-'} |")
+        wall, imp, work, steps = (statistics.median(r[k] for r in runs) for k in range(4))
+        say(f"| {mesh.stem} | {wall:.2f} | {imp:.2f} | {work:.2f} | {steps:.2f} | {work - steps:.2f} | "
+            f"{wall - imp - work:.2f} | {', '.join(sorted(runs[-1][4])) or '-'} |")
         if args.modules:
-            for seconds, name, by in costly_packages(runs[-1][4]):
+            for seconds, name, by in costly_packages(runs[-1][5]):
                 say(f"    {seconds:6.3f} s  {name:28s} <- {by}")
+    say(f"load {load()} at the end")
     return 0
 
 

@@ -5,10 +5,12 @@ at a reference print size (`--size-mm`, else 200 mm for its largest dimension); 
 patch to the asked size, or to the largest size at which it fits one page.
 
 `unfold_mesh` runs the Prefect flow (a run in the dashboard, on the ephemeral server unless one is configured);
-`unfold_direct` calls the same cached step tasks through Prefect's result store without a flow run, so a
-small mesh is unfolded in seconds instead of waiting for a server to start. Both share one cache. This module
-does not import Prefect itself (the flow is built at its first run), nor the approximation unless a face
-budget asks for it: what a direct run imports is what its steps need.
+`unfold_direct` calls the same cached steps without a flow run (`caching.call_cached`: the same keys, the same
+Prefect JSON result records, read and written without Prefect), so a small mesh is unfolded in seconds
+instead of waiting for Prefect's import and a server's start-up. Both share one cache: a later flow or
+`nestcraft build` finds the direct run's steps cached. This module does not import Prefect itself (the flow
+is built at its first run), nor the approximation unless a face budget asks for it: a direct run imports what
+its steps need, and no Prefect at all.
 """
 
 from __future__ import annotations
