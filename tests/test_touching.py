@@ -326,7 +326,7 @@ name: skull-pial
 title: Inner skull and left pial
 provenance: fsaverage (mne 1.13.2 and nilearn 0.14.1 wheels)
 licence: FreeSurfer licence (fsaverage)
-options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 10, paper: A3, stability: false}
+options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 10, paper: A3}
 structures:
   - name: inner-skull
     source: {mesh: "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif", flat_base_mm: 20}
@@ -345,10 +345,12 @@ def test_fsaverage_inner_skull_and_left_pial_build_end_to_end(tmp_path, prefect_
     the left pial (sulci closed by 6 mm, not eroded; 0.45 mm apart at the closest). The fit pushes the pial's
     papermesh in locally; its cavity, grown by a halved gap, hugs it closer than the repair's keep-out, which
     the rim repair now allows (rim.keep_out_floors): 4 of the 10 planes tried then cut validly (none before).
-    The skull, alone on the table, gets a flat base 20 mm above its lowest point (4 mm below the pial), on
-    which the model stands within 4-6 degrees; the stability test (2 degrees after settling) still refuses
-    every plane that cuts (the lid and the pial rock on their convex slabs), so this entry switches it off
-    (`stability: false`) to build the rest. Every net passes the checker; every papermesh and piece is closed,
+    The skull, alone on the table, gets a flat base 20 mm above its lowest point (4 mm below the pial):
+    without it the planes that cut roll 17.5 degrees opened and topple assembled. The papermesh's base is not
+    level: its hull facet under the centre of mass is 3.9 degrees off (2.7 assembled), so the stability test
+    sets the model down on it first (tasks/stability/resting.py); before, the whole model tipped 4.2 degrees
+    while settling and the lid's centre moved 3.1 mm, read as a fall. With the stability test on, the first
+    plane that cuts stands in both poses. Every net passes the checker; every papermesh and piece is closed,
     genus 0, and each papermesh lies inside its parent with the clearance."""
     from nestcraft.store import Store
 
@@ -363,6 +365,13 @@ def test_fsaverage_inner_skull_and_left_pial_build_end_to_end(tmp_path, prefect_
     cut = next(r for r in result.records if r.step == "cut")
     store = Store(store_url)
     assert {p.split(".")[0] for p in cut.result["refs"]} == {"top", "bottom"}
+    stability = cut.result["stability"]
+    assert stability["checked"] and stability["removed"] == ["top"]
+    bodies = [b for pose in stability["poses"].values() for b in pose]
+    assert {b["name"] for b in bodies} == set(cut.result["refs"]) | {"cortex-left"}
+    for b in bodies:
+        assert not b["failed"] and b["rest_move_mm"] < 2.0 and b["rest_turn_deg"] < 2.0, b
+        assert b["settle_move_mm"] < 3.0 and b["settle_turn_deg"] < 8.0, b
     for ref in cut.result["refs"].values():
         assert is_closed_genus0(mesh_report(*store.get_mesh(ref)))
     assert set(result.pieces) == {f"inner-skull/{p}" for p in cut.result["refs"]} | {"cortex-left"}
