@@ -20,6 +20,8 @@ import functools
 import hashlib
 import importlib.util
 import inspect
+import json
+import os
 import sys
 import threading
 import time
@@ -88,23 +90,86 @@ def _nestcraft_imports(root: str) -> tuple[str, ...]:
     """`root` and the nestcraft modules it imports transitively, sorted (from their source's AST); the
     `ORCHESTRATION` modules are neither listed nor followed."""
     seen, todo = set(), [root]
+    names = _ImportNames()
     while todo:
         name = todo.pop()
         if name in seen:
             continue
         seen.add(name)
-        for node in ast.walk(ast.parse(_module_source(name) or "")):
-            if isinstance(node, ast.Import):
-                found = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                found = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            else:
-                continue
-            for mod in found:
-                if (mod.split(".")[0] == "nestcraft" and mod not in seen and mod not in ORCHESTRATION
-                        and _spec_origin(mod)):
-                    todo.append(mod)
+        for mod in names.of(name):
+            if (mod.split(".")[0] == "nestcraft" and mod not in seen and mod not in ORCHESTRATION
+                    and _spec_origin(mod)):
+                todo.append(mod)
+    names.save()
     return tuple(sorted(seen))
+
+
+def import_names(source: str) -> list[str]:
+    """What the import statements of `source` name, anywhere (in functions too): `import a.b` names `a.b`;
+    `from a import b, c` names `a`, `a.b` and `a.c` (whichever are modules); relative imports name nothing."""
+    found: list[str] = []
+    for node in ast.walk(ast.parse(source or "")):
+        if isinstance(node, ast.Import):
+            found.extend(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.extend([node.module] + [f"{node.module}.{a.name}" for a in node.names])
+    return found
+
+
+# Parsing every module a step imports costs about a second of a small `nestcraft unfold` (47 modules for its
+# four steps): what a module's import statements name is kept here with its source's sha256, one entry per
+# module, so a module is parsed again only once its source changed. A cache of the source tree kept beside
+# its bytecode; where it cannot be written, it is skipped.
+IMPORTS_CACHE = Path(__file__).parent / "__pycache__" / "nestcraft-imports.json"
+_NAMES: dict[str, list[str]] = {}  # sha256 of a source -> its import names (this process)
+
+
+class _ImportNames:
+    """`import_names` of modules by name: from this process's memo, else `IMPORTS_CACHE` when the source's
+    hash matches, else from the source's AST."""
+
+    def __init__(self) -> None:
+        self.disk: dict[str, dict] | None = None
+        self.added = False
+
+    def of(self, name: str) -> list[str]:
+        source = _module_source(name)
+        digest = hashlib.sha256(source.encode()).hexdigest()
+        if digest not in _NAMES:
+            if self.disk is None:
+                self.disk = _read_imports_cache()
+            entry = self.disk.get(name)
+            if entry is not None and entry["sha256"] == digest:
+                _NAMES[digest] = entry["names"]
+            else:
+                _NAMES[digest] = import_names(source)
+                self.disk[name] = {"sha256": digest, "names": _NAMES[digest]}
+                self.added = True
+        return _NAMES[digest]
+
+    def save(self) -> None:
+        """Write the cache back (atomically) when a source was parsed."""
+        if not self.added or self.disk is None:
+            return
+        try:
+            IMPORTS_CACHE.parent.mkdir(parents=True, exist_ok=True)
+            tmp = IMPORTS_CACHE.with_name(f".{IMPORTS_CACHE.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(self.disk, sort_keys=True))
+            os.replace(tmp, IMPORTS_CACHE)
+        except OSError:
+            pass
+
+
+def _read_imports_cache() -> dict[str, dict]:
+    """The cache's entries `module: {"sha256", "names"}`; a missing, torn or foreign file is empty."""
+    try:
+        doc = json.loads(IMPORTS_CACHE.read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(doc, dict):
+        return {}
+    return {k: v for k, v in doc.items() if isinstance(v, dict) and isinstance(v.get("sha256"), str)
+            and isinstance(v.get("names"), list) and all(isinstance(x, str) for x in v["names"])}
 
 
 NOT_KEYED = ("store_url",)  # where the artifacts are kept, not what they are: the refs name the content

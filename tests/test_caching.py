@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -38,7 +39,17 @@ def test_code_version_leaves_out_the_catalog_schema(module):
         assert unrelated not in used  # editing the catalog schema re-runs no viewpoint ranking, no PDF
 
 
-def test_editing_the_catalog_schema_keeps_the_viewpoint_and_pdf_code_versions(monkeypatch):
+@pytest.fixture
+def fresh_code_caches(monkeypatch, tmp_path):
+    """No import names remembered, in this process or on disk (the source tree's cache is left alone)."""
+    monkeypatch.setattr(caching, "IMPORTS_CACHE", tmp_path / "imports.json")
+    monkeypatch.setattr(caching, "_NAMES", {})
+    caching._nestcraft_imports.cache_clear()
+    yield tmp_path / "imports.json"
+    caching._nestcraft_imports.cache_clear()
+
+
+def test_editing_the_catalog_schema_keeps_the_viewpoint_and_pdf_code_versions(monkeypatch, fresh_code_caches):
     from nestcraft.tasks.viewpoint.entropy import rank_level_views
 
     def versions(edited: tuple[str, ...]) -> tuple[str, str]:
@@ -83,7 +94,7 @@ def test_file_parameters_count_by_content(tmp_path):
     assert key(one) == key(two) != key(other)
 
 
-def test_code_versions_are_never_parsed_in_two_threads_at_once(monkeypatch):
+def test_code_versions_are_never_parsed_in_two_threads_at_once(monkeypatch, fresh_code_caches):
     """A mapped step computes its first keys in several threads at once; CPython 3.11's `ast.parse` is not
     thread-safe ("AST constructor recursion depth mismatch"), and a key function that raises makes Prefect
     skip the cache for that item on every build (Colin27's `load[temporal-lobe]` re-ran each time)."""
@@ -194,3 +205,42 @@ def test_steps_pickle_by_name():
     import pickle
 
     assert pickle.loads(pickle.dumps(print_pdf)) is print_pdf
+
+
+def test_import_names_are_parsed_once_per_source_and_kept_on_disk(monkeypatch, fresh_code_caches):
+    """The cache of import names gives the code versions the AST gives; an entry counts only for the source
+    it was parsed from."""
+    first = code_version(print_pdf.raw, "1")
+    entries = json.loads(fresh_code_caches.read_text())
+    assert set(entries) == set(_nestcraft_imports("nestcraft.tasks.print.pdf"))
+    pdf = dict(entries["nestcraft.tasks.print.pdf"])
+    assert "nestcraft.store" in pdf["names"] and len(pdf["sha256"]) == 64
+
+    def no_parse(*args, **kwargs):
+        raise AssertionError("parsed although the cache knew the source")
+
+    monkeypatch.setattr(caching, "_NAMES", {})
+    caching._nestcraft_imports.cache_clear()
+    with monkeypatch.context() as m:
+        m.setattr(caching.ast, "parse", no_parse)
+        assert code_version(print_pdf.raw, "1") == first  # from the file alone
+
+    entries["nestcraft.tasks.print.pdf"]["names"] = []  # an entry of another version of pdf.py ...
+    entries["nestcraft.tasks.print.pdf"]["sha256"] = "0" * 64
+    fresh_code_caches.write_text(json.dumps(entries))
+    monkeypatch.setattr(caching, "_NAMES", {})
+    caching._nestcraft_imports.cache_clear()
+    assert code_version(print_pdf.raw, "1") == first  # ... is not used for this one
+    assert json.loads(fresh_code_caches.read_text())["nestcraft.tasks.print.pdf"] == pdf
+    fresh_code_caches.write_text("{torn")
+    monkeypatch.setattr(caching, "_NAMES", {})
+    caching._nestcraft_imports.cache_clear()
+    assert code_version(print_pdf.raw, "1") == first
+
+
+def test_import_names_follow_the_ast():
+    source = ("import nestcraft.store\nfrom nestcraft.geometry import topology, weld\nfrom . import sibling\n"
+              "def f():\n    from nestcraft.tolerances import Tolerances\n    import numpy as np\n")
+    assert caching.import_names(source) == ["nestcraft.store", "nestcraft.geometry", "nestcraft.geometry.topology",
+                                            "nestcraft.geometry.weld", "nestcraft.tolerances",
+                                            "nestcraft.tolerances.Tolerances", "numpy"]
