@@ -293,13 +293,17 @@ def test_resting_rotation_levels_the_facet_under_the_centre_of_mass():
 def test_a_model_on_a_base_off_level_is_set_down_on_it_and_stands():
     """The box, lid and inner box turned 4 degrees (a papermesh's flat base off level, as the fsaverage inner
     skull's is by 3.9 degrees) are set down on the base first and stand. Without the set-down the whole model
-    tips 4 degrees while settling and the lid's centre, 90 mm above the base edge, moves over 3 mm: a fall."""
+    tips 4 degrees while settling and the lid's centre, 90 mm above the base edge, moves over 3 mm: a fall.
+    The set-down is a turn from the display pose, so it spends the settling turn budget."""
     bodies = _tilted(hollow_box() + [inner_box()], 4.0)
     r = check_stability(bodies)
     assert r.stable, r.failures
     assert r.set_down_deg == pytest.approx(4.0, abs=1e-6)
     for b in r.bodies:
         assert b.max_move_mm < 0.3 and b.max_turn_deg < 0.3, b
+        assert 3.7 < b.settle_turn_deg < 4.3, b  # the set-down counts against the settling turn budget
+    tight = check_stability(bodies, settle_turn_deg=3.0)  # so a budget under the set-down fails every body
+    assert not tight.stable and all(b.failed == ("turn",) for b in tight.bodies)
     old = check_stability(bodies, rest_tilt_deg=0.0)
     assert not old.stable and old.set_down_deg == 0.0
     lid = old.body("box/top")

@@ -4,13 +4,13 @@ Each piece is a hollow paper shell (mass = area x grammage; thin-shell centre of
 `tasks.physics.shell_inertia`); concave pieces collide as the convex slabs of `tasks.convex_parts`. The
 bodies stand on a table under the lowest point of the assembly in a deterministic pybullet world (DIRECT
 mode, fixed 240 Hz step, fixed solver iterations, one fresh client per check). A model standing on the table
-is first set down, as one rigid whole, on the facet of its convex hull it rests on (`tasks.resting`), if
+is first set down, as one rigid whole, on the facet of its convex hull it rests on (`tasks.stability.resting`), if
 that facet is at most REST_TILT_DEG off level: a papermesh's flat base is seldom exactly level, and the
-whole model tipping onto it is no piece moving. Bodies then settle for
-SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); the limits below are measured from the settled
-pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife edge, which an
-exact simulation keeps balanced forever, falls as on a real table, while a body that stands is held by
-friction. A body passes if, after settling, its centre of mass never moves more than `max_move_mm` and it
+whole model tipping onto it is no piece moving (it counts against the settling turn, not the move). Bodies
+then settle for SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); the limits below are measured
+from the settled pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife
+edge, which an exact simulation keeps balanced forever, falls as on a real table, while a body that stands is
+held by friction. A body passes if, after settling, its centre of mass never moves more than `max_move_mm` and it
 never turns more than `max_turn_deg`. Once every body has stayed slower than REST_SPEED_MM_S and
 REST_SPIN_DEG_S for REST_S after settling, the world is at rest and the rest of the run is not simulated.
 
@@ -90,7 +90,7 @@ class BodyMotion:
     failed: tuple[str, ...]  # the failed tests: "move", "turn"
     reason: str
     settle_move_mm: float = 0.0  # largest displacement while settling (within SETTLE_MOVE_MM to pass)
-    settle_turn_deg: float = 0.0
+    settle_turn_deg: float = 0.0  # largest rotation while settling from the display pose, the set-down included
     rest_move_mm: float = 0.0  # largest displacement after settling, from the settled pose (the 2 mm test)
     rest_turn_deg: float = 0.0  # (the 2 degree test)
 
@@ -242,7 +242,9 @@ def check_stability(
         its children in every attempt): each body's convex parts and shrunk hulls are computed once
     rest_tilt_deg : bodies standing on the table (none fixed, the lowest within ON_TABLE_MM of it) are first
         set down together on the hull facet under their centre of mass if it is at most this far off level
-        (0: never); the move and turn figures are measured from that pose, `set_down_deg` says by how much
+        (0: never; `set_down_deg` says by how much). Moves are measured from that pose, and so is every turn
+        but the settling one, which counts from the display pose: the set-down and the settling after it
+        share `settle_turn_deg`
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -280,7 +282,10 @@ def check_stability(
         turn = _turn_deg(np.broadcast_to(quat[0, i], quat[:, i].shape), quat[:, i])
         rest_move = float(np.linalg.norm((pos[k0:, i] - pos[k0, i]) * UNIT_MM, axis=1).max())
         rest_turn = float(_turn_deg(np.broadcast_to(quat[k0, i], quat[k0:, i].shape), quat[k0:, i]).max())
-        settle_move, settle_turn = float(move[: k0 + 1].max()), float(turn[: k0 + 1].max())
+        settle_move = float(move[: k0 + 1].max())
+        # the turn budget counts from the display pose: a set-down and the settling after it share SETTLE_TURN_DEG
+        display = np.broadcast_to(_quaternion(shell[i].axes), quat[: k0 + 1, i].shape)
+        settle_turn = float(_turn_deg(display, quat[: k0 + 1, i]).max()) if not b.fixed else 0.0
         failed = tuple(t for t, bad in (("move", rest_move > max_move_mm or settle_move > settle_move_mm),
                                         ("turn", rest_turn > max_turn_deg or settle_turn > settle_turn_deg)) if bad)
         mmax, tmax = float(move.max()), float(turn.max())
