@@ -18,6 +18,7 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
+import importlib.machinery
 import importlib.util
 import inspect
 import json
@@ -73,11 +74,32 @@ def code_version(fn: Callable, version: str) -> str:
 
 def _spec_origin(name: str) -> str | None:
     """The source file of module `name`, found without importing it (None if `name` is no module)."""
+    spec = _find_spec(name)
+    return spec.origin if spec and spec.origin and spec.origin.endswith(".py") else None
+
+
+def _find_spec(name: str) -> importlib.machinery.ModuleSpec | None:
+    """`importlib.util.find_spec(name)`, without importing the parents: it would import `a.b` to look for `a.b.c`
+    (which is how `from a.b import c` is checked), so a key would import modules the step may never use (the
+    volume reader and nibabel for the load step). A parent that is a plain module holds no submodules."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return getattr(module, "__spec__", None)
+    parent, _, _ = name.rpartition(".")
     try:
-        spec = importlib.util.find_spec(name)
+        if not parent:
+            return importlib.util.find_spec(name)
+        outer = _find_spec(parent)
+        if outer is None or outer.submodule_search_locations is None:
+            return None
+        for finder in sys.meta_path:
+            find = getattr(finder, "find_spec", None)
+            spec = find(name, outer.submodule_search_locations) if find else None
+            if spec is not None:
+                return spec
     except (ImportError, AttributeError, ValueError):
         return None
-    return spec.origin if spec and spec.origin and spec.origin.endswith(".py") else None
+    return None
 
 
 def _module_source(name: str) -> str:

@@ -244,3 +244,29 @@ def test_import_names_follow_the_ast():
     assert caching.import_names(source) == ["nestcraft.store", "nestcraft.geometry", "nestcraft.geometry.topology",
                                             "nestcraft.geometry.weld", "nestcraft.tolerances",
                                             "nestcraft.tolerances.Tolerances", "numpy"]
+
+
+def test_finding_a_steps_modules_imports_none_of_them():
+    """A code version reads sources and finds specs, but imports nothing (before, checking `from a.b import c`
+    imported `a.b`: the load step's key imported the volume reader and nibabel)."""
+    code = ("import sys\n"
+            "from nestcraft import caching\n"
+            "before = set(sys.modules)\n"
+            "for root in ('nestcraft.tasks.input.load', 'nestcraft.tasks.cut.level_cut',"
+            " 'nestcraft.tasks.print.pdf'):\n"
+            "    assert len(caching._nestcraft_imports(root)) > 5\n"
+            "assert set(sys.modules) == before, sorted(set(sys.modules) - before)\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
+def test_specs_are_found_as_importlib_finds_them():
+    import importlib.util
+
+    for name in ("nestcraft.store", "nestcraft.tasks.input.volume", "nestcraft.tasks.cut", "nestcraft.geometry",
+                 "nestcraft.tasks.print.pdf", "numpy.linalg", "nestcraft.no_such_module"):
+        expected = importlib.util.find_spec(name)
+        found = caching._find_spec(name)
+        assert (found and found.origin) == (expected and expected.origin), name
+    assert caching._find_spec("nestcraft.store.Store") is None  # a name in a module, not a module
+    assert caching._find_spec("nestcraft.tasks.input.volume.read_volume") is None
