@@ -12,8 +12,10 @@ bodies, cache look-ups, store writes) and the orchestration around them (a `--fl
 start-up and flow and task runs; a direct run's store opening and export), and whether Prefect, trimesh,
 pymeshlab and pyrender were imported. `--modules` also lists, for the last run, the third-party packages
 costing over 50 ms with the nestcraft module that imported them. `--flow` times `--flow` runs instead.
-The rest of the wall time (interpreter start-up, exit, atexit hooks) is wall - imports - work. The load
-averages (1, 5, 15 min) are printed before and after: the figures mean little on a busy machine.
+The rest of the wall time (interpreter start-up, exit, atexit hooks) is wall - imports - work. CPU s is the
+process's user + system time (its children's too): on a busy machine the wall time is inflated by waiting for
+a core, the CPU time much less, so it bounds what a quiet machine's wall time would be from below. The load
+averages (1, 5, 15 min) are printed before and after.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -79,18 +82,21 @@ def load() -> str:
     return " / ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, set[str], list]:
-    """Wall, import, work and step seconds of one `nestcraft unfold` process, and the watched packages it
-    loaded."""
+def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, float, set[str], list]:
+    """Wall, import, work, step and CPU seconds of one `nestcraft unfold` process (its children included: a
+    `--flow` run's server), and the watched packages it loaded."""
     with tempfile.TemporaryDirectory(prefix="nestcraft-startup-") as tmp:
         env = {**os.environ, **ENV, "PREFECT_HOME": str(Path(tmp) / "prefect")}
         env.pop("PREFECT_API_URL", None)
         args = [sys.executable, "-X", "importtime", "-c", "from nestcraft.cli import app; app()", "unfold",
                 str(mesh), "-o", str(Path(tmp) / "out.pdf"), "--store", str(Path(tmp) / "store.zarr"),
                 "--flow" if flow else "--no-flow"]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run(args, cwd=tmp, env=env, capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"{mesh.name}: exit {proc.returncode}: {proc.stdout[-500:]} {proc.stderr[-500:]}")
     rows = imports(proc.stderr)
@@ -99,7 +105,7 @@ def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, set[str
     work = float(m.group(1)) if m else float("nan")
     steps = sum(float(x) for x in STEP_LINE.findall(proc.stdout))
     loaded = {name.split(".")[0] for _, _, _, name in rows} & set(WATCHED)
-    return wall, top, work, steps, loaded, rows
+    return wall, top, work, steps, cpu, loaded, rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -111,15 +117,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     meshes = [Path(m) if Path(m).exists() else DATA / f"{m}.off" for m in (args.mesh or ["octa-008", "bunny-128"])]
     say(f"load {load()}; median of {args.repeat} {'--flow ' if args.flow else ''}runs, fresh store")
-    say("| mesh | wall s | imports s | work s | steps s | orchestration s | other s | loaded |")
-    say("|---|---:|---:|---:|---:|---:|---:|---|")
+    say("| mesh | wall s | CPU s | imports s | work s | steps s | orchestration s | other s | loaded |")
+    say("|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for mesh in meshes:
         runs = [one_run(mesh, args.flow) for _ in range(args.repeat)]
-        wall, imp, work, steps = (statistics.median(r[k] for r in runs) for k in range(4))
-        say(f"| {mesh.stem} | {wall:.2f} | {imp:.2f} | {work:.2f} | {steps:.2f} | {work - steps:.2f} | "
-            f"{wall - imp - work:.2f} | {', '.join(sorted(runs[-1][4])) or '-'} |")
+        wall, imp, work, steps, cpu = (statistics.median(r[k] for r in runs) for k in range(5))
+        say(f"| {mesh.stem} | {wall:.2f} | {cpu:.2f} | {imp:.2f} | {work:.2f} | {steps:.2f} | {work - steps:.2f} | "
+            f"{wall - imp - work:.2f} | {', '.join(sorted(runs[-1][5])) or '-'} |")
         if args.modules:
-            for seconds, name, by in costly_packages(runs[-1][5]):
+            for seconds, name, by in costly_packages(runs[-1][6]):
                 say(f"    {seconds:6.3f} s  {name:28s} <- {by}")
     say(f"load {load()} at the end")
     return 0
