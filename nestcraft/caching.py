@@ -11,6 +11,11 @@ Prefect's default policy includes the run id (nothing cached across runs), so it
 (`<store>/_results`, or `$NESTCRAFT_RESULTS`): any process that sees the store sees its cache. Where the store
 lies is no part of a key (a ref names content, wherever it is kept); a cached result whose artifacts are missing
 from the build's store is run again.
+
+A step (`Step`, made by `step_task`) imports no Prefect: its Prefect task is built at its first use in a flow,
+and `call_cached` runs it outside any flow through the same key and the same JSON result record, written as
+Prefect writes it (`nestcraft.records`), so `nestcraft unfold` imports no Prefect and a later flow or build
+finds its steps cached.
 """
 
 from __future__ import annotations
@@ -390,7 +395,7 @@ class Journal:
     store: Store
     records: list[StepRecord] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
-    direct: bool = False  # steps through `call_cached` (no Prefect run, no server), one after the other
+    direct: bool = False  # steps through `call_cached` (no Prefect run, no server, no Prefect import), in order
     _storage: list = field(default_factory=list, repr=False)
 
     @property
