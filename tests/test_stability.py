@@ -299,6 +299,7 @@ def test_a_model_on_a_base_off_level_is_set_down_on_it_and_stands():
     r = check_stability(bodies)
     assert r.stable, r.failures
     assert r.set_down_deg == pytest.approx(4.0, abs=1e-6)
+    assert check_stability(bodies) == r  # deterministic with the set-down too
     for b in r.bodies:
         assert b.max_move_mm < 0.3 and b.max_turn_deg < 0.3, b
         assert 3.7 < b.settle_turn_deg < 4.3, b  # the set-down counts against the settling turn budget
