@@ -37,10 +37,10 @@ def sheet_problems(pdf_path, plans) -> tuple[list[str], float, int]:
 
 def assert_labels_legible(pdf_path: Path, net: Net) -> float:
     """Every label of `pdf_path` (the PDF written for `net`) clear of other labels, lines and tab outlines; the
-    planned labels found where planned; numbers under MIN_CAP_MM only as the counted last resort, under 2 %
-    (a number with no room in its patch goes to the free sheet space beside it: none is left under 2 mm on
-    synthetic-wide, synthetic-deep, Colin27, MNI152, fsaverage or the CT head; 17 of 1366 on the plant cell at
-    100 mm on A3, where tiny chloroplast patches crowd the footer band). Returns the smallest cap height (mm)."""
+    planned labels found where planned; every number and name at least MIN_CAP_MM high as printed (read from
+    the PDF's own glyph boxes and text matrices: a number with no room in its patch goes to the free sheet space
+    beside it, farther out where that is taken, and a crowded corner's numbers are placed again first).
+    Returns the smallest cap height (mm)."""
     plans = [sheet_plan(net, k) for k in range(len(net.pages))]
     problems, smallest, found = sheet_problems(pdf_path, plans)
     assert problems == [], problems[:5]  # no label over another label, a line or a tab outline
@@ -49,6 +49,6 @@ def assert_labels_legible(pdf_path: Path, net: Net) -> float:
     assert all(p.unfit == 0 for p in plans)
     numbers = [lab for p in plans for lab in p.numbers]
     under = [lab.text for lab in numbers if cap_mm(lab.size_pt) < MIN_CAP_MM]
-    assert len(under) == sum(p.small for p in plans) < 0.02 * len(numbers), under[:10]  # only counted ones
-    assert smallest >= (MIN_CAP_MM if not under else cap_mm(4.0)) - 1e-3  # as printed: every sheet text
+    assert under == [] and sum(p.small for p in plans) == 0, under[:10]
+    assert smallest >= MIN_CAP_MM - 1e-3, smallest  # as printed: every text of every sheet page
     return smallest

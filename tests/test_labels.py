@@ -183,3 +183,46 @@ def test_glyph_boxes_read_on_first_use_equal_the_whole_glyph_table():
             assert lazy.get(name) == ((g.xMin, g.yMin, g.xMax, g.yMax) if hasattr(g, "xMin") else None), name
         assert lazy.get("no-such-glyph") is None
         font.close()
+
+
+def test_a_hemmed_in_number_is_placed_again_first():
+    """Two tiny faces share one roomy neighbour; the first number takes it, so the second has nowhere legible.
+    Placed again with the hemmed-in number first, both get a legible place (the first one a farther face)."""
+    from nestcraft.tasks.print import labels
+
+    t0 = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 2.5]])
+    t1 = np.array([[10.0, 0.0], [14.0, 0.0], [12.0, 2.5]])
+    shared = np.array([[3.0, -5.0], [10.0, -5.0], [10.0, -1.5], [3.0, -1.5]])  # room for one number only
+    spare = np.array([[-20.0, 0.0], [-13.0, 0.0], [-13.0, 3.5], [-20.0, 3.5]])  # farther, for the first
+    reqs = [_req(t0, 0, ("H1 100", "100"), near=(shared, spare)), _req(t1, 0, ("H1 101", "101"), near=(shared,))]
+    (a, b), small, unfit = place(reqs)
+    assert small == unfit == 0 and cap_mm(a.size_pt) >= MIN_CAP_MM and cap_mm(b.size_pt) >= MIN_CAP_MM
+    assert shapely.Polygon(shared).contains(shapely.Polygon(b.corners()))
+    assert shapely.Polygon(spare).contains(shapely.Polygon(a.corners()))
+    assert not shapely.Polygon(a.corners()).intersects(shapely.Polygon(b.corners()))
+    rounds = labels.PROMOTE_ROUNDS
+    try:  # in one round only (request order) the second number finds no legible place
+        labels.PROMOTE_ROUNDS = 0
+        (_, b1), small, unfit = place(reqs)
+    finally:
+        labels.PROMOTE_ROUNDS = rounds
+    assert small + unfit == 1 and cap_mm(b1.size_pt) < MIN_CAP_MM
+
+
+def test_the_room_bound_never_skips_a_face_a_box_fits():
+    """try_region skips a face when the box's half short side plus the clearance exceeds 2 * area / perimeter:
+    on random triangles and boxes, wherever feasible_centres finds room, the bound allows it."""
+    from nestcraft.tasks.print.labels import CLEAR_MM, feasible_centres, inradius_bound
+
+    rng = np.random.default_rng(0)
+    fits = 0
+    for _ in range(3000):
+        tri = rng.uniform(0.0, 12.0, (3, 2))
+        a, b = sorted(rng.uniform(0.2, 3.0, 2))[::-1] if rng.random() < 0.8 else rng.uniform(0.2, 3.0, 2)
+        if len(feasible_centres(tri, a, b, float(rng.uniform(-90, 90)), CLEAR_MM)):
+            fits += 1
+            assert min(a, b) + CLEAR_MM <= inradius_bound(tri) + 1e-9
+    assert fits > 100  # the check saw many boxes that fit
+    side = 10.0  # exact for a triangle: the incircle of an equilateral triangle
+    tri = np.array([[0.0, 0.0], [side, 0.0], [side / 2, side * np.sqrt(3) / 2]])
+    assert np.isclose(inradius_bound(tri), side / (2 * np.sqrt(3)))

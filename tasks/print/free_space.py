@@ -29,6 +29,8 @@ OFFSETS_MM = (0.8, 1.5, 2.5, 4.0, 6.0, 8.5, 12.0)  # box to the side it names, a
 SHIFTS_MM = (0.0, 1.5, -1.5, 3.0, -3.0, 5.0, -5.0, 8.0, -8.0)  # box centre along the side, from its midpoint
 RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0, 26.0, 32.0)  # then around a side's midpoint, box centres at
 RING_STEPS = 24  # these distances in this many directions
+FAR_RING_MM = (36.0, 41.0, 47.0, 54.0, 62.0, 71.0, 81.0, 92.0)  # a last try farther out (a crowded corner),
+FAR_STEP_MM = 3.0  # box centres this far apart along each circle
 OFF_MIDDLE = (0.3, 0.7)  # last: leaders to these points of a side (fractions from its start)
 TOUCH_MM = 0.05  # the last stretch of a leader, where it meets the side it names (not a crossing)
 
@@ -54,6 +56,10 @@ class SheetSpace:
         x0, y0, x1, y1 = self.rect
         ok = ((corners[..., 0] >= x0) & (corners[..., 0] <= x1) & (corners[..., 1] >= y0)
               & (corners[..., 1] <= y1)).all(axis=1)
+        if ok.any():  # a centre on a face or tab: that box meets it (a cheap point query rules most out)
+            idx = np.flatnonzero(ok)
+            hit = self.tree.query(shapely.points(centres[idx]), predicate="intersects")[0]
+            ok[idx[np.unique(hit)]] = False
         if ok.any():
             idx = np.flatnonzero(ok)
             hit = self.tree.query(shapely.polygons(corners[idx]), predicate="intersects")[0]
@@ -76,13 +82,14 @@ class SheetSpace:
             ok[idx[np.unique(hit)]] = False
         return ok
 
-    def place(self, placer: Placer, req: Request) -> Label | None:
+    def place(self, placer: Placer, req: Request, far: bool = False) -> Label | None:
         """The first free place of `req`'s bare number at its smallest size near one of its `outside` sides
         (at the side's direction, then level), with a leader to that side's midpoint; or None.
 
         Places just across a side come first, then places around its midpoint (RING_MM), nearest first, then
         around the OFF_MIDDLE points of the side with a leader to that point; a leader that crosses no face
-        or tab on its way is preferred over one that does (it never crosses a label)."""
+        or tab on its way is preferred over one that does (it never crosses a label). `far`: only places
+        around the side's midpoint FAR_RING_MM away (where the near ones are all taken)."""
         text, size = req.texts[-1], req.sizes[-1]
         x0, y0, x1, y1 = ink_box(text, size, req.bold)
         a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
@@ -95,6 +102,9 @@ class SheetSpace:
             n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-12)
             n = n if float(n @ (mid - inner)) >= 0.0 else -n
             for angle in dict.fromkeys((side_deg(side), 0.0)):
+                if far:
+                    groups.append((1, k, angle, far_centres(mid), mid))
+                    continue
                 groups.append((0, k, angle, outside_centres(side, n, a, b, angle), mid))
                 groups.append((1, k, angle, ring_centres(mid, a, b), mid))
                 for t in OFF_MIDDLE:  # a leader to a point off the middle may pass where one to it cannot
@@ -115,9 +125,9 @@ class SheetSpace:
         centres, angles = centres[order], angles[order]
         lines = leader_lines(centres, a, b, angles, anchors[order])
         clear = self.clear_lines(lines)
-        for strict in (True, False):
+        for strict in (True, False):  # the second pass need not try again what the first one did
             for c, angle, line, ok in zip(centres, angles.tolist(), lines, clear, strict=True):
-                if (ok or not strict) and placer.free(c, a, b, angle, line):
+                if ok == strict and placer.free(c, a, b, angle, line):
                     return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
                                  tuple(map(tuple, line.tolist())))
         return None
@@ -147,6 +157,16 @@ def ring_centres(mid: np.ndarray, a: float, b: float) -> np.ndarray:
     r0 = float(np.hypot(a, b)) + CLEAR_MM
     radii = np.repeat(r0 + np.asarray(RING_MM), RING_STEPS)
     return np.asarray(mid, float) + radii[:, None] * np.tile(ring, (len(RING_MM), 1))
+
+
+def far_centres(mid: np.ndarray) -> np.ndarray:
+    """(M, 2) centres on circles of FAR_RING_MM about `mid`, FAR_STEP_MM apart along each, nearest first."""
+    out = []
+    for r in FAR_RING_MM:
+        steps = int(np.ceil(2.0 * np.pi * r / FAR_STEP_MM))
+        phi = 2.0 * np.pi * np.arange(steps) / steps
+        out.append(np.asarray(mid, float) + r * np.column_stack([np.cos(phi), np.sin(phi)]))
+    return np.concatenate(out)
 
 
 def _axes(angles_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,9 @@ CLEAR_MM = 0.3  # ink box to the lines around it (half a 0.25 mm line plus air)
 GAP_MM = 0.35  # between two label boxes, and between a box and another label's leader
 LEADER_GAP_MM = 0.2  # a leader starts this far outside its own label's box
 NEAR_FACES = 24  # a label that does not fit its home moves to one of its this many nearest faces (legible)
+FAR_FACES = 64  # then to one of the next this many faces (nearest first), never to every face of a big patch
+PROMOTE_ROUNDS = 6  # placements run again with the labels left under the floor first, at most this often,
+PROMOTE_MAX = 64  # and only while at most this many are (a page with more is hopelessly crowded)
 SMALL_PT = (7.0, 6.0, 5.0, 4.0)  # last resort, under the floor: sizes tried at home before any overlap
 
 
@@ -314,6 +317,13 @@ class Placer:
             out.append(k)
         return out
 
+    def copy(self) -> Placer:
+        """An independent placer with the same obstacles."""
+        other = Placer()
+        other.items, other.active = list(self.items), list(self.active)
+        other.grid = {cell: list(ks) for cell, ks in self.grid.items()}
+        return other
+
     def remove(self, rows: list[int]) -> None:
         for k in rows:
             self.active[k] = False
@@ -322,11 +332,17 @@ class Placer:
                    leader: bool, sizes: tuple[float, ...] | None = None,
                    texts: tuple[str, ...] | None = None) -> Label | None:
         """The first free label of `req` inside `region` (centres nearest `target` first), or None."""
+        texts, sizes = texts or req.texts, sizes or req.sizes
+        room = inradius_bound(region)
+        if all(half_side(t, s, req.bold) + CLEAR_MM > room + 1e-9 for t in texts for s in sizes):
+            return None  # no box of these fits (a box grown by CLEAR_MM holds a disc of its half height)
         edges = _edge_rows(region)
-        for text in texts or req.texts:
-            for size in sizes or req.sizes:
+        for text in texts:
+            for size in sizes:
                 x0, y0, x1, y1 = ink_box(text, size, req.bold)
                 a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+                if min(a, b) + CLEAR_MM > room + 1e-9:
+                    continue
                 for angle in angles:
                     poly = feasible_centres(region, a, b, angle, CLEAR_MM, edges)
                     if len(poly) == 0:
@@ -338,6 +354,23 @@ class Placer:
                             return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
                                          None if line is None else tuple(map(tuple, line.tolist())))
         return None
+
+
+def half_side(text: str, size_pt: float, bold: bool = False) -> float:
+    """Half the shorter side of the ink box of `text` (mm)."""
+    x0, y0, x1, y1 = ink_box(text, size_pt, bold)
+    return 0.5 * min(x1 - x0, y1 - y0)
+
+
+def inradius_bound(region: np.ndarray) -> float:
+    """2 * area / perimeter of a convex polygon: no disc of a larger radius fits inside it (the triangles from
+    the disc's centre to the sides, each at least the radius high, make up the area). Exact for a triangle."""
+    pts = region.tolist()
+    area = perimeter = 0.0
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        area += x0 * y1 - x1 * y0
+        perimeter += ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
+    return abs(area) / perimeter if perimeter > 0.0 else 0.0
 
 
 def _key(region: np.ndarray) -> bytes:
@@ -360,9 +393,14 @@ def direction_deg(d: np.ndarray) -> float:
 
 
 def _long_side_deg(poly: np.ndarray) -> float:
-    """Readable direction (degrees) of the longest side of a polygon."""
-    d = np.roll(poly, -1, axis=0) - poly
-    return direction_deg(d[int(np.argmax(np.hypot(d[:, 0], d[:, 1])))])
+    """Readable direction (degrees) of the longest side of a polygon (the first of equally long ones)."""
+    pts = poly.tolist()
+    best, dx, dy = -1.0, 0.0, 0.0
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        length = float(np.hypot(x1 - x0, y1 - y0))
+        if length > best:
+            best, dx, dy = length, x1 - x0, y1 - y0
+    return direction_deg(np.array([dx, dy]))
 
 
 def _segment_box(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -397,13 +435,37 @@ def place(requests: list[Request], placer: Placer | None = None,
        legible size with a leader.
     3. Still left over, with `space` (a free_space.SheetSpace of the page): the free sheet space just outside
        one of the request's `outside` sides, at the smallest legible size, with a leader to the side; then
-       the farther faces of the patch, nearest first, likewise with a leader.
-    4. Still left over: home, then the nearby faces with a leader, then any face nearest first without (a
+       the next FAR_FACES faces of the patch, nearest first, likewise with a leader; then the free sheet space
+       farther from its sides (free_space.FAR_RING_MM).
+    4. Still left over: home, then the nearby faces with a leader, then the farther faces without (a
        leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 to 4
        keep the homes of the labels left over by step 1 for them.
     5. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
+
+    Where a few labels (at most PROMOTE_MAX) end under the floor or unfit, steps 2 to 5 run again with those
+    labels first (they were hemmed in by labels placed before them), up to PROMOTE_ROUNDS times; the round
+    with the fewest such labels wins (the earliest of equals).
     """
-    placer = placer or Placer()
+    base = placer or Placer()
+    home = _place_home(requests, base)
+    first: list[int] = []
+    best = None
+    for _ in range(PROMOTE_ROUNDS + 1):
+        out, failed, unfit = _place_round(requests, base.copy(), space, list(home), first)
+        if best is None or (unfit, len(failed)) < (best[2], len(best[1])):
+            best = (out, failed, unfit)
+        if not failed or len(failed) > PROMOTE_MAX or set(failed) <= set(first):
+            break
+        first = first + [i for i in failed if i not in first]
+    out, failed, unfit = best
+    for i, lab in enumerate(out):
+        if home[i] is None:
+            base.add(lab)
+    return out, len(failed) - unfit, unfit
+
+
+def _place_home(requests: list[Request], placer: Placer) -> list[Label | None]:
+    """Steps 1 of `place`: the labels that fit at home, added to `placer` (None for the others)."""
     out: list[Label | None] = [None] * len(requests)
     rows = {}
     for i, req in enumerate(requests):
@@ -416,11 +478,21 @@ def place(requests: list[Request], placer: Placer | None = None,
             placer.remove(rows[i])
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles, leader=False) or out[i]
             placer.add(out[i])
-    small = unfit = 0
+    return out
+
+
+def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | None, out: list[Label | None],
+                 first: list[int]) -> tuple[list[Label], list[int], int]:
+    """Steps 2 to 5 of `place` on top of step 1's labels `out` (already in `placer`; filled in), the labels
+    left over taken `first`, then in request order: the labels, the indices of those under the floor or unfit
+    (in the order placed), and how many are unfit."""
+    failed, unfit = [], 0
     pending = {_key(req.regions[0]) for req, lab in zip(requests, out, strict=True) if lab is None}
-    for i, req in enumerate(requests):
-        if out[i] is not None:
-            continue
+    left = [i for i in first if out[i] is None]
+    taken = set(left)
+    left += [i for i in range(len(requests)) if out[i] is None and i not in taken]
+    for i in left:
+        req = requests[i]
         for k, region in enumerate(req.regions[:1 + NEAR_FACES]):
             if k > 0 and _key(region) in pending:  # keep the homes of labels still to place for them
                 continue
@@ -431,27 +503,32 @@ def place(requests: list[Request], placer: Placer | None = None,
                 break
         if out[i] is None and space is not None and req.outside:
             out[i] = space.place(placer, req)
-        for region in req.regions[1 + NEAR_FACES:] if out[i] is None else ():  # farther faces, with a leader
+        far = req.regions[1 + NEAR_FACES:1 + NEAR_FACES + FAR_FACES]
+        for region in far if out[i] is None else ():  # farther faces, nearest first, with a leader
             if _key(region) not in pending:
                 out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
                                            sizes=req.sizes[-1:], texts=req.texts[-1:])
                 if out[i] is not None:
                     break
+        if out[i] is None and space is not None and req.outside:
+            out[i] = space.place(placer, req, far=True)
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
-        for leader in (True, False):  # faces under the floor, nearby with a leader, else any without
-            for region in (req.regions[1:1 + NEAR_FACES] if leader else req.regions[1:]) if out[i] is None else ():
+        for leader in (True, False):  # faces under the floor, nearby with a leader, else farther without
+            near = req.regions[1:1 + NEAR_FACES + (0 if leader else FAR_FACES)]
+            for region in near if out[i] is None else ():
                 if _key(region) in pending:
                     continue
                 out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=leader,
                                            sizes=SMALL_PT, texts=req.texts[-1:])
                 if out[i] is not None:
                     break
-        small += out[i] is not None and out[i].size_pt < req.sizes[-1]
         if out[i] is None:
             unfit += 1
             out[i] = Label(req.texts[-1], float(req.prefer[0]), float(req.prefer[1]), float(req.angles[0]),
                            SMALL_PT[-1], req.bold)
+        if out[i].size_pt < req.sizes[-1]:
+            failed.append(i)
         placer.add(out[i])
-    return [lab for lab in out if lab is not None], small, unfit
+    return out, failed, unfit
