@@ -14,6 +14,7 @@ import pytest
 import trimesh
 
 from nestcraft.errors import BudgetError
+from nestcraft.geometry.measure import signed_volume
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems
 from nestcraft.shapes import bean, bumpy_sphere
 from nestcraft.tasks.papermesh import approximate as approximate_module
@@ -211,3 +212,28 @@ def test_an_input_over_the_direct_limit_gets_the_wrap_only_and_stays_within_tole
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     mean, haus = independent_distances(V, F, a.vertices, a.faces)
     assert mean <= TOL.mean_error_frac * diag and haus <= TOL.hausdorff_frac * diag, (mean / diag, haus / diag)
+
+
+def test_a_dense_direct_source_is_presimplified_within_its_tolerance_and_stays_genus0():
+    """Over PRESIMPLIFY_FACES the direct candidate decimates manifold3d's simplification of the structure (the
+    quadric decimation of Colin27's 372 k-face head took 6.4 CPU s): one closed genus-0 surface, far fewer
+    faces, its surface within a few tolerances of the input's (each collapse moves it by at most one)."""
+    V, F = bumpy_sphere(6)
+    assert len(F) > approximate_module.PRESIMPLIFY_FACES
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    notes: list[str] = []
+    S, SF = approximate_module._presimplified(V, F, diag, notes)
+    assert len(SF) < len(F) / 4 and approximate_module._is_sphere(SF, len(S))
+    assert signed_volume(S, SF) > 0  # still outward
+    mean, haus = independent_distances(V, F, S, SF)
+    tol = approximate_module.PRESIMPLIFY_TOLERANCE * diag
+    assert mean < tol and haus < 3 * tol, (mean / tol, haus / tol)
+    assert notes and str(len(SF)) in notes[0] and str(len(F)) in notes[0]
+
+
+def test_a_source_at_the_presimplify_limit_is_decimated_as_it_is(monkeypatch):
+    V, F = bumpy_sphere(4)
+    monkeypatch.setattr(approximate_module, "PRESIMPLIFY_FACES", len(F))
+    notes: list[str] = []
+    S, SF = approximate_module._presimplified(V, F, float(np.linalg.norm(np.ptp(V, axis=0))), notes)
+    assert S is V and SF is F and notes == []

@@ -15,7 +15,13 @@ import trimesh
 
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.tasks.input.procedural import procedural_surface
-from nestcraft.tasks.papermesh.approximate import DENSE_SAMPLES, _is_sphere, approximate, surface_distance
+from nestcraft.tasks.papermesh.approximate import (
+    DENSE_SAMPLES,
+    PRESIMPLIFY_FACES,
+    _is_sphere,
+    approximate,
+    surface_distance,
+)
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import untangle
 from nestcraft.tasks.papermesh.shrinkwrap import icosphere, sample_surface
@@ -121,3 +127,16 @@ def test_direct_candidate_only_for_one_closed_genus0_surface():
     assert not _is_sphere(F[1:], len(V))  # a hole
     torus = trimesh.creation.torus(major_radius=2.0, minor_radius=0.5)
     assert not _is_sphere(np.asarray(torus.faces, np.int64), len(torus.vertices))  # genus 1
+
+
+@pytest.mark.slow  # the dense chamber's two candidates and the baseline: 20-60 s
+def test_dense_chamber_presimplified_is_within_10_percent_of_plain_qem_of_the_whole_input():
+    """Over PRESIMPLIFY_FACES the direct candidate decimates a simplification of the input; the papermesh is
+    still within 10 % of plain QEM (+ repair) of the whole input, measured against the whole input."""
+    V, F = procedural_surface("chamber", radii_mm=(30, 26, 24), subdivisions=5)
+    assert len(F) > PRESIMPLIFY_FACES
+    _, a, ours, plain = run_case(V, F)
+    assert any("manifold3d simplified" in n for n in a.stats.notes), a.stats.notes
+    assert a.stats.candidate == "direct"
+    assert ours[0] <= SLACK * plain[0], (ours, plain, a.stats.notes)
+    assert ours[1] <= SLACK * plain[1], (ours, plain, a.stats.notes)

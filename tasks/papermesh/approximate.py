@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from nestcraft.caching import step_task
 from nestcraft.errors import BudgetError, MeshError, NestcraftError
 from nestcraft.geometry.distance import closest_on_triangles
+from nestcraft.geometry.solids import to_manifold
 from nestcraft.geometry.topology import face_components, join_meshes, unique_edges
 from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.store import Store
@@ -51,6 +52,10 @@ DIRECT_MAX_FACES = 1_000_000  # larger inputs get the shrink-wrap candidate only
 # decimation of the whole input dominates time and memory there (3 M faces: 73 of 108 CPU s and about 1 GB of
 # the 2.2 GB peak), while the wrap already follows so finely tessellated a surface (0.52 % mean, 2.55 %
 # Hausdorff against the direct one's 0.50 % and 2.57 % on a bumpy 3 M-face ellipsoid)
+PRESIMPLIFY_FACES = 40_000  # a direct candidate's input with more faces is first simplified by manifold3d's
+PRESIMPLIFY_TOLERANCE = 2e-3  # edge collapses that move its surface by at most this share of the diagonal
+# (linear time, the topology kept); the quadric decimation then starts from some 10-30 k faces instead of
+# Colin27's 372 k-face head (6.4 of its 12.4 CPU s) and 251 k-face brain
 
 
 @dataclass(frozen=True)
@@ -94,7 +99,7 @@ def approximate(
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
     When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
-    directly the same way; of the valid candidates the one with the lower `_score` is kept (a tie keeps the
+    directly the same way (from its `_presimplified` copy when dense); of the valid candidates the one with the lower `_score` is kept (a tie keeps the
     shrink-wrap's).
 
     Parameters
@@ -146,7 +151,7 @@ def approximate(
         notes.append(f"direct decimation skipped: {len(F)} faces is over the {DIRECT_MAX_FACES} it is tried for "
                      "(time and memory); the shrink-wrap decimates its own fine wrap")
     elif _is_sphere(F, len(V)):
-        sources.append(("direct", V, F))
+        sources.append(("direct", *_presimplified(V, F, diag, notes)))
     else:
         notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
     first = None  # the shrink-wrap's result, for the error message when no candidate is valid
@@ -238,6 +243,26 @@ def _fidelity(P, PF, sample, V, F, seed, near=None):
 def _score(mean: float, hausdorff: float, diag: float, tol) -> float:
     """Error of a candidate: mean and Hausdorff distance, each as a share of its tolerance, summed."""
     return mean / (tol.mean_error_frac * diag) + hausdorff / (tol.hausdorff_frac * diag)
+
+
+def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The direct candidate's decimation source: the structure itself, or, over `PRESIMPLIFY_FACES` faces,
+    manifold3d's simplification of it within `PRESIMPLIFY_TOLERANCE` of the diagonal when that stays one
+    closed genus-0 surface (else the structure itself). The candidate is still measured against the structure.
+    """
+    if len(F) <= PRESIMPLIFY_FACES:
+        return V, F
+    try:
+        simple = to_manifold(V, F, "structure").simplify(PRESIMPLIFY_TOLERANCE * diag).to_mesh()
+    except MeshError:
+        return V, F
+    S = np.asarray(simple.vert_properties, np.float64)[:, :3]
+    SF = np.asarray(simple.tri_verts, np.int64).reshape(-1, 3)
+    if len(SF) < 4 or not _is_sphere(SF, len(S)):
+        return V, F
+    notes.append(f"direct: decimating from {len(SF)} faces (manifold3d simplified the {len(F)} within "
+                 f"{PRESIMPLIFY_TOLERANCE:.1%} of the diagonal)")
+    return S, SF
 
 
 def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
