@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from datetime import UTC, datetime
 
 import numpy as np
 import pytest
@@ -93,7 +94,7 @@ NO_PREFECT = ("import atexit, sys\n"
 def test_a_direct_unfold_imports_no_prefect_and_a_flow_reuses_its_work(prefect_harness, tmp_path):
     """`nestcraft unfold` of a small mesh, a fresh process and a fresh store: Prefect is never imported; a
     flow run on the same store then finds all four steps cached, and a flow run on a fresh store writes the
-    same net, byte for byte."""
+    same net and PDF, byte for byte; both flow runs show their four task runs in the API."""
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect-home")}
     env.pop("PREFECT_API_URL", None)
     store = str(tmp_path / "s.zarr")
@@ -102,6 +103,7 @@ def test_a_direct_unfold_imports_no_prefect_and_a_flow_reuses_its_work(prefect_h
                          capture_output=True, text=True, check=False)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert "prefect loaded: False" in run.stdout and "0/4" in run.stdout, run.stdout
+    since = datetime.now(UTC)
     again = _cli(["unfold", str(OCTA), "-o", str(tmp_path / "f.pdf"), "--store", store, "--flow"])
     assert again.exit_code == 0 and "4/4" in again.output, again.output
     fresh = _cli(["unfold", str(OCTA), "-o", str(tmp_path / "g.pdf"), "--net", str(tmp_path / "g.json"),
@@ -109,6 +111,34 @@ def test_a_direct_unfold_imports_no_prefect_and_a_flow_reuses_its_work(prefect_h
     assert fresh.exit_code == 0 and "0/4" in fresh.output, fresh.output
     assert (tmp_path / "g.json").read_bytes() == (tmp_path / "d.json").read_bytes()
     assert (tmp_path / "g.pdf").read_bytes() == (tmp_path / "d.pdf").read_bytes()
+    assert sorted(_task_runs("octa-008", since).values()) == [  # the two flow runs, each with its four task runs
+        (("layout[octa-008]", "Cached"), ("load[octa-008]", "Cached"), ("pdf[octa-008]", "Cached"),
+         ("unfold[octa-008]", "Cached")),
+        (("layout[octa-008]", "Completed"), ("load[octa-008]", "Completed"), ("pdf[octa-008]", "Completed"),
+         ("unfold[octa-008]", "Completed"))]
+
+
+def _task_runs(item: str, since: datetime) -> dict[str, tuple[tuple[str, str], ...]]:
+    """Flow run id -> (task run name, state name) of the unfold steps' task runs for `item`, in the API, of
+    the flow runs started since `since`."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import (
+        FlowRunFilter,
+        FlowRunFilterId,
+        FlowRunFilterStartTime,
+        TaskRunFilter,
+        TaskRunFilterName,
+    )
+
+    names = [f"{step}[{item}]" for step in ("load", "unfold", "layout", "pdf")]
+    with get_client(sync_client=True) as client:
+        flows = client.read_flow_runs(flow_run_filter=FlowRunFilter(start_time=FlowRunFilterStartTime(after_=since)))
+        runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[f.id for f in flows])),
+                                     task_run_filter=TaskRunFilter(name=TaskRunFilterName(any_=names)))
+    out: dict[str, list[tuple[str, str]]] = {}
+    for run in runs:
+        out.setdefault(str(run.flow_run_id), []).append((run.name, run.state.name))
+    return {k: tuple(sorted(v)) for k, v in out.items()}
 
 
 def test_faces_option_approximates_first(unfolded, tmp_path):
