@@ -75,16 +75,16 @@ def costly_packages(rows: list[tuple[int, int, int, str]], floor_us: int = 50_00
     return sorted(out, reverse=True)
 
 
-STEP_LINE = re.compile(r"^\[\d+/\d+\] \S+: .*, ([0-9.]+) s$", re.MULTILINE)  # one per step (no terminal)
+STEP_LINE = re.compile(r"^\[\d+/\d+\] (\S+): .*, ([0-9.]+) s$", re.MULTILINE)  # one per step (no terminal)
 
 
 def load() -> str:
     return " / ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, float, set[str], list]:
+def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, float, set[str], list, dict]:
     """Wall, import, work, step and CPU seconds of one `nestcraft unfold` process (its children included: a
-    `--flow` run's server), and the watched packages it loaded."""
+    `--flow` run's server), the watched packages it loaded, its import rows and its seconds per step."""
     with tempfile.TemporaryDirectory(prefix="nestcraft-startup-") as tmp:
         env = {**os.environ, **ENV, "PREFECT_HOME": str(Path(tmp) / "prefect")}
         env.pop("PREFECT_API_URL", None)
@@ -103,9 +103,9 @@ def one_run(mesh: Path, flow: bool) -> tuple[float, float, float, float, float, 
     top = sum(cum for depth, _, cum, _ in rows if depth == 0) / 1e6
     m = re.search(r"│\s*([0-9.]+)\s*│\s*\d+/\d+\s*│", proc.stdout)  # the table's `total s` column
     work = float(m.group(1)) if m else float("nan")
-    steps = sum(float(x) for x in STEP_LINE.findall(proc.stdout))
+    per_step = {name: float(x) for name, x in STEP_LINE.findall(proc.stdout)}
     loaded = {name.split(".")[0] for _, _, _, name in rows} & set(WATCHED)
-    return wall, top, work, steps, cpu, loaded, rows
+    return wall, top, work, sum(per_step.values()), cpu, loaded, rows, per_step
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         wall, imp, work, steps, cpu = (statistics.median(r[k] for r in runs) for k in range(5))
         say(f"| {mesh.stem} | {wall:.2f} | {cpu:.2f} | {imp:.2f} | {work:.2f} | {steps:.2f} | {work - steps:.2f} | "
             f"{wall - imp - work:.2f} | {', '.join(sorted(runs[-1][5])) or '-'} |")
+        per_step = runs[len(runs) // 2][7]
+        say(f"    steps (one run): {', '.join(f'{k} {v:.1f} s' for k, v in per_step.items())}")
         if args.modules:
             for seconds, name, by in costly_packages(runs[-1][6]):
                 say(f"    {seconds:6.3f} s  {name:28s} <- {by}")
