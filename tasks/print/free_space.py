@@ -31,6 +31,7 @@ RING_MM = (2.0, 3.0, 4.5, 6.0, 8.0, 10.5, 13.5, 17.0, 21.0, 26.0, 32.0)  # then 
 RING_STEPS = 24  # these distances in this many directions
 FAR_RING_MM = (36.0, 41.0, 47.0, 54.0, 62.0, 71.0, 81.0, 92.0)  # a last try farther out (a crowded corner),
 FAR_STEP_MM = 3.0  # box centres this far apart along each circle
+FREE_TRIES = 1000  # places (clear of faces and tabs) tried against the labels per pass, nearest first
 OFF_MIDDLE = (0.3, 0.7)  # last: leaders to these points of a side (fractions from its start)
 TOUCH_MM = 0.05  # the last stretch of a leader, where it meets the side it names (not a crossing)
 
@@ -88,8 +89,9 @@ class SheetSpace:
 
         Places just across a side come first, then places around its midpoint (RING_MM), nearest first, then
         around the OFF_MIDDLE points of the side with a leader to that point; a leader that crosses no face
-        or tab on its way is preferred over one that does (it never crosses a label). `far`: only places
-        around the side's midpoint FAR_RING_MM away (where the near ones are all taken)."""
+        or tab on its way is preferred over one that does (it never crosses a label); each of these two passes
+        tries at most FREE_TRIES places against the labels. `far`: only places around the side's midpoint
+        FAR_RING_MM away (where the near ones are all taken)."""
         text, size = req.texts[-1], req.sizes[-1]
         x0, y0, x1, y1 = ink_box(text, size, req.bold)
         a, b = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
@@ -126,8 +128,14 @@ class SheetSpace:
         lines = leader_lines(centres, a, b, angles, anchors[order])
         clear = self.clear_lines(lines)
         for strict in (True, False):  # the second pass need not try again what the first one did
+            tries = 0
             for c, angle, line, ok in zip(centres, angles.tolist(), lines, clear, strict=True):
-                if ok == strict and placer.free(c, a, b, angle, line):
+                if ok != strict:
+                    continue
+                if tries == FREE_TRIES:
+                    break
+                tries += 1
+                if placer.free(c, a, b, angle, line):
                     return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
                                  tuple(map(tuple, line.tolist())))
         return None

@@ -7,8 +7,10 @@ floor `MIN_CAP_MM` of cap height) and convex regions (the home face or tab first
 label is placed where its box, grown by `CLEAR_MM`, lies inside a region and keeps `GAP_MM` from every
 label placed before; a label that had to leave its home region gets a leader line to its anchor (the edge
 or tab it names), which no other label box may touch. A number with no legible room in its patch goes to
-the free sheet space beside its edge or tab (free_space.SheetSpace) before any size under the floor.
-Everything is deterministic: candidates are tried in a fixed order and the first free one wins.
+the free sheet space beside its edge or tab (free_space.SheetSpace), then farther out, before any size under
+the floor; the few numbers of a crowded corner left under it are placed again first (`place`). Everything is
+deterministic and bounded in tries, never in seconds: candidates are tried in a fixed order, the first free one
+wins, and a label tries at most 1 + NEAR_FACES + FAR_FACES faces.
 """
 
 from __future__ import annotations
@@ -435,23 +437,24 @@ def place(requests: list[Request], placer: Placer | None = None,
        legible size with a leader.
     3. Still left over, with `space` (a free_space.SheetSpace of the page): the free sheet space just outside
        one of the request's `outside` sides, at the smallest legible size, with a leader to the side; then
-       the next FAR_FACES faces of the patch, nearest first, likewise with a leader; then the free sheet space
-       farther from its sides (free_space.FAR_RING_MM).
+       the next FAR_FACES faces of the patch, nearest first, likewise with a leader; then (from the second
+       round on, see below) the free sheet space farther from its sides (free_space.FAR_RING_MM).
     4. Still left over: home, then the nearby faces with a leader, then the farther faces without (a
        leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 to 4
        keep the homes of the labels left over by step 1 for them.
     5. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
 
     Where a few labels (at most PROMOTE_MAX) end under the floor or unfit, steps 2 to 5 run again with those
-    labels first (they were hemmed in by labels placed before them), up to PROMOTE_ROUNDS times; the round
-    with the fewest such labels wins (the earliest of equals).
+    labels first (they were hemmed in by labels placed before them) and the farther sheet space open, up to
+    PROMOTE_ROUNDS times; the round with the fewest unfit, then under the floor, wins (the earliest of
+    equals). A page with more is hopelessly crowded for its size: it gets the first round only (bounded work).
     """
     base = placer or Placer()
     home = _place_home(requests, base)
     first: list[int] = []
     best = None
-    for _ in range(PROMOTE_ROUNDS + 1):
-        out, failed, unfit = _place_round(requests, base.copy(), space, list(home), first)
+    for k in range(PROMOTE_ROUNDS + 1):
+        out, failed, unfit = _place_round(requests, base.copy(), space, list(home), first, far=k > 0)
         if best is None or (unfit, len(failed)) < (best[2], len(best[1])):
             best = (out, failed, unfit)
         if not failed or len(failed) > PROMOTE_MAX or set(failed) <= set(first):
@@ -482,10 +485,10 @@ def _place_home(requests: list[Request], placer: Placer) -> list[Label | None]:
 
 
 def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | None, out: list[Label | None],
-                 first: list[int]) -> tuple[list[Label], list[int], int]:
+                 first: list[int], far: bool) -> tuple[list[Label], list[int], int]:
     """Steps 2 to 5 of `place` on top of step 1's labels `out` (already in `placer`; filled in), the labels
-    left over taken `first`, then in request order: the labels, the indices of those under the floor or unfit
-    (in the order placed), and how many are unfit."""
+    left over taken `first`, then in request order (`far`: with the farther free sheet space): the labels, the
+    indices of those under the floor or unfit (in the order placed), and how many are unfit."""
     failed, unfit = [], 0
     pending = {_key(req.regions[0]) for req, lab in zip(requests, out, strict=True) if lab is None}
     left = [i for i in first if out[i] is None]
@@ -510,7 +513,7 @@ def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | No
                                            sizes=req.sizes[-1:], texts=req.texts[-1:])
                 if out[i] is not None:
                     break
-        if out[i] is None and space is not None and req.outside:
+        if out[i] is None and far and space is not None and req.outside:
             out[i] = space.place(placer, req, far=True)
         if out[i] is None:
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
