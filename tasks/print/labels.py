@@ -337,7 +337,7 @@ class Placer:
         texts, sizes = texts or req.texts, sizes or req.sizes
         room = inradius_bound(region)
         if all(half_side(t, s, req.bold) + CLEAR_MM > room + 1e-9 for t in texts for s in sizes):
-            return None  # no box of these fits (a box grown by CLEAR_MM holds a disc of its half height)
+            return None  # no box fits: grown by CLEAR_MM, it holds a disc of half its short side
         edges = _edge_rows(region)
         for text in texts:
             for size in sizes:
@@ -468,7 +468,7 @@ def place(requests: list[Request], placer: Placer | None = None,
 
 
 def _place_home(requests: list[Request], placer: Placer) -> list[Label | None]:
-    """Steps 1 of `place`: the labels that fit at home, added to `placer` (None for the others)."""
+    """Step 1 of `place`: the labels that fit at home, added to `placer` (None for the others)."""
     out: list[Label | None] = [None] * len(requests)
     rows = {}
     for i, req in enumerate(requests):
