@@ -326,7 +326,7 @@ name: skull-pial
 title: Inner skull and left pial
 provenance: fsaverage (mne 1.13.2 and nilearn 0.14.1 wheels)
 licence: FreeSurfer licence (fsaverage)
-options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 10, paper: A3}
+options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 30, paper: A3}
 structures:
   - name: inner-skull
     source: {mesh: "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif", flat_base_mm: 20}
@@ -344,14 +344,17 @@ def test_fsaverage_inner_skull_and_left_pial_build_end_to_end(tmp_path, prefect_
     """The real nearly touching pair, end to end at the default 1 mm clearance: fsaverage's inner skull holding
     the left pial (sulci closed by 6 mm, not eroded; 0.45 mm apart at the closest). The fit pushes the pial's
     papermesh in locally; its cavity, grown by a halved gap, hugs it closer than the repair's keep-out, which
-    the rim repair now allows (rim.keep_out_floors): 4 of the 10 planes tried then cut validly (none before).
+    the rim repair now allows (rim.keep_out_floors). Since the direct candidate of a dense input is
+    pre-simplified (approximate.PRESIMPLIFY_FACES) the papermeshes differ and the first 13 planes' cavity rims
+    miss the limits, so this entry tries up to 30 planes (view #39, the 14th, cuts; before, the first did).
     The skull, alone on the table, gets a flat base 20 mm above its lowest point (4 mm below the pial):
-    without it the planes that cut roll 17.5 degrees opened and topple assembled. The papermesh's base is not
-    level: its hull facet under the centre of mass is 3.9 degrees off (2.7 assembled), so the stability test
-    sets the model down on it first (tasks/stability/resting.py); before, the whole model tipped 4.2 degrees
-    while settling and the lid's centre moved 3.1 mm, read as a fall. With the stability test on, the first
-    plane that cuts stands in both poses. Every net passes the checker; every papermesh and piece is closed,
-    genus 0, and each papermesh lies inside its parent with the clearance."""
+    without it the planes that cut roll 17.5 degrees opened and topple assembled. Its papermesh's base is
+    not level: the bottom piece's hull facet under its centre of mass is 3.9 degrees off, so the stability
+    test sets the model down on it first (tasks/stability/resting.py); without that, the whole model tips
+    about 4 degrees while settling and the lid's or the pial's centre moves over 3 mm, read as a fall. With
+    the stability test on, the first plane that cuts stands in both poses. Every net passes the checker;
+    every papermesh and piece is closed, genus 0, and each papermesh lies inside its parent with the
+    clearance."""
     from nestcraft.store import Store
 
     entry = tmp_path / "skull-pial.yaml"
