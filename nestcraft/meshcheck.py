@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pymeshlab
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -193,6 +192,8 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, _pairs=None
     hit = folded_edge_faces(V, F, _pairs)
     if len(F) <= EXACT_SELF_INTERSECTION_MAX_FACES:
         return hit | _exact_self_intersections(V, F)
+    import pymeshlab  # large meshes only: 0.2-0.5 s of import a small unfold never uses
+
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32)))
     ms.compute_selection_by_self_intersections_per_face()
