@@ -215,7 +215,8 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
                   "seconds": level.seconds, "faces": {p.name: p.report.n_faces for p in level.cut.pieces},
                   "envelope_volume": level.cut.envelope_volume, "notes": list(level.cut.notes)},
         "stability": {"checked": stab is not None, "poses": poses,
-                      "removed": list(stab.removed) if stab else []},
+                      "removed": list(stab.removed) if stab else [],
+                      "set_down_deg": {r.pose: r.set_down_deg for r in (stab.assembled, stab.opened)} if stab else {}},
     }
 
 
