@@ -26,7 +26,12 @@ child, the outer and the other cavities. The Colin27 brain, around its three nuc
 was cut only with this slack (its closest cavity rims reached 9.3 degrees and 2.15 mm edges within the
 outer's fidelity).
 
-Two cavities that meet have their gaps halved (`grow_cavities`), even below the paper's. With a paper
+No cavity vertex moves more than ROOM_SHARE of its child vertex's distance to the outer (`grow_cavities`): where
+a child touches its parent its cavity hugs it there and keeps the full gap elsewhere (halving the whole gap
+left the fsaverage pial 0.25 mm instead of 0.5 mm from its cavity). Two cavities that meet, or one that still
+meets the outer, have their gaps halved, even below the paper's. A piece holding under MIN_PIECE_SHARE of the
+level's volume is a sliver (a 4-face, 31 mm3 bottom.2 there), refused like an invalid piece so the next plane
+is tried. With a paper
 thickness, a plane that fails with grown and with convex cavities is tried a third time with cavities never
 grown by less than the paper's gap, and siblings whose cavities then come closer than the parent's two walls
 share one (`shared_cavity`): no paper wall fits between them, and the cap strip between two rims that close
@@ -63,7 +68,7 @@ from nestcraft.tasks.cut.section import Section, insert_section, repair_section,
 from nestcraft.tasks.cut.shared_cavity import share_cavities
 from nestcraft.tasks.nesting.fit import min_distance
 from nestcraft.tasks.nesting.paper import walls_mm
-from nestcraft.tasks.nesting.proximity import winding_number
+from nestcraft.tasks.nesting.proximity import point_mesh_distance, winding_number
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import closest_faces
 from nestcraft.tasks.papermesh.shrinkwrap import sample_surface
@@ -90,6 +95,9 @@ HULL_ROOM = (0.0, 1 / 6, 1 / 3)  # extra growth of a convex cavity that its repa
 # cavity fidelity (at most 0.5 mm of the 1.5 mm), tried in turn
 CENTRE_SHARE = 0.15  # the plane through the level's centre is kept if it leaves this share of every child on each side
 SPLIT_MIN = 2.2  # only rim edges longer than this many min edges are split
+MIN_PIECE_SHARE = 0.005  # a piece holding less of the level's volume is a sliver, not a model part
+ROOM_SHARE = 0.3  # a cavity vertex moves at most this share of its child vertex's distance to the outer (0.5
+# brought the cavity within 0.025 mm of the outer where the child touches it)
 
 
 @dataclass(frozen=True)
@@ -226,15 +234,23 @@ def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float,
 
 def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS, floor: float | None = None
                   ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
-    """Each child grown by its gap into its cavity; a cavity that meets the outer or another cavity (a sharp
-    vertex moves up to 3 x the gap) has its gap halved and is grown again, at most `rounds` times. With a
-    `floor` (the paper's gap), a cavity that meets another cavity is not grown by less than that: two such
-    children share one cavity instead (`shared_cavity`); one that meets the outer is still halved."""
+    """Each child grown by its gap into its cavity, each vertex's move capped at ROOM_SHARE of its distance to
+    the outer: a child touching its parent keeps the full gap away from the contact, and the cavity keeps 1 -
+    ROOM_SHARE of the child's room to the outer at every vertex (unless `bulge_where_crossed` lifts it). A
+    cavity that still meets the outer (a face between capped vertices) or another cavity has its gap halved
+    and is grown again, at most `rounds` times. With a `floor` (the paper's gap), a cavity that meets another
+    cavity is not grown by less than that: two such children share one cavity instead (`shared_cavity`); one
+    that meets the outer is still halved."""
     gaps = list(gaps)
 
     def one(k: int) -> np.ndarray:
         V, F = kids[k]
-        return bulge_where_crossed(V, F, grow(V, F, gaps[k]), gaps[k])
+        G = grow(V, F, gaps[k])
+        room = point_mesh_distance(V, outer_V, outer_F)[0]  # each child vertex's distance to the outer
+        move = G - V
+        length = np.linalg.norm(move, axis=1, keepdims=True)
+        G = V + move * np.minimum(1.0, ROOM_SHARE * room[:, None] / np.maximum(length, 1e-300))
+        return bulge_where_crossed(V, F, G, gaps[k])
 
     cavities = [(one(k), F) for k, (_, F) in enumerate(kids)]
     for _ in range(rounds):
@@ -619,6 +635,12 @@ def _validate(pieces: list[CutPiece], kids, n, c, mm_per_unit, tol) -> None:
             same_side = a.name.split(".")[0] == b.name.split(".")[0]
             if same_side and min_distance(a.vertices, a.faces, b.vertices, b.faces) <= 0.0:
                 raise NestingError(f"pieces {b.name} and {a.name} touch", "cut")
+    total = sum(p.report.volume for p in pieces)
+    for p in pieces:
+        if p.report.volume < MIN_PIECE_SHARE * total:
+            raise NestingError(f"piece {p.name} is a sliver: {p.report.volume * mm_per_unit**3:.0f} mm^3 in "
+                               f"{p.report.n_faces} faces, {100 * p.report.volume / total:.2g} % of the level "
+                               f"(under {100 * MIN_PIECE_SHARE:g} %)", "cut")
     for p in pieces:
         problems = papermesh_problems(p.report, mm_per_unit, tol)
         if problems:
