@@ -5,11 +5,11 @@ Usage: `.venv/bin/python bench/colin27_cold.py [--entry catalog/colin27.yaml] [-
 
 Runs `nestcraft build` in a child process with a new store and output folder (in a temporary folder, or
 `--keep DIR`) and prints one block: the load averages before and after (the machine is shared: other jobs
-inflate the wall time, the CPU time much less), the process's wall seconds, its CPU seconds with all its
-children's (the worker processes and the stability subprocesses), the build's own split (imports, Prefect
-start-up, pipeline, finishing), each step's wall seconds as the build prints them (`[i/11] step: ...`), and
-the five longest items of the build's step table. A quiet machine's pipeline lies between the CPU seconds
-over the number of workers and the wall seconds measured here.
+inflate the wall time, the CPU time much less), the process's wall seconds, the CPU seconds of the build
+process and of the children it reaped (its Prefect server; not the step workers, which the forkserver starts
+and which are not reaped into it: their CPU is best read with bench/profile_steps.py), the build's own split
+(imports, Prefect start-up, pipeline, finishing), each step's wall seconds as the build prints them
+(`[i/11] step: ...`), and the five longest items of the build's step table (wall seconds inside a worker).
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ def main() -> None:
     (l1, l5, _), (m1, m5, _) = r["load"]
     say(f"{args.entry} {' '.join(args.extra)} --workers {args.workers}: exit {r['rc']}")
     say(f"load average before {l1:.2f} / {l5:.2f}, after {m1:.2f} / {m5:.2f} (1 / 5 min)")
-    say(f"wall {r['wall']:.1f} s, CPU {r['cpu']:.1f} s (with the workers and their children)")
+    say(f"wall {r['wall']:.1f} s, CPU {r['cpu']:.1f} s (the build process and the children it reaped, not the "
+        "step workers)")
     items = []
     for line in r["lines"]:
         if m := SUMMARY.search(line):

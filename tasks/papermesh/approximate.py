@@ -54,8 +54,11 @@ DIRECT_MAX_FACES = 1_000_000  # larger inputs get the shrink-wrap candidate only
 # Hausdorff against the direct one's 0.50 % and 2.57 % on a bumpy 3 M-face ellipsoid)
 PRESIMPLIFY_FACES = 40_000  # a direct candidate's input with more faces is first simplified by manifold3d's
 PRESIMPLIFY_TOLERANCE = 2e-3  # edge collapses that move its surface by at most this share of the diagonal
-# (linear time, the topology kept); the quadric decimation then starts from some 10-30 k faces instead of
-# Colin27's 372 k-face head (6.4 of its 12.4 CPU s) and 251 k-face brain
+# (linear time, the topology kept); the quadric decimation then starts from some 6-20 k faces instead of
+# Colin27's 372 k-face head (6.4 of its 12.4 CPU s) and 251 k-face brain. The outcome of the decimation moves
+# by chance with its source: at 0.1 % the dense chamber (54 k faces) missed plain QEM's Hausdorff distance by
+# 36 % (tests/test_approximate_fidelity.py); at 0.2 % it is within 10 %, and the CT head's skull keeps its wrap
+# (2.07 % Hausdorff where its direct candidate had 1.66 %)
 
 
 @dataclass(frozen=True)
@@ -99,8 +102,8 @@ def approximate(
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
     When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
-    directly the same way (from its `_presimplified` copy when dense); of the valid candidates the one with the lower `_score` is kept (a tie keeps the
-    shrink-wrap's).
+    directly the same way (from its `_presimplified` copy when dense); of the valid candidates the one with
+    the lower `_score` is kept (a tie keeps the shrink-wrap's).
 
     Parameters
     ----------
