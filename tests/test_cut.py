@@ -14,12 +14,14 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
+import nestcraft.tasks.cut.envelope as envelope
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
 from nestcraft.tasks.cut.envelope import (
     CAVITY_GAP_FRAC,
     HULL_MOVE,
+    ROOM_SHARE,
     cavity_gaps,
     convex_cavity,
     cut_level,
@@ -28,6 +30,7 @@ from nestcraft.tasks.cut.envelope import (
     grow_cavities,
 )
 from nestcraft.tasks.nesting.fit import inside, min_distance
+from nestcraft.tasks.nesting.proximity import point_mesh_distance
 from nestcraft.tasks.papermesh.approximate import approximate
 from nestcraft.tasks.papermesh.shrinkwrap import icosphere
 from nestcraft.tasks.viewpoint.entropy import area_centroid
@@ -329,10 +332,11 @@ def test_grown_cavity_clears_a_spiky_child():
     assert mesh_report(G, F).self_intersections == 0
 
 
-def test_cavity_that_meets_the_outer_is_grown_with_half_the_gap():
+def test_cavity_that_would_meet_the_outer_is_capped_there_and_halved_only_when_that_fails(monkeypatch):
     """A spiky child whose spike tip comes within 0.06 of the outer: growing it by 0.05 moves the tip up to
-    3 x that, across the outer, so its gap is halved until the cavity clears the outer; a second child with
-    room keeps its full gap."""
+    3 x that, across the outer. Each vertex's move is capped at ROOM_SHARE of its room to the outer, so the
+    gap stays whole and the tip keeps 1 - ROOM_SHARE of its room; without the cap (a share no cap binds) the
+    gap is halved until the cavity clears the outer. A second child with room keeps its full gap."""
     V, F = icosphere(2)
     V[0] *= 2.2  # the spike
     tip = V[0] / np.linalg.norm(V[0])
@@ -343,11 +347,17 @@ def test_cavity_that_meets_the_outer_is_grown_with_half_the_gap():
     assert 0.05 < min_distance(*near, OV, OF) < 0.07
     assert min_distance(grow(*near, 0.05), F, OV, OF) == 0.0  # the full gap would cross the outer
     gaps, cavities = grow_cavities(OV, OF, [near, far], [0.05, 0.05])
-    assert gaps[0] < 0.05 and gaps[1] == 0.05
-    for (cv, cf), kid in zip(cavities, [near, far], strict=True):
-        assert min_distance(cv, cf, OV, OF) > 0.0
-        assert inside(*kid, cv, cf)
-    assert min_distance(*cavities[0], *cavities[1]) > 0.0
+    assert gaps == [0.05, 0.05]
+    room = point_mesh_distance(near[0], OV, OF)[0]
+    assert (point_mesh_distance(cavities[0][0], OV, OF)[0] >= (1 - ROOM_SHARE) * room * (1 - 1e-9)).all()
+    monkeypatch.setattr(envelope, "ROOM_SHARE", np.inf)
+    halved, uncapped = grow_cavities(OV, OF, [near, far], [0.05, 0.05])
+    assert halved[0] < 0.05 and halved[1] == 0.05
+    for cavs in (cavities, uncapped):
+        for (cv, cf), kid in zip(cavs, [near, far], strict=True):
+            assert min_distance(cv, cf, OV, OF) > 0.0
+            assert inside(*kid, cv, cf)
+        assert min_distance(*cavs[0], *cavs[1]) > 0.0
 
 
 def test_two_pieces_on_one_side():
