@@ -214,12 +214,13 @@ def test_an_input_over_the_direct_limit_gets_the_wrap_only_and_stays_within_tole
     assert mean <= TOL.mean_error_frac * diag and haus <= TOL.hausdorff_frac * diag, (mean / diag, haus / diag)
 
 
-def test_a_dense_direct_source_is_presimplified_within_its_tolerance_and_stays_genus0():
+def test_a_dense_direct_source_is_presimplified_within_its_tolerance_and_stays_genus0(monkeypatch):
     """Over PRESIMPLIFY_FACES the direct candidate decimates manifold3d's simplification of the structure (the
     quadric decimation of Colin27's 372 k-face head took 6.4 CPU s): one closed genus-0 surface, far fewer
-    faces, its surface within a few tolerances of the input's (each collapse moves it by at most one)."""
+    faces, its surface within a few tolerances of the input's (each collapse moves it by at most one). At
+    82 k faces, with the limit moved under them."""
     V, F = bumpy_sphere(6)
-    assert len(F) > approximate_module.PRESIMPLIFY_FACES
+    monkeypatch.setattr(approximate_module, "PRESIMPLIFY_FACES", len(F) - 1)
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     notes: list[str] = []
     S, SF = approximate_module._presimplified(V, F, diag, notes)

@@ -15,9 +15,9 @@ import trimesh
 
 from nestcraft.meshcheck import is_closed_genus0, mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.tasks.input.procedural import procedural_surface
+from nestcraft.tasks.papermesh import approximate as approximate_module
 from nestcraft.tasks.papermesh.approximate import (
     DENSE_SAMPLES,
-    PRESIMPLIFY_FACES,
     _is_sphere,
     approximate,
     surface_distance,
@@ -130,11 +130,13 @@ def test_direct_candidate_only_for_one_closed_genus0_surface():
 
 
 @pytest.mark.slow  # the dense chamber's two candidates and the baseline: 20-60 s
-def test_dense_chamber_presimplified_is_within_10_percent_of_plain_qem_of_the_whole_input():
+def test_dense_chamber_presimplified_is_within_10_percent_of_plain_qem_of_the_whole_input(monkeypatch):
     """Over PRESIMPLIFY_FACES the direct candidate decimates a simplification of the input; the papermesh is
-    still within 10 % of plain QEM (+ repair) of the whole input, measured against the whole input."""
+    still within 10 % of plain QEM (+ repair) of the whole input, measured against the whole input (the 54 k-face
+    chamber, with the 200 k limit moved to 40 k)."""
     V, F = procedural_surface("chamber", radii_mm=(30, 26, 24), subdivisions=5)
-    assert len(F) > PRESIMPLIFY_FACES
+    monkeypatch.setattr(approximate_module, "PRESIMPLIFY_FACES", 40_000)
+    assert len(F) > 40_000
     _, a, ours, plain = run_case(V, F)
     assert any("manifold3d simplified" in n for n in a.stats.notes), a.stats.notes
     assert a.stats.candidate == "direct"

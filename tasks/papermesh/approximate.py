@@ -52,13 +52,15 @@ DIRECT_MAX_FACES = 1_000_000  # larger inputs get the shrink-wrap candidate only
 # decimation of the whole input dominates time and memory there (3 M faces: 73 of 108 CPU s and about 1 GB of
 # the 2.2 GB peak), while the wrap already follows so finely tessellated a surface (0.52 % mean, 2.55 %
 # Hausdorff against the direct one's 0.50 % and 2.57 % on a bumpy 3 M-face ellipsoid)
-PRESIMPLIFY_FACES = 40_000  # a direct candidate's input with more faces is first simplified by manifold3d's
+PRESIMPLIFY_FACES = 200_000  # a direct candidate's input with more faces is first simplified by manifold3d's
 PRESIMPLIFY_TOLERANCE = 2e-3  # edge collapses that move its surface by at most this share of the diagonal
 # (linear time, the topology kept); the quadric decimation then starts from some 6-20 k faces instead of
 # Colin27's 372 k-face head (6.4 of its 12.4 CPU s) and 251 k-face brain. The outcome of the decimation moves
 # by chance with its source: at 0.1 % the dense chamber (54 k faces) missed plain QEM's Hausdorff distance by
 # 36 % (tests/test_approximate_fidelity.py); at 0.2 % it is within 10 %, and the CT head's skull keeps its wrap
-# (2.07 % Hausdorff where its direct candidate had 1.66 %)
+# (2.07 % Hausdorff where its direct candidate had 1.66 %). Not under 200 k faces: at 40 k, fsaverage's 106 k-face
+# right pial took the direct candidate (3.61 % Hausdorff, 4.56 % before) and its inner-skull level no longer cut
+# ("cavity meets its child" on every plane); every shipped input over 200 k builds as before or keeps its mesh
 
 
 @dataclass(frozen=True)
