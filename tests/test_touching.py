@@ -326,7 +326,7 @@ name: skull-pial
 title: Inner skull and left pial
 provenance: fsaverage (mne 1.13.2 and nilearn 0.14.1 wheels)
 licence: FreeSurfer licence (fsaverage)
-options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, cut_attempts: 30, paper: A3}
+options: {faces: 150, size_mm: 95, clearance_mm: 1.0, seed: 0, paper: A3}
 structures:
   - name: inner-skull
     source: {mesh: "pypi:mne/mne/data/fsaverage/fsaverage-inner_skull-bem.fif", flat_base_mm: 20}
@@ -343,10 +343,9 @@ groups:
 def test_fsaverage_inner_skull_and_left_pial_build_end_to_end(tmp_path, prefect_harness):
     """The real nearly touching pair, end to end at the default 1 mm clearance: fsaverage's inner skull holding
     the left pial (sulci closed by 6 mm, not eroded; 0.45 mm apart at the closest). The fit pushes the pial's
-    papermesh in locally; its cavity, grown by a halved gap, hugs it closer than the repair's keep-out, which
-    the rim repair now allows (rim.keep_out_floors). Since the direct candidate of a dense input is
-    pre-simplified (approximate.PRESIMPLIFY_FACES) the papermeshes differ and the first 13 planes' cavity rims
-    miss the limits, so this entry tries up to 30 planes (view #39, the 14th, cuts; before, the first did).
+    papermesh in locally; its cavity keeps the full gap, each vertex's growth capped where the pial comes close
+    to the skull (envelope.ROOM_SHARE), and hugs it closer than the repair's keep-out, which the rim repair
+    allows (rim.keep_out_floors). The entry uses the default number of cut attempts.
     The skull, alone on the table, gets a flat base 20 mm above its lowest point (4 mm below the pial):
     without it the planes that cut roll 17.5 degrees opened and topple assembled. Its papermesh's base is
     not level: the bottom piece's hull facet under its centre of mass is 3.9 degrees off, so the stability
