@@ -1,6 +1,6 @@
 """Wall time of the user-facing commands, as a new user runs them (each call a fresh process).
 
-Usage: `.venv/bin/python bench/commands.py [--repo DIR] [--skip-build] [--repeat N]`
+Usage: `.venv/bin/python bench/commands.py [--repo DIR] [--skip-build] [--repeat N] [--meshes a,b]`
 
 Times, with a fresh Prefect home and a fresh store per cold run: `nestcraft --help`, `nestcraft unfold` of a
 10-face-class mesh (octa-008), bunny-128 and mannequin-1376, then `nestcraft build catalog/colin27.yaml` cold
@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repo", type=Path, default=ROOT)
     parser.add_argument("--skip-build", action="store_true", help="no Colin27 builds (they take minutes)")
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--meshes", default="octa-008,bunny-128,mannequin-1376",
+                        help="comma-separated Takahashi meshes to unfold (tests/data/takahashi/<name>.off)")
     args = parser.parse_args(argv)
     repo = args.repo.resolve()
     data = repo / "tests/data/takahashi"
@@ -64,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cases = [("--help", ["--help"])]
-        for mesh in ("octa-008", "bunny-128", "mannequin-1376"):
+        for mesh in filter(None, args.meshes.split(",")):
             cases.append((f"unfold {mesh}", ["unfold", str(data / f"{mesh}.off"), "-o", str(tmp / f"{mesh}.pdf")]))
         for label, cmd in cases:
             times = []
