@@ -226,3 +226,73 @@ def test_the_room_bound_never_skips_a_face_a_box_fits():
     side = 10.0  # exact for a triangle: the incircle of an equilateral triangle
     tri = np.array([[0.0, 0.0], [side, 0.0], [side / 2, side * np.sqrt(3) / 2]])
     assert np.isclose(inradius_bound(tri), side / (2 * np.sqrt(3)))
+
+
+def _count_calls(monkeypatch, cls, name: str) -> list[int]:
+    """Count the calls of cls.name (a list of one count, read after the calls)."""
+    count, real = [0], getattr(cls, name)
+
+    def counted(*args, **kwargs):
+        count[0] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cls, name, counted)
+    return count
+
+
+def test_a_page_of_faces_far_too_small_stops_searching_after_hopeless_max(monkeypatch):
+    """40 faces far too small for any number, each naming a side on the patch outline, with 80 as small faces
+    near and no free sheet space: after HOPELESS_MAX numbers of a round searched the sheet space and farther
+    faces in vain, the others do not (a bounded count of sheet-space searches and box tries); all are still
+    reported unfit, and the roomy face's own number is legible and clear of every other label."""
+    from nestcraft.tasks.print import labels
+    from nestcraft.tasks.print.labels import Placer
+
+    tris = [np.array([[1.5 * k, 0.0], [1.5 * k + 1.2, 0.0], [1.5 * k + 0.6, 1.0]]) for k in range(40)]
+    fillers = [t - (0.0, 2.0) for t in tris] + [t - (0.0, 4.0) for t in tris]  # near faces, as small, no homes
+    roomy = np.array([[0.0, 3.0], [20.0, 3.0], [10.0, 15.0]])
+    reqs = []
+    for k, tri in enumerate(tris):
+        req = _req(tri, 0, (f"H1 {100 + k}", str(100 + k)), near=fillers)
+        req.outside = (tri[[0, 1]],)
+        reqs.append(req)
+    reqs.append(_req(roomy, 0, ("H1 99", "99")))
+    space = SheetSpace([*tris, *fillers, roomy], (-0.1, -0.1, 60.0, 1.1))  # a strip too thin for any number
+    counts = {}
+    for cap in (5, 10**6):
+        monkeypatch.setattr(labels, "HOPELESS_MAX", cap)
+        searches = _count_calls(monkeypatch, SheetSpace, "place")
+        tries = _count_calls(monkeypatch, Placer, "try_region")
+        out, small, unfit = place(reqs, space=space)
+        monkeypatch.undo()
+        counts[cap] = searches[0], tries[0]
+        legible = [cap_mm(lab.size_pt) >= MIN_CAP_MM for lab in out]
+        assert small + unfit == len(out) - sum(legible) == 40  # every number under the floor reported
+        assert legible[-1] and out[-1].leader is None and shapely.Polygon(roomy).contains(
+            shapely.Polygon(out[-1].corners()))
+        boxes = [shapely.Polygon(lab.corners()) for lab in out]
+        for i in np.flatnonzero(legible):  # a legible number is clear of every other label
+            assert all(not boxes[i].intersects(boxes[j]) for j in range(len(out)) if j != i)
+    rounds = 2  # the hemmed-in numbers placed again once: none found a place, so no third round
+    assert counts[5][0] == rounds * 2 * 5  # the near and the farther sheet space, by HOPELESS_MAX numbers a round
+    assert counts[10**6][0] == rounds * 2 * 40  # unbounded: by every number, every round
+    assert counts[5][1] < counts[10**6][1] / 2  # and fewer faces tried: the near ones only
+
+
+def test_the_legibility_note_counts_numbers_under_the_floor_and_a_size_that_lifts_them():
+    """The PDF step's note: how many numbers are under 2 mm cap, and the least size (in 5 mm steps) at which the
+    smallest of them, scaled with the model, reaches the floor; none when all are legible."""
+    from types import SimpleNamespace
+
+    from nestcraft.tasks.print.labels import Label, legibility_note
+
+    legible = [Label("12", 0.0, 0.0, 0.0, 10.0), Label("13", 5.0, 0.0, 0.0, 7.8)]
+    assert legibility_note([SimpleNamespace(numbers=legible, unfit=0)], 65.0) is None
+    tiny = [Label("14", 0.0, 5.0, 0.0, 5.0), Label("15", 5.0, 5.0, 0.0, 4.0)]
+    plans = [SimpleNamespace(numbers=legible, unfit=0), SimpleNamespace(numbers=tiny, unfit=1)]
+    note = legibility_note(plans, 65.0)
+    least = float(note.split("--size-mm ")[1].split()[0])
+    smallest = cap_mm(4.0)
+    assert note.startswith("2 of 4 edge numbers are under 2 mm cap height at 65 mm") and "1 found no" in note
+    assert least % 5 == 0 and smallest * least / 65.0 >= MIN_CAP_MM > smallest * (least - 5.0) / 65.0
+    assert "--size-mm" not in legibility_note(plans, None)

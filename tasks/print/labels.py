@@ -10,7 +10,8 @@ or tab it names), which no other label box may touch. A number with no legible r
 the free sheet space beside its edge or tab (free_space.SheetSpace), then farther out, before any size under
 the floor; the few numbers of a crowded corner left under it are placed again first (`place`). Everything is
 deterministic and bounded in tries, never in seconds: candidates are tried in a fixed order, the first free one
-wins, and a label tries at most 1 + NEAR_FACES + FAR_FACES faces.
+wins, a label tries at most 1 + NEAR_FACES + FAR_FACES faces, and at most HOPELESS_MAX labels of a round
+search the free sheet space in vain. `legibility_note` tells the user when numbers end under the floor.
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from nestcraft.tasks.print.free_space import SheetSpace
+    from nestcraft.tasks.print.sheet import SheetPlan
 
 FONT_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
 BOLD_PATH = "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf"
@@ -37,6 +41,7 @@ NEAR_FACES = 24  # a label that does not fit its home moves to one of its this m
 FAR_FACES = 64  # then to one of the next this many faces (nearest first), never to every face of a big patch
 PROMOTE_ROUNDS = 6  # placements run again with the labels left under the floor first, at most this often,
 PROMOTE_MAX = 64  # and only while at most this many are (a page with more is hopelessly crowded)
+HOPELESS_MAX = 64  # numbers of a round with no legible place that search the free sheet space and far faces
 SMALL_PT = (7.0, 6.0, 5.0, 4.0)  # last resort, under the floor: sizes tried at home before any overlap
 
 
@@ -444,6 +449,11 @@ def place(requests: list[Request], placer: Placer | None = None,
        keep the homes of the labels left over by step 1 for them.
     5. Still left over: home at the smallest size regardless, counted as `unfit` (nothing is dropped).
 
+    Once HOPELESS_MAX labels of a round found no legible place (reached step 4), the rest of that round skip
+    the free sheet space and the farther faces (steps 3 and 4 keep only the home and NEAR_FACES faces): a page
+    whose faces are far too small for its numbers costs a bounded number of tries, not one free-space search
+    per number (the shipped models have at most a few tens of such numbers per page, never this many).
+
     Where a few labels (at most PROMOTE_MAX) end under the floor or unfit, steps 2 to 5 run again with those
     labels first (they were hemmed in by labels placed before them) and the farther sheet space open, up to
     PROMOTE_ROUNDS times; the round with the fewest unfit, then under the floor, wins (the earliest of
@@ -489,7 +499,7 @@ def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | No
     """Steps 2 to 5 of `place` on top of step 1's labels `out` (already in `placer`; filled in), the labels
     left over taken `first`, then in request order (`far`: with the farther free sheet space): the labels, the
     indices of those under the floor or unfit (in the order placed), and how many are unfit."""
-    failed, unfit = [], 0
+    failed, unfit, hopeless = [], 0, 0
     pending = {_key(req.regions[0]) for req, lab in zip(requests, out, strict=True) if lab is None}
     left = [i for i in first if out[i] is None]
     taken = set(left)
@@ -504,22 +514,24 @@ def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | No
                                        texts=req.texts[-1:])
             if out[i] is not None:
                 break
-        if out[i] is None and space is not None and req.outside:
+        search = hopeless < HOPELESS_MAX  # else the page is hopelessly crowded: no search beyond the near faces
+        if out[i] is None and search and space is not None and req.outside:
             out[i] = space.place(placer, req)
-        far = req.regions[1 + NEAR_FACES:1 + NEAR_FACES + FAR_FACES]
+        far = req.regions[1 + NEAR_FACES:1 + NEAR_FACES + FAR_FACES] if search else []
         for region in far if out[i] is None else ():  # farther faces, nearest first, with a leader
             if _key(region) not in pending:
                 out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
                                            sizes=req.sizes[-1:], texts=req.texts[-1:])
                 if out[i] is not None:
                     break
-        if out[i] is None and far and space is not None and req.outside:
+        if out[i] is None and far and search and space is not None and req.outside:
             out[i] = space.place(placer, req, far=True)
         if out[i] is None:
+            hopeless += 1
             out[i] = placer.try_region(req, req.regions[0], req.prefer, req.angles + req.extra_angles,
                                        leader=False, sizes=SMALL_PT, texts=req.texts[-1:])
         for leader in (True, False):  # faces under the floor, nearby with a leader, else farther without
-            near = req.regions[1:1 + NEAR_FACES + (0 if leader else FAR_FACES)]
+            near = req.regions[1:1 + NEAR_FACES + (0 if leader or not search else FAR_FACES)]
             for region in near if out[i] is None else ():
                 if _key(region) in pending:
                     continue
@@ -535,3 +547,23 @@ def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | No
             failed.append(i)
         placer.add(out[i])
     return out, failed, unfit
+
+
+
+def legibility_note(plans: Sequence[SheetPlan], size_mm: float | None) -> str | None:
+    """One line for the user when edge numbers of the sheet `plans` are printed under MIN_CAP_MM, else None: how
+    many, and the model size at which the smallest of them would reach the floor: size * MIN_CAP_MM / smallest
+    cap, rounded up to 5 mm (faces, free space and caps all scale with the model). That is a least size: the
+    `unfit` labels found no place even at the smallest size, so they may need more."""
+    caps = [cap_mm(lab.size_pt, lab.bold) for plan in plans for lab in plan.numbers]
+    under = [c for c in caps if c < MIN_CAP_MM - 1e-9]
+    if not under:
+        return None
+    line = f"{len(under)} of {len(caps)} edge numbers are under {MIN_CAP_MM:g} mm cap height"
+    if size_mm is None:
+        return f"{line} (smallest {min(under):.2f} mm)"
+    least = float(np.ceil(size_mm * MIN_CAP_MM / min(under) / 5.0 - 1e-9) * 5.0)
+    unfit = sum(plan.unfit for plan in plans)
+    more = f"; {unfit} found no free place even at {min(under):.2f} mm, so more may be needed" if unfit else ""
+    return (f"{line} at {size_mm:g} mm (smallest {min(under):.2f} mm); print at --size-mm {least:g} or larger "
+            f"for legible numbers{more}")
