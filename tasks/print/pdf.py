@@ -32,7 +32,7 @@ from nestcraft.net import Net, net_from_dataset
 from nestcraft.store import Store
 from nestcraft.tasks.print.codes import PieceCode, piece_codes
 from nestcraft.tasks.print.guide import draw_guide
-from nestcraft.tasks.print.labels import BOLD_PATH, FONT_PATH
+from nestcraft.tasks.print.labels import BOLD_PATH, FONT_PATH, legibility_note
 from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
 from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
@@ -89,6 +89,8 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     colours = _face_colours(net, textures or {})
     inks = _ink_rows(ink_legend)
     plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+    if note := legibility_note(plans, net.size_mm):  # numbers under the 2 mm floor: say so, and what size would do
+        run_logger().warning("%s: %s", title, note)
     pdf = _document(title)
     if legend:
         _instructions(pdf, net, plans, title, filters=bool(inks))
