@@ -442,8 +442,8 @@ def place(requests: list[Request], placer: Placer | None = None,
        legible size with a leader.
     3. Still left over, with `space` (a free_space.SheetSpace of the page): the free sheet space just outside
        one of the request's `outside` sides, at the smallest legible size, with a leader to the side; then
-       the next FAR_FACES faces of the patch, nearest first, likewise with a leader; then (from the second
-       round on, see below) the free sheet space farther from its sides (free_space.FAR_RING_MM).
+       the next FAR_FACES faces of the patch, nearest first, likewise with a leader; then, where the patch
+       has such farther faces, the free sheet space farther from its sides (free_space.FAR_RING_MM).
     4. Still left over: home, then the nearby faces with a leader, then the farther faces without (a
        leader would cross a label), at sizes under the floor (SMALL_PT), counted as `small`. Steps 2 to 4
        keep the homes of the labels left over by step 1 for them.
@@ -455,16 +455,16 @@ def place(requests: list[Request], placer: Placer | None = None,
     per number (the shipped models have at most a few tens of such numbers per page, never this many).
 
     Where a few labels (at most PROMOTE_MAX) end under the floor or unfit, steps 2 to 5 run again with those
-    labels first (they were hemmed in by labels placed before them) and the farther sheet space open, up to
-    PROMOTE_ROUNDS times; the round with the fewest unfit, then under the floor, wins (the earliest of
-    equals). A page with more is hopelessly crowded for its size: it gets the first round only (bounded work).
+    labels first (they were hemmed in by labels placed before them), up to PROMOTE_ROUNDS times; the round
+    with the fewest unfit, then under the floor, wins (the earliest of equals). A page with more is hopelessly
+    crowded for its size: it gets the first round only (bounded work).
     """
     base = placer or Placer()
     home = _place_home(requests, base)
     first: list[int] = []
     best = None
-    for k in range(PROMOTE_ROUNDS + 1):
-        out, failed, unfit = _place_round(requests, base.copy(), space, list(home), first, far=k > 0)
+    for _ in range(PROMOTE_ROUNDS + 1):
+        out, failed, unfit = _place_round(requests, base.copy(), space, list(home), first)
         if best is None or (unfit, len(failed)) < (best[2], len(best[1])):
             best = (out, failed, unfit)
         if not failed or len(failed) > PROMOTE_MAX or set(failed) <= set(first):
@@ -495,10 +495,11 @@ def _place_home(requests: list[Request], placer: Placer) -> list[Label | None]:
 
 
 def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | None, out: list[Label | None],
-                 first: list[int], far: bool) -> tuple[list[Label], list[int], int]:
+                 first: list[int]) -> tuple[list[Label], list[int], int]:
     """Steps 2 to 5 of `place` on top of step 1's labels `out` (already in `placer`; filled in), the labels
-    left over taken `first`, then in request order (`far`: with the farther free sheet space): the labels, the
-    indices of those under the floor or unfit (in the order placed), and how many are unfit."""
+    left over taken `first`, then in request order: the labels, the indices of those under the floor or unfit
+    (in the order placed), and how many are unfit. The farther free sheet space is searched, in every round,
+    for a number whose patch has farther faces."""
     failed, unfit, hopeless = [], 0, 0
     pending = {_key(req.regions[0]) for req, lab in zip(requests, out, strict=True) if lab is None}
     left = [i for i in first if out[i] is None]
@@ -517,14 +518,14 @@ def _place_round(requests: list[Request], placer: Placer, space: SheetSpace | No
         search = hopeless < HOPELESS_MAX  # else the page is hopelessly crowded: no search beyond the near faces
         if out[i] is None and search and space is not None and req.outside:
             out[i] = space.place(placer, req)
-        far = req.regions[1 + NEAR_FACES:1 + NEAR_FACES + FAR_FACES] if search else []
-        for region in far if out[i] is None else ():  # farther faces, nearest first, with a leader
+        farther = req.regions[1 + NEAR_FACES:1 + NEAR_FACES + FAR_FACES] if search else []
+        for region in farther if out[i] is None else ():  # farther faces, nearest first, with a leader
             if _key(region) not in pending:
                 out[i] = placer.try_region(req, region, req.anchor, (0.0, _long_side_deg(region)), leader=True,
                                            sizes=req.sizes[-1:], texts=req.texts[-1:])
                 if out[i] is not None:
                     break
-        if out[i] is None and far and search and space is not None and req.outside:
+        if out[i] is None and farther and search and space is not None and req.outside:
             out[i] = space.place(placer, req, far=True)
         if out[i] is None:
             hopeless += 1
