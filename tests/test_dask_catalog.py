@@ -5,6 +5,7 @@ the same bytes."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -44,7 +45,11 @@ def cluster(tmp_path_factory, api):
         yield dask, client, elsewhere, home
     finally:
         client.close()
-        dask.close()
+        try:
+            dask.close()
+        except TimeoutError:  # distributed's nanny waits a fixed 5 s for a worker process to exit (a loaded
+            with contextlib.suppress(TimeoutError):  # machine can take longer): close what is left once more
+                dask.close()
         if saved is not None:
             os.environ["NESTCRAFT_RESULTS"] = saved
 

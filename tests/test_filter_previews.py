@@ -184,7 +184,7 @@ def test_pdf_legend_names_each_structure_and_its_filter(textured, tmp_path):
     write_pdf(net, tmp_path / "legend.pdf", "ball", images=images, ink_legend=LEGEND)
     plain, text = _pdf_text(tmp_path / "plain.pdf"), _pdf_text(tmp_path / "legend.pdf")
     assert "filter" not in (plain[0] + plain[1]).lower()
-    legend = text[1]
+    legend = next(t for t in text if "Coloured filters" in t)  # the legend page, or its continuation
     rows = {line.split()[1]: line for line in legend.splitlines() if line.split()[:1] in (["cyan"], ["magenta"])}
     assert set(rows) == {"vessels", "nerve"}
     assert "ball" in rows["vessels"] and "red filter" in rows["vessels"]

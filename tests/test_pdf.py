@@ -225,11 +225,12 @@ def test_ink_legend_rows_and_bad_inks(net, tmp_path):
     legend = {"head": [("skin detail", "C")], "brain": [["thalamus", "m"], ("hippocampus", "Y")]}  # JSON: lists
     write_pdf(net, tmp_path / "inks.pdf", "inks", ink_legend=legend)
     text = page_texts(tmp_path / "inks.pdf")
-    rows = [re.split(r"\s{2,}", line.strip()) for line in text[1].splitlines()
+    page = next(t for t in text if "Coloured filters" in t)  # the legend page, or its continuation
+    rows = [re.split(r"\s{2,}", line.strip()) for line in page.splitlines()
             if line.strip().startswith(("cyan", "magenta", "yellow"))]
     assert rows == [["cyan", "skin detail", "head", "red filter"], ["magenta", "thalamus", "brain", "green filter"],
                     ["yellow", "hippocampus", "brain", "blue filter"]]
-    assert "Seeing inside" in text[0] and "Sheets" in text[1]
+    assert "Seeing inside" in text[0] and "Sheets" in page
     with pytest.raises(InputError, match=r"ink_legend\['head'\]"):
         write_pdf(net, tmp_path / "bad.pdf", "bad", ink_legend={"head": [("skin", "K")]})
 
@@ -254,3 +255,22 @@ def test_svg_textures_layer_from_an_image(net):
     img = root.find("s:g[@id='textures']/s:image", ns)
     assert (float(img.get("width")), float(img.get("height"))) == (60.0, 40.0)
     assert float(img.get("x")) == pytest.approx(lo[0], abs=1e-3)
+
+
+def test_a_full_legend_continues_on_a_page_of_its_own(net, tmp_path):
+    """Twenty inks leave no room for the ink table and the piece codes at full size below the line styles: both
+    go on a page of their own, a blank page follows, and the sheets still start on a front (page 5). With no
+    inks both tables stay on the legend page."""
+    inks = {"body": [[f"structure-{k:02d}", "CMY"[k % 3]] for k in range(20)]}
+    info = write_pdf(net, tmp_path / "full.pdf", "Full legend", ink_legend=inks)
+    texts = page_texts(tmp_path / "full.pdf")
+    assert info.instruction_pages == 4 and info.pages == 4 + 2 * len(net.pages) == len(texts)
+    assert len(info.page_sizes) == info.pages
+    assert "Legend" in texts[1] and "Sheets and pieces" not in texts[1] and "Coloured filters" not in texts[1]
+    assert "Legend (continued)" in texts[2] and "Coloured filters" in texts[2] and "Sheets and pieces" in texts[2]
+    assert all(f"structure-{k:02d}" in texts[2] for k in range(20))
+    assert "left blank" in texts[3] and "Sheet 1" not in " ".join(texts[:4])
+    codes = {pc.code for pc in piece_codes(net.pieces).values()}
+    assert all(code in texts[2] for code in codes)
+    plain = write_pdf(net, tmp_path / "plain.pdf", "Plain legend")
+    assert plain.instruction_pages == 2 and "Sheets and pieces" in page_texts(tmp_path / "plain.pdf")[1]

@@ -36,8 +36,12 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
     levels = set(result.levels)
     expected = {f"{g}/{p}" for g in levels for p in result.levels[g]["faces"]}
     expected |= {g for g in result.groups if g not in levels}
-    assert {p.name for p in net.pieces} == expected  # every piece of every level, named by level
-    assert all(pc["patches"] == 1 for pc in result.pieces.values()) and result.patches == len(result.pieces)
+    # every piece of every level, named by level; a piece in several patches only if it was split to fit the
+    # page (check_net above refused any page split whose patches re-join into one that fits), never by the
+    # unfolder's fallback
+    assert {p.split_from if p.split == "page" else p.name for p in net.pieces} == expected
+    assert all(p.split in (None, "page") for p in net.pieces)
+    assert sum(pc["patches"] for pc in result.pieces.values()) == result.patches == len(net.pieces)
     assert levels == set(result.parents.values()) - {None}  # every level with children is cut
     for g, lv in result.levels.items():  # cut pieces: closed, genus 0, clear of the level's children
         kids = [c for c, parent in result.parents.items() if parent == g]
@@ -75,7 +79,7 @@ def test_shipped_entry_builds_and_every_piece_unfolds(path, tmp_path, prefect_ha
         assert info["pixels"] > 0 and info["dpi"] == entry.options.dpi >= 300
     pdf = out / f"{entry.name}.pdf"
     step = next(r.result for r in result.records if r.step == "pdf")
-    assert step["guide_pages"] >= 2 == step["instruction_pages"]  # the assembly guide, on by default
+    assert step["guide_pages"] >= 2 and step["instruction_pages"] in (2, 4)  # the assembly guide, on by default
     pages = sheet_images(pdf, step)  # the guide's renders on its own pages, none on the instructions
     assert len(pages) == len(colour_refs)  # one image per textured piece on the sheets
     assert on_fronts(pages, first_sheet_page(pdf, step))  # on fronts only

@@ -40,6 +40,9 @@ from nestcraft.tasks.projection.colour import FILTER_OF_INK, INKS, MAX_INK
 from nestcraft.workers import run_logger
 
 FIXED_DATE = datetime(2000, 1, 1, tzinfo=UTC)
+INK_STEP_MM = 6.5  # row height of the ink table at full size (10 pt text)
+CODE_STEP_MM = 4.6  # row height of the table of piece codes (8.5 pt text, caps over 2 mm)
+MIN_CODE_BLOCK_MM = 85.0  # a column block of that table is never narrower (names and sheets stay whole)
 PALETTE = ((0.90, 0.94, 1.00), (1.00, 0.93, 0.86), (0.89, 0.97, 0.89), (1.00, 0.91, 0.95),
            (0.96, 0.96, 0.86), (0.91, 0.90, 1.00))  # light face tints, one per piece in turn
 TAB_FRONT, TAB_BACK = 0.86, 0.74  # grey of the glue area (distinct from the light fold grey 0.8)
@@ -71,7 +74,8 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     """Write the duplex PDF of `net` to `path`.
 
     textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
-    legend : begin with the instruction sheet (two pages, so fronts stay on odd pages).
+    legend : begin with the instruction sheet (two pages, or four when the legend continues on a page of its
+        own; an even number, so fronts stay on odd pages).
     margin_mm : the margin the net was laid out with (default: `net.margin_mm`); the header, footer and
         crosshairs go inside it.
     images : optional piece name -> projected texture image (tasks/print/textures.py) for the front, clipped
@@ -94,7 +98,7 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     pdf = _document(title)
     if legend:
         _instructions(pdf, net, plans, title, filters=bool(inks))
-        _legend(pdf, plans, inks, piece_codes(net.pieces))
+        legend_pages = _legend(pdf, plans, inks, piece_codes(net.pieces))
     guide_pages = draw_guide(pdf, net, parents, *net.pages[0]) if legend and guide else 0
     for plan in plans:
         frame = PageFrame(_paper_name(plan.width, plan.height), plan.width, plan.height, float(margin_mm))
@@ -102,10 +106,11 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
         _page(pdf, plan, frame, title, back=True, colours=colours)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     pdf.output(str(path))
-    sizes = ([tuple(map(float, net.pages[0]))] * (2 + guide_pages) if legend else []) + [
+    instruction_pages = 1 + legend_pages if legend else 0
+    sizes = [tuple(map(float, net.pages[0]))] * (instruction_pages + guide_pages) + [
         tuple(map(float, pg)) for pg in net.pages for _ in range(2)]
     return PdfInfo(pages=pdf.pages_count, page_sizes=tuple(sizes), sheets=len(plans),
-                   instruction_pages=2 if legend else 0, guide_pages=guide_pages)
+                   instruction_pages=instruction_pages, guide_pages=guide_pages)
 
 
 def _ink_rows(ink_legend: Mapping[str, Sequence[Sequence[str]]] | None) -> list[tuple[str, str, str]]:
@@ -352,7 +357,7 @@ def _ink_legend(pdf: FPDF, rows: list[tuple[str, str, str]], y: float, room: flo
     pdf.set_font("DejaVu", style="B", size=13)
     pdf.text(20, y, "Coloured filters")
     y += 7.0
-    step = max(3.5, min(6.5, (room - 12.0) / max(len(rows) + 1, 1)))
+    step = max(3.5, min(INK_STEP_MM, (room - 12.0) / max(len(rows) + 1, 1)))
     size = min(10.0, 1.6 * step)
     cols = (25.0, 47.0, 72.0, 122.0, 160.0)
     pdf.set_font("DejaVu", style="B", size=size)
@@ -375,7 +380,7 @@ def _ink_legend(pdf: FPDF, rows: list[tuple[str, str, str]], y: float, room: flo
 
 
 def code_rows(plans: list[SheetPlan], codes: Mapping[str, PieceCode]) -> list[tuple[str, str, str, str]]:
-    """(code, piece, level, sheets) per piece in net order; a split piece lists each patch's sheet."""
+    """(code, piece, level, sheets) per piece in net order; a split piece lists the sheets its patches are on."""
     rows: dict[str, list] = {}
     for plan in plans:
         for name in plan.piece_names:
@@ -385,8 +390,7 @@ def code_rows(plans: list[SheetPlan], codes: Mapping[str, PieceCode]) -> list[tu
     out = []
     for code, piece, level, sheets in sorted(rows.values(), key=lambda r: min(
             i for i, n in enumerate(codes) if codes[n].piece == r[1])):
-        where = (str(sheets[0]) if list(sheets) == [0] else
-                 ", ".join(f"{code}.{k} on {sheets[k]}" for k in sorted(sheets)))
+        where = ", ".join(str(k) for k in sorted(set(sheets.values())))  # the guide says which patch is where
         out.append((code, piece, level, where))
     return out
 
@@ -401,12 +405,12 @@ def _code_table(pdf: FPDF, plans: list[SheetPlan], codes: Mapping[str, PieceCode
     pdf.set_font("DejaVu", size=9)
     pdf.text(20, y + 5.0, "code: printed on the piece’s front and with each of its edge numbers on the back")
     y += 11.0
-    step = 4.6
+    step = CODE_STEP_MM
     per_block = max(int((bottom - y) // step) - 1, 1)
     blocks = -(-len(rows) // per_block)
     width = (w - 40.0) / blocks
-    cols = (0.0, 0.14, 0.55, 0.80) if blocks == 1 else (0.0, 0.18, 0.62, 0.80)
-    heads = ("code", "piece", "level", "sheet") if blocks == 1 else ("code", "piece", "level", "sheet")
+    cols = (0.0, 0.14, 0.55, 0.80) if blocks == 1 else (0.0, 0.12, 0.45, 0.68)
+    heads = ("code", "piece", "level", "sheets")
     for b in range(blocks):
         x0 = 20.0 + b * width
         pdf.set_font("DejaVu", style="B", size=8.5)
@@ -421,7 +425,11 @@ def _code_table(pdf: FPDF, plans: list[SheetPlan], codes: Mapping[str, PieceCode
 
 
 def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] | None = None,
-            codes: Mapping[str, PieceCode] | None = None) -> None:
+            codes: Mapping[str, PieceCode] | None = None) -> int:
+    """The legend page (line styles, tabs, numbers, crosshair), then the ink table and the table of piece codes.
+    Where those two do not fit below the line styles at full size (a landscape page, many inks), they go on a
+    page of their own, followed by a blank page so that the sheets still start on a front. Returns the pages
+    added (1 or 3)."""
     w, h = plans[0].width, plans[0].height
     pdf.add_page(format=(w, h))
     pdf.set_xy(20, 22)
@@ -457,16 +465,30 @@ def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] 
     pdf.line(45.0, y - MARK_ARM_MM, 45.0, y + MARK_ARM_MM)
     pdf.text(72, y + 1.3, "crosshair: front and back coincide when held to the light")
     y += 16.0
-    if inks:
-        y = _ink_legend(pdf, inks, y, h - 30 - y - 18.0 - 4.6 * min(len(codes), 12))
-        y += 6.0
-    _code_table(pdf, plans, codes, y, w, h - 32.0)
     pdf.set_y(h - 30)
     pdf.set_x(20)
     pdf.set_font("DejaVu", size=8)
     pdf.multi_cell(w - 40, 4.5, f"Top and bottom bands of each sheet ({HEADER_MM:g} and {FOOTER_MM:g} mm "
                                 "inside the margin) hold the sheet number, the pieces and the crosshairs.",
                    align="L")
+    rows = len(code_rows(plans, codes))
+    ink_mm = 7.0 + INK_STEP_MM * (len(inks) + 1) + 8.0 if inks else 0.0  # the ink table at its full size
+    table_mm = 11.0 + CODE_STEP_MM * (-(-rows // max(int((w - 40.0) // MIN_CODE_BLOCK_MM), 1)) + 1)
+    added = 1
+    if y + ink_mm + table_mm > h - 32.0:  # no room at full size: both tables on a page of their own
+        pdf.add_page(format=(w, h))
+        pdf.set_xy(20, 22)
+        pdf.set_font("DejaVu", style="B", size=16)
+        pdf.multi_cell(w - 40, 8, "Legend (continued)", align="L")
+        y, added = 42.0, 3
+    if inks:
+        y = _ink_legend(pdf, inks, y, 12.0 + INK_STEP_MM * (len(inks) + 1)) + 6.0
+    _code_table(pdf, plans, codes, y, w, h - 32.0)
+    if added == 3:
+        pdf.add_page(format=(w, h))
+        pdf.set_font("DejaVu", size=9)
+        pdf.text(20, 26, "(this page is left blank: the sheets follow)")
+    return added
 
 
 
