@@ -289,7 +289,9 @@ def _instructions(pdf: FPDF, net: Net, plans: list[SheetPlan], title: str, filte
     pdf.multi_cell(w - 40, 9, title, align="L")
     pdf.set_font("DejaVu", size=10)
     pdf.set_x(20)
-    pdf.multi_cell(w - 40, 5.5, f"Papercraft of {len(net.pieces)} piece(s) on {len(plans)} sheet(s) "
+    n_pieces = len({pc.piece for pc in piece_codes(net.pieces).values()})
+    patches = f" in {len(net.pieces)} patches" if len(net.pieces) > n_pieces else ""
+    pdf.multi_cell(w - 40, 5.5, f"Papercraft of {n_pieces} piece(s){patches} on {len(plans)} sheet(s) "
                                 f"(+ this instruction sheet). Assembled size about {extent:.0f} mm.",
                    align="L")
     sections = [
