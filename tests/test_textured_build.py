@@ -109,9 +109,10 @@ def test_turning_the_guide_off_re_runs_only_the_pdf(model, tmp_path):
     on = next(r.result for r in first.records if r.step == "pdf")
     assert step["guide_pages"] == 0 and step["pages"] == on["pages"] - on["guide_pages"]
     pdf = tmp_path / "out" / "textured.pdf"
-    assert first_sheet_page(pdf, step) == 3  # the sheets right after the instruction sheet
+    first_sheet = step["instruction_pages"] + 1  # the sheets right after the instruction pages (2, or 4 with a
+    assert step["instruction_pages"] in (2, 4) and first_sheet_page(pdf, step) == first_sheet  # continued legend)
     pages = sheet_images(pdf, step)
-    assert len(pages) == 3 and on_fronts(pages, 3)
+    assert len(pages) == 3 and on_fronts(pages, first_sheet)
 
 
 @pytest.mark.parametrize("change", [
