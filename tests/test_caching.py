@@ -188,6 +188,12 @@ def test_results_only_prefect_encodes_go_through_prefect(tmp_path):
     assert cached and again == first and isinstance(again["path"], Path)  # decoded by Prefect, not left a dict
 
 
+def _in_a_fresh_process(code: str) -> None:
+    """Run `code` (its own asserts) in a new interpreter, where no module is imported yet."""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
 def test_step_modules_import_no_prefect_until_a_task_is_needed():
     code = ("import sys\n"
             "import nestcraft.flows.unfold\n"
@@ -197,8 +203,7 @@ def test_step_modules_import_no_prefect_until_a_task_is_needed():
             "from prefect import Task\n"
             "assert isinstance(print_pdf.task, Task) and print_pdf.task.name == 'pdf'\n"
             "assert print_pdf.with_options(task_run_name='pdf[x]').task_run_name == 'pdf[x]'\n")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
-    assert run.returncode == 0, run.stderr[-2000:]
+    _in_a_fresh_process(code)
 
 
 def test_steps_pickle_by_name():
@@ -256,8 +261,7 @@ def test_finding_a_steps_modules_imports_none_of_them():
             " 'nestcraft.tasks.print.pdf'):\n"
             "    assert len(caching._nestcraft_imports(root)) > 5\n"
             "assert set(sys.modules) == before, sorted(set(sys.modules) - before)\n")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
-    assert run.returncode == 0, run.stderr[-2000:]
+    _in_a_fresh_process(code)
 
 
 def test_specs_are_found_as_importlib_finds_them():
