@@ -82,7 +82,11 @@ def resting_rotation(points: np.ndarray, centre: np.ndarray, max_tilt_deg: float
 
 
 def rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(3, 3) proper rotation about the axis a x b turning unit vector `a` onto unit vector `b` (not antiparallel)."""
+    """(3, 3) proper rotation about the axis a x b turning unit vector `a` onto unit vector `b` (not antiparallel).
+
+    The smallest such rotation (Rodrigues): `trimesh.geometry.align_vectors` also turns `a` onto `b` but may
+    spin about `b` as well (up to 151 degrees apart over 200 random normals), which would turn the model against the
+    tilted table's fixed azimuth."""
     a = np.asarray(a, np.float64) / np.linalg.norm(a)
     b = np.asarray(b, np.float64) / np.linalg.norm(b)
     v, c = np.cross(a, b), float(a @ b)
