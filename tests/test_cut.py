@@ -18,6 +18,7 @@ import nestcraft.tasks.cut.envelope as envelope
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
+from nestcraft.tasks.cut.attempts import cut_with_fallback
 from nestcraft.tasks.cut.envelope import (
     CAVITY_GAP_FRAC,
     HULL_MOVE,
@@ -25,7 +26,6 @@ from nestcraft.tasks.cut.envelope import (
     cavity_gaps,
     convex_cavity,
     cut_level,
-    cut_with_fallback,
     grow,
     grow_cavities,
 )

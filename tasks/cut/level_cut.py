@@ -28,7 +28,8 @@ from nestcraft.errors import NestingError
 from nestcraft.geometry.measure import face_areas
 from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
-from nestcraft.tasks.cut.envelope import CutAttempt, CutResult, cut_with_fallback, plane_point
+from nestcraft.tasks.cut.attempts import CutAttempt, cut_with_fallback
+from nestcraft.tasks.cut.envelope import CutResult, plane_point
 from nestcraft.tasks.nesting.paper import cavity_gap_mm
 from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
 from nestcraft.tasks.viewpoint.entropy import area_centroid
