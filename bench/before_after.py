@@ -80,6 +80,24 @@ def parse_build(output: str) -> dict[str, float]:
     return figures
 
 
+def parse_unfold(output: str) -> dict[str, float]:
+    """The figures of `nestcraft unfold`'s summary table (faces, cut edges, patches, pages, unfold s, total s:
+    the same columns in both commits), from the header row ('┃ faces ┃ ...') and the first data row after it."""
+    lines = output.splitlines()
+    for i, line in enumerate(lines):
+        if "┃" in line and "unfold s" in line:
+            names = [c.strip() for c in line.strip().strip("┃").split("┃")]
+            for row in lines[i + 1:]:
+                if row.strip().startswith("│"):
+                    cells = [c.strip() for c in row.strip().strip("│").split("│")]
+                    figures = {}
+                    for name, value in zip(names, cells, strict=False):
+                        if m := re.fullmatch(r"([\d.]+)( mm)?", value):
+                            figures[name.replace(" ", "_")] = float(m[1])
+                    return figures
+    return {}
+
+
 def parse_pytest(output: str) -> dict[str, float]:
     """pytest's final counts ('412 passed, 2 skipped in 1001.2s'), from its last summary line."""
     for line in reversed(output.splitlines()):
@@ -132,7 +150,7 @@ def timed(repo_label: str, k: int, argv: list[str], cwd: Path, home: Path, timeo
         out, _ = proc.communicate()
         rc, out = -9, (out or "") + f"\nTIMEOUT after {timeout:.0f} s"
     wall = time.perf_counter() - t0
-    lines = [ln.strip() for ln in out.splitlines() if ln.strip()]
+    lines = [ln.strip() for ln in out.splitlines() if re.search(r"\w", ln)]  # not a table's border
     run = Run(repo_label, k, round(wall, 3), rc, l0, load(), last=(lines[-1] if lines else "")[:400])
     say(f"  {repo_label:6s} #{k} {' '.join(argv[-6:])[:90]}: {wall:.1f} s, exit {rc}")
     return run, out
@@ -178,6 +196,9 @@ def table(rows: list[Row], labels: list[str]) -> list[str]:
                 meds.append(statistics.median([r.wall for r in runs]) if runs else None)
             else:
                 text, med = cell(runs, "pipeline" if row.kind == "pipeline" else None)
+                patches = sorted({int(r.figures["patches"]) for r in runs if "patches" in r.figures})
+                if patches and patches != [1]:  # e.g. the old unfolder's fallback split under load
+                    text += f" [patches {', '.join(map(str, patches))}]"
                 cells.append(text)
                 meds.append(med)
         ratio = (f"{meds[0] / meds[1]:.1f}×" if len(meds) == 2 and meds[0] and meds[1] else "-")
@@ -236,7 +257,9 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
         for k in range(repeat):
             for label, repo in repos.items():
                 home, argv = make(label, repo, k)
-                row.runs.append(timed(label, k, argv, repo, home, timeout)[0])
+                run, out = timed(label, k, argv, repo, home, timeout)
+                run.figures = parse_unfold(out) if kind == "unfold" else {}
+                row.runs.append(run)
         row.load1 = load()
         rows.append(row)
 
