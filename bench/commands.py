@@ -5,8 +5,9 @@ Usage: `.venv/bin/python bench/commands.py [--repo DIR] [--skip-build] [--repeat
 Times, with a fresh Prefect home and a fresh store per cold run: `nestcraft --help`, `nestcraft unfold` of a
 10-face-class mesh (octa-008), bunny-128 and mannequin-1376, then `nestcraft build catalog/colin27.yaml` cold
 and warm (same store). `--repo` points at another checkout with its own `.venv` (e.g. a `git worktree` of an
-older commit), so that before and after are measured in one run on one machine. Prints one markdown table row
-per command: median and min wall seconds over `--repeat` runs, and the pipeline seconds the build reports.
+older commit); bench/before_after.py times two checkouts interleaved in one run (issue 14's table). Prints one
+markdown table row per command: median and min wall seconds over `--repeat` runs, and the pipeline seconds the
+build reports.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {"PYOPENGL_PLATFORM": "egl", "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1",
-       "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120", "PREFECT_LOGGING_LEVEL": "WARNING"}
+       "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120", "PREFECT_LOGGING_LEVEL": "WARNING",
+       "COLUMNS": "250"}  # rich must not wrap the build's summary line between a figure and its name
 
 
 def say(line: str) -> None:
