@@ -14,7 +14,8 @@ Prefect start-up)' and the new 'N s wall: ... s pipeline' summary parse) and war
 test command `infra/test.sh` and the fast loop `infra/test.sh --fast` (a repo whose test.sh has no `--fast`
 gets "none"), wall seconds and pytest's counts. Each row records the load average at its start and end; the
 header names the machine and both commits. A failed command (exit code not 0) is a result too: its cell says
-how many runs failed, and the raw figures keep its last line. Prints the markdown table, then the raw figures.
+how many runs failed, and the raw figures keep its last line and CPU seconds. Prints the markdown table, then
+the raw figures.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import json
 import os
 import platform
 import re
+import resource
 import signal
 import statistics
 import subprocess
@@ -55,6 +57,11 @@ def say(line: str) -> None:
 def load() -> list[float]:
     """The 1, 5 and 15 minute load averages."""
     return [round(x, 2) for x in os.getloadavg()]
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def clean_env(home: Path) -> dict[str, str]:
@@ -122,6 +129,8 @@ class Run:
     load1: list[float]
     figures: dict[str, float] = field(default_factory=dict)
     last: str = ""
+    cpu: float = 0.0  # user + system seconds of the process and the children it reaped (its Prefect server;
+    # not a forkserver's step workers): on a busy machine a lower bound of the quiet wall time
 
 
 @dataclass
@@ -139,7 +148,7 @@ class Row:
 def timed(repo_label: str, k: int, argv: list[str], cwd: Path, home: Path, timeout: float) -> tuple[Run, str]:
     """Run `argv` in `cwd` in its own process group (killed whole on timeout); its wall seconds and output."""
     env = clean_env(home)
-    l0, t0 = load(), time.perf_counter()
+    l0, cpu0, t0 = load(), _children_cpu(), time.perf_counter()
     proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
@@ -149,10 +158,11 @@ def timed(repo_label: str, k: int, argv: list[str], cwd: Path, home: Path, timeo
         os.killpg(proc.pid, signal.SIGKILL)
         out, _ = proc.communicate()
         rc, out = -9, (out or "") + f"\nTIMEOUT after {timeout:.0f} s"
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     lines = [ln.strip() for ln in out.splitlines() if re.search(r"\w", ln)]  # not a table's border
-    run = Run(repo_label, k, round(wall, 3), rc, l0, load(), last=(lines[-1] if lines else "")[:400])
-    say(f"  {repo_label:6s} #{k} {' '.join(argv[-6:])[:90]}: {wall:.1f} s, exit {rc}")
+    run = Run(repo_label, k, round(wall, 3), rc, l0, load(), cpu=round(cpu, 2),
+              last=(lines[-1] if lines else "")[:400])
+    say(f"  {repo_label:6s} #{k} {' '.join(argv[-6:])[:90]}: {wall:.1f} s ({cpu:.1f} s CPU), exit {rc}")
     return run, out
 
 
@@ -342,15 +352,15 @@ def main(argv: list[str] | None = None) -> int:
             f"- finished {time.strftime('%H:%M:%S UTC', time.gmtime())} after {time.perf_counter() - t0:.0f} s; "
             f"--repeat {args.repeat}; cells: median (min) seconds; before / after: ratio of the medians", "",
             *table(rows, labels), "", "### Raw figures", "",
-            "| row | repo | # | wall s | exit | load 1/5/15 start | end | figures | last line |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "| row | repo | # | wall s | CPU s | exit | load 1/5/15 start | end | figures | last line |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         if row.kind == "pipeline":
             continue  # the same runs as the wall row above it
         for r in row.runs:
             last = r.last.replace("|", "/")[:160]
-            text.append(f"| {row.name} | {r.repo} | {r.k} | {r.wall:.2f} | {r.rc} | {r.load0} | {r.load1} | "
-                        f"{json.dumps(r.figures)} | {last} |")
+            text.append(f"| {row.name} | {r.repo} | {r.k} | {r.wall:.2f} | {r.cpu:.1f} | {r.rc} | {r.load0} | "
+                        f"{r.load1} | {json.dumps(r.figures)} | {last} |")
     sys.stdout.write("\n".join(text) + "\n")
     if args.out:
         args.out.write_text("\n".join(text) + "\n")
