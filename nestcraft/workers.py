@@ -129,11 +129,59 @@ def parallel() -> bool:
     return pool is not None and pool.parallel
 
 
+def fans_out(fn: Callable) -> Callable:
+    """Mark a step function whose body stays in the calling process and sends its own items to the workers
+    (`submit`), e.g. the cut step trying several planes of one level at once."""
+    fn.nestcraft_fans_out = True
+    return fn
+
+
+class Job:
+    """One call sent by `submit`: in a worker, or already run here. `result()` re-emits the worker's log
+    lines (once) on the current run logger."""
+
+    def __init__(self, future: Future | None = None, value: object = None):
+        self.future = future
+        self._value = value
+        self._emitted = future is None
+
+    def done(self) -> bool:
+        return self.future is None or self.future.done()
+
+    def result(self):
+        if self.future is None:
+            return self._value
+        value, lines, _ = self.future.result()
+        if not self._emitted:
+            self._emitted = True
+            logger = run_logger()
+            for level, message in lines:
+                logger.log(level, "%s", message)
+        return value
+
+
+def width() -> int:
+    """How many calls `submit` runs at once: the open pool's workers, or 1 (serial, in this process)."""
+    pool = _POOL.get()
+    return pool.workers if pool is not None and pool.parallel else 1
+
+
+def submit(fn: Callable, kwargs: dict) -> Job:
+    """Run the module-level function `fn(**kwargs)` in a worker when a parallel pool is open (returns at
+    once), else here and now. The caller waits on `Job.result()` (or on `Job.future` with
+    `concurrent.futures.wait`)."""
+    pool = _POOL.get()
+    if pool is not None and pool.parallel:
+        return Job(pool._pool().submit(_run, f"{fn.__module__}:{fn.__name__}", kwargs))
+    return Job(value=fn(**kwargs))
+
+
 def run_step(fn: Callable, kwargs: dict, run_id: str | None = None):
-    """A step task's body: `fn(**kwargs)` in a worker when a parallel pool is open, else here."""
+    """A step task's body: `fn(**kwargs)` in a worker when a parallel pool is open, else here (and here for
+    a step that `fans_out` its own items)."""
     pool = _POOL.get()
     t0 = time.perf_counter()
-    if pool is not None and pool.parallel:
+    if pool is not None and pool.parallel and not getattr(fn, "nestcraft_fans_out", False):
         result, seconds = pool.call(fn, kwargs)
     else:
         result, seconds = fn(**kwargs), None

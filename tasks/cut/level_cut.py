@@ -19,7 +19,8 @@ from __future__ import annotations
 import dataclasses
 import re
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,13 +29,13 @@ from nestcraft.errors import NestingError
 from nestcraft.geometry.measure import face_areas
 from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
-from nestcraft.tasks.cut.attempts import CutAttempt, cut_with_fallback
+from nestcraft.tasks.cut.attempts import CutAttempt, search_planes
 from nestcraft.tasks.cut.envelope import CutResult, plane_point
 from nestcraft.tasks.nesting.paper import cavity_gap_mm
 from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
 from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
-from nestcraft.workers import run_logger
+from nestcraft.workers import Job, fans_out, run_logger, submit, width
 
 ON_TABLE_MM = 0.5  # a piece whose lowest point is this close to the table stands on it
 
@@ -47,6 +48,27 @@ class LevelCut:
     stability: AssemblyResult | None  # None when the stability test is switched off
     attempts: tuple[CutAttempt, ...]
     seconds: float
+
+
+@dataclass(frozen=True)
+class Stands:
+    """The stability test of one cut of a level (paper step f), as `search_planes` calls it: plain data, so
+    that a worker process can run it. Returns None or why the cut does not stand, and the test's result."""
+
+    inner: tuple[Body, ...]  # the children, print size
+    held: tuple[Body, ...]  # the fixed support (an inner level's opened parent), print size
+    ground: float  # table height, model units
+    mm_per_unit: float
+    grammage: float
+    seconds: float
+    hulls: dict = field(default_factory=dict, compare=False, repr=False)  # the children's hulls, every attempt
+
+    def __call__(self, result: CutResult) -> tuple[str | None, AssemblyResult]:
+        pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
+        lids = [p.name for p in result.pieces if p.name.startswith("top")]
+        res = check_assembly(pieces, list(self.inner), self.seconds, removed=lids,
+                             ground_z=self.ground * self.mm_per_unit, support=list(self.held), hull_cache=self.hulls)
+        return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
 
 
 def upward(direction: np.ndarray) -> np.ndarray:
@@ -93,10 +115,11 @@ def open_level(
     stability: bool = True,
     grammage: float = 160.0,
     seconds: float = 3.0,
-    time_budget_s: float | None = None,
     support: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
     tol=TOL,
     paper_mm: float | None = None,
+    submit: Callable[[Callable, dict], Job] | None = None,
+    window: int = 1,
 ) -> LevelCut:
     """Cut `outer` around `children` along the best view (from `start`) that cuts validly and stands.
 
@@ -105,9 +128,10 @@ def open_level(
     `support` holds the fixed pieces an inner level rests in (its opened parent's bottom pieces, model units):
     the level is tested standing in them rather than on the table. `paper_mm` (paper thickness) sets the
     cavities' smallest gap (`paper.cavity_gap_mm`; None: a share of the clearance). Raises NestingError
-    listing every attempt when no plane in `max_attempts` cuts works. `time_budget_s` is off by default: a
-    wall-clock limit would make the chosen plane depend on how busy the machine is, and a build must not (same
-    inputs, same PDF).
+    listing every attempt when no plane in `max_attempts` cuts works. There is no wall-clock budget: it would make
+    the chosen plane depend on how busy the machine is, and a build must not (same inputs, same PDF).
+    `submit` and `window` try up to `window` planes at once in worker processes (`search_planes`); the chosen
+    plane is the same as one by one.
     """
     t0 = time.perf_counter()
     OV, OF = (np.asarray(a) for a in outer)
@@ -118,8 +142,6 @@ def open_level(
     ground = min([float(OV[:, 2].min())] + [float(np.asarray(v)[:, 2].min()) for v, _ in (support or {}).values()])
     on_table = ON_TABLE_MM / mm_per_unit
     inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
-    checked: dict[int, AssemblyResult] = {}
-    hull_cache: dict = {}  # the children's hulls, shared by every attempt
 
     def point_for(n: np.ndarray) -> np.ndarray:
         return plane_point(kids, n, point)
@@ -134,29 +156,19 @@ def open_level(
             return "the top piece would stand on the table, so it could not be lifted off"
         return None
 
-    def accept(result: CutResult) -> str | None:
-        if not stability:
-            return None
-        pieces = [Body(p.name, p.vertices * mm_per_unit, p.faces, grammage) for p in result.pieces]
-        lids = [p.name for p in result.pieces if p.name.startswith("top")]
-        res = check_assembly(pieces, inner, seconds, removed=lids, ground_z=ground * mm_per_unit, support=held,
-                             hull_cache=hull_cache)
-        checked[id(result)] = res
-        return None if res.stable else "unstable: " + "; ".join(res.failures)
-
+    stands = Stands(tuple(inner), tuple(held), ground, mm_per_unit, grammage, seconds) if stability else None
     D = np.array([upward(d) for d in np.asarray(directions, float).reshape(-1, 3)])
     try:
-        result, attempts = cut_with_fallback((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
-                                             start=start, precheck=precheck, accept=accept,
-                                             time_budget_s=time_budget_s,
-                                             min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
+        found = search_planes((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
+                              start=start, precheck=precheck, accept=stands, submit=submit, window=window,
+                              min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
     except NestingError as exc:
         why = child_names(exc.args[0], list(children))
         raise NestingError(f"cannot open level {name!r}: {why}. To go on: try more planes "
                            f"(options.cut_attempts, now {max_attempts}), start at another view "
                            f"(groups.{name}.view), or give the children more room (clearance_mm, a source's "
                            f"grow_mm, a group's faces or min_edge_mm)", name) from None
-    return LevelCut(result, checked.get(id(result)), tuple(attempts), time.perf_counter() - t0)
+    return LevelCut(found.result, found.kept, tuple(found.attempts), time.perf_counter() - t0)
 
 
 def child_names(message: str, names: list[str]) -> str:
@@ -173,13 +185,15 @@ def child_names(message: str, names: list[str]) -> str:
 
 
 @step_task("cut", version="2")
+@fans_out
 def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtree_refs: dict[str, str],
                    children: dict[str, list[str]], view_ref: str, start: int, max_attempts: int, stability: bool,
                    grammage_gsm: float, mm_per_unit: float, face_budget: int, store_url: str,
                    support_refs: dict[str, str] | None = None, paper_mm: float | None = None) -> dict:
     """Cut one level along the best view that stands (an inner level standing in `support_refs`, its opened
     parent's bottom pieces), its cavities at least the paper's gap (`paper_mm`, None: as before); store each
-    piece as a papermesh."""
+    piece as a papermesh. The body stays in the build's process and tries planes in its worker processes,
+    as many at once as there are workers (`nestcraft.workers.submit`)."""
     logger = run_logger()
     store = Store(store_url)
 
@@ -192,7 +206,7 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     support = {g: mesh(r) for g, r in (support_refs or {}).items()}
     level = open_level(outer, kids, densities, directions, mm_per_unit, face_budget, name=name, start=start,
                        max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support,
-                       paper_mm=paper_mm)
+                       paper_mm=paper_mm, submit=submit if width() > 1 else None, window=width())
     refs, created = {}, []
     for p in level.cut.pieces:
         refs[p.name], new = store.put_mesh("piece", p.vertices, p.faces, source=p.source,

@@ -1,0 +1,90 @@
+"""The plane search tried in worker processes chooses what the one-by-one search chooses.
+
+`search_planes` with a 2-process pool (`nestcraft.workers.submit`) runs up to two planes at once; the
+chosen cut, the attempts listed before it and the error when none works must equal the serial search's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from nestcraft.errors import NestingError
+from nestcraft.tasks.cut.attempts import candidates, search_planes
+from nestcraft.tasks.cut.envelope import CutResult
+from nestcraft.tasks.papermesh.approximate import approximate
+from nestcraft.workers import step_workers, submit, width
+from tests.test_cut import MM, bumpy, centroid_of, ellipsoid
+
+BUDGET = 80  # a coarse outer: every plane cuts in a second or two
+DIRECTIONS = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.1, 0.3, 1.0], [0.3, -0.2, 1.0], [-0.3, 0.1, 1.0],
+                       [0.2, 0.2, 1.0], [-0.2, -0.25, 1.0]])
+
+
+@dataclass(frozen=True)
+class Reject:
+    """Reject the planes of the given normals, accept the others (picklable: it runs in a worker), keeping
+    the piece count so the test sees that what `accept` returns comes back from the worker."""
+
+    normals: tuple[tuple[float, float, float], ...] = ()
+    everything: bool = False
+
+    def __call__(self, result: CutResult) -> tuple[str | None, int]:
+        n = result.plane.normal
+        hit = self.everything or any(np.allclose(n, m, atol=1e-9) for m in self.normals)
+        return (f"rejected (test): {np.round(n, 3).tolist()}" if hit else None), len(result.pieces)
+
+
+@pytest.fixture(scope="module")
+def level():
+    a = approximate(*bumpy((1.0, 0.9, 1.1)), BUDGET, MM)
+    kids = [ellipsoid((0.32, 0.36, 0.42), (-0.42, 0.0, 0.0)), ellipsoid((0.3, 0.34, 0.4), (0.42, 0.05, 0.0))]
+    return (a.vertices, a.faces), kids
+
+
+def _search(level, accept, max_attempts=8, parallel=False):
+    outer, kids = level
+    args = (outer, kids, DIRECTIONS, centroid_of(kids), MM, BUDGET, max_attempts)
+    if not parallel:
+        return search_planes(*args, accept=accept)
+    with step_workers(2):
+        assert width() == 2
+        return search_planes(*args, accept=accept, submit=submit, window=width())
+
+
+def _same(a, b):
+    assert [(x.rank, x.reason) for x in a.attempts] == [(x.rank, x.reason) for x in b.attempts]
+    assert a.kept == b.kept
+    for p, q in zip(a.result.pieces, b.result.pieces, strict=True):
+        assert p.name == q.name
+        assert np.array_equal(p.vertices, q.vertices) and np.array_equal(p.faces, q.faces)
+
+
+def test_parallel_search_chooses_the_serial_cut(level):
+    """Two rejected planes before the accepted one: the pool computes them side by side (and one plane past
+    the chosen one, dropped), the answer and the listed attempts are the serial ones."""
+    order = [c for c in candidates(DIRECTIONS, level[1], centroid_of(level[1])) if c.skip is None]
+    reject = Reject(tuple(tuple(c.direction) for c in order[:2]))
+    serial = _search(level, reject)
+    rejected = [a for a in serial.attempts if a.reason.startswith("rejected")]
+    assert len(rejected) == 2 and serial.attempts[-1].ok and serial.kept == len(serial.result.pieces)
+    assert serial.attempts[-1].rank == order[2].rank
+    _same(serial, _search(level, reject, parallel=True))
+
+
+def test_parallel_search_fails_as_the_serial_one(level):
+    """No plane accepted within max_attempts: the same error, listing the same attempts."""
+    errors = []
+    for parallel in (False, True):
+        with pytest.raises(NestingError, match="no valid cut in 3 attempts") as info:
+            _search(level, Reject(everything=True), max_attempts=3, parallel=parallel)
+        errors.append(str(info.value))
+    assert errors[0] == errors[1] and errors[0].count("rejected (test)") == 3
+
+
+def test_first_plane_accepted_in_parallel(level):
+    serial = _search(level, None)
+    assert serial.attempts[-1].ok and serial.kept is None
+    _same(serial, _search(level, None, parallel=True))
