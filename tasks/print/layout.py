@@ -346,9 +346,10 @@ def _best_packing(options: list[list[Orientation]], frames: list[PageFrame], see
     orders += [rng.permutation(len(options)) for _ in range(SHUFFLES)]
     usable = [f.usable for f in frames]
     best, best_key = None, None
+    masks: dict = {}  # the orientations' spectra, shared by every ordering
     for prefer in range(len(frames)):
         for order in orders:
-            placement, kinds = pack(options, usable, GAP_MM, [int(i) for i in order], prefer)
+            placement, kinds = pack(options, usable, GAP_MM, [int(i) for i in order], prefer, masks)
             pages = len(kinds)
             last = max(p[3] + options[i][p[1]].h for i, p in enumerate(placement) if p[0] == pages - 1)
             key = (pages, round(float(last), 6))

@@ -34,8 +34,15 @@ class Orientation:
 
 
 def outline(polygons: list[np.ndarray]) -> shapely.Geometry:
-    """Union of `polygons` (each (P, 2) mm), the area a piece covers."""
-    return shapely.union_all([shapely.Polygon(p) for p in polygons if len(p) >= 3])
+    """Union of `polygons` (each (P, 2) mm), the area a piece covers (made in runs of equal length: one
+    vectorised call per run instead of one Polygon per face; the same polygons in the same order)."""
+    rings = [np.asarray(p, float) for p in polygons if len(p) >= 3]
+    parts, start = [], 0
+    for k in range(1, len(rings) + 1):
+        if k == len(rings) or rings[k].shape != rings[start].shape:
+            parts.extend(shapely.polygons(np.stack(rings[start:k])).tolist())
+            start = k
+    return shapely.union_all(parts)
 
 
 def pad_cells(gap_mm: float) -> int:
@@ -61,11 +68,13 @@ def orientation(shape: shapely.Geometry, angle: float, gap_mm: float) -> Orienta
 
 
 def pack(options: list[list[Orientation]], usables: list[tuple[float, float, float, float]], gap_mm: float,
-         order: list[int], prefer: int = 0) -> tuple[list[tuple[int, int, float, float]], list[int]]:
+         order: list[int], prefer: int = 0, masks: dict | None = None
+         ) -> tuple[list[tuple[int, int, float, float]], list[int]]:
     """Place pieces in `order` on sheets whose usable area is one of `usables` (x0, y0, x1, y1; the sheet
     portrait, landscape). Returns (page, orientation index, x, y of the bounding-box corner) per piece and
     the usable-area index of each page; a new page takes `usables[prefer]` when the piece that opens it
-    fits there, else the first it fits."""
+    fits there, else the first it fits. `masks`: a dict kept between calls with the same `options`, `usables`
+    and `gap_mm` (the orientations' spectra, computed once for all the orderings tried)."""
     grids = []
     pad = pad_cells(gap_mm)
     for x0, y0, x1, y1 in usables:
@@ -74,7 +83,7 @@ def pack(options: list[list[Orientation]], usables: list[tuple[float, float, flo
     pages: list[np.ndarray] = []
     kinds: list[int] = []
     spectra: list[np.ndarray] = []  # rfft2 of each page's raster, refreshed after each placement
-    masks: dict[tuple[int, int, int], np.ndarray] = {}  # conj(rfft2) of each orientation's raster per sheet kind
+    masks = {} if masks is None else masks  # conj(rfft2) of each orientation's raster per sheet kind
     free_cells: list[int] = []
     out: list = [None] * len(options)
     for i in order:
@@ -136,15 +145,12 @@ def _best_spot(occupied, spectrum, options: list[Orientation], key: tuple, masks
                 masks[(*key, k)] = np.conj(rfft2(o.mask.astype(np.float32), s=occupied.shape))
             hits = irfft2(spectrum * masks[(*key, k)], s=occupied.shape)
             free = hits[:r_max + 1, :c_max + 1] < 0.5
-        if not free.any():
-            continue
-        rows, cols = np.nonzero(free)
-        bottom = rows * CELL_MM + o.h
         mh, mw = o.mask.shape
-        for j in np.lexsort((cols, bottom)):  # confirm exactly: float32 FFT counts are only approximate
-            r, c = int(rows[j]), int(cols[j])
+        # Lowest bottom first, then leftmost: row-major order, since the bottom (row + h) grows with the row.
+        for j in np.flatnonzero(free):  # confirm exactly: float32 FFT counts are only approximate
+            r, c = divmod(int(j), free.shape[1])
             if not (occupied[r:r + mh, c:c + mw] & o.mask).any():
-                cand = (float(bottom[j]), k, r, c)
+                cand = (float(r * CELL_MM + o.h), k, r, c)
                 if best is None or (cand[0], cand[3]) < (best[0], best[3]):
                     best = cand
                 break
