@@ -265,16 +265,29 @@ def _exact_self_intersections(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def _orient(a, b, c, d):
-    return np.einsum("ij,ij->i", cross(b - a, c - a), d - a)
+    """(N,) ((b - a) x (c - a)) . (d - a): `cross` written into one array (no stacking), then the same einsum
+    (whose summation order depends on the memory layout, so the layout is kept)."""
+    u, v = b - a, c - a
+    n = np.empty(u.shape)
+    n[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    n[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    n[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return np.einsum("ij,ij->i", n, d - a)
 
 
 def triangles_intersect(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
-    """(N,) bool: triangles ta[i] and tb[i], each (N, 3, 3), meet (touching counts)."""
-    hit = np.zeros(len(ta), bool)
-    for k in range(3):
-        hit |= _seg_tri(ta[:, k], ta[:, (k + 1) % 3], tb)
-        hit |= _seg_tri(tb[:, k], tb[:, (k + 1) % 3], ta)
-    return hit
+    """(N,) bool: triangles ta[i] and tb[i], each (N, 3, 3), meet (touching counts).
+
+    The six edge-triangle tests (each edge of one against the other) run as one batch of 6N rows."""
+    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+    n = len(ta)
+    if n == 0:
+        return np.zeros(0, bool)
+    nxt = [1, 2, 0]
+    p = np.concatenate([ta.transpose(1, 0, 2), tb.transpose(1, 0, 2)]).reshape(6 * n, 3)
+    q = np.concatenate([ta[:, nxt].transpose(1, 0, 2), tb[:, nxt].transpose(1, 0, 2)]).reshape(6 * n, 3)
+    t = np.concatenate([np.broadcast_to(tb, (3, n, 3, 3)), np.broadcast_to(ta, (3, n, 3, 3))]).reshape(6 * n, 3, 3)
+    return _seg_tri(p, q, t).reshape(6, n).any(axis=0)
 
 
 def _seg_tri(p: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndarray:

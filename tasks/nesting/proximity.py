@@ -127,6 +127,34 @@ def _segment_distance(p1, q1, p2, q2):
     return _segment_closest(p1, q1, p2, q2)[0]
 
 
+# the 6 vertex-triangle and 9 edge-edge queries of a triangle pair, stacked so that each kernel runs once on
+# 6N or 9N rows (per-call overhead dominated the repair's many small batches); the minimum over the stacked
+# rows is taken in the plain loop's order, so ties pick the same closest points
+_VT = [(k, side) for k in range(3) for side in (0, 1)]  # (corner, 0: a corner on b, 1: b corner on a)
+_EE = [(k, j) for k in range(3) for j in range(3)]
+_EA = np.array([k for k, _ in _EE])
+_EB = np.array([j for _, j in _EE])
+
+
+def _stacked_queries(ta: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(15, N) distances and (15, N, 3) points on a and on b of every vertex-triangle and edge-edge query, in
+    the order of the plain loop (per corner k: a's corner on b, b's corner on a, then a's edge k on b's edges)."""
+    n = len(ta)
+    at, bt = ta.transpose(1, 0, 2), tb.transpose(1, 0, 2)  # (3, N, 3) corners
+    x = np.stack([at, bt], axis=1).reshape(6 * n, 3)  # corner k of a, corner k of b, ...
+    t = np.stack([np.broadcast_to(tb, (3, n, 3, 3)), np.broadcast_to(ta, (3, n, 3, 3))], axis=1).reshape(6 * n, 3, 3)
+    q = closest_on_triangles(x, t[:, 0], t[:, 1], t[:, 2])
+    d_vt = np.linalg.norm(x - q, axis=1).reshape(3, 2, n)
+    x, q = x.reshape(3, 2, n, 3), q.reshape(3, 2, n, 3)
+    d_ee, c1, c2 = _segment_closest(at[_EA].reshape(-1, 3), at[(_EA + 1) % 3].reshape(-1, 3),
+                                    bt[_EB].reshape(-1, 3), bt[(_EB + 1) % 3].reshape(-1, 3))
+    d_ee, c1, c2 = d_ee.reshape(3, 3, n), c1.reshape(3, 3, n, 3), c2.reshape(3, 3, n, 3)
+    d = np.concatenate([d_vt, d_ee], axis=1).reshape(15, n)
+    on_a = np.concatenate([np.stack([x[:, 0], q[:, 1]], axis=1), c1], axis=1).reshape(15, n, 3)
+    on_b = np.concatenate([np.stack([q[:, 0], x[:, 1]], axis=1), c2], axis=1).reshape(15, n, 3)
+    return d, on_a, on_b
+
+
 def triangle_pair_closest(ta: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest points of triangles ta[i] and tb[i] ((N, 3, 3) each).
 
@@ -136,21 +164,15 @@ def triangle_pair_closest(ta: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, n
     on_a, on_b : (N, 3) float64, a closest pair of points (for meeting triangles, the closest vertex-triangle
         or edge-edge pair, which is not a point they share)
     """
-    best = np.full(len(ta), np.inf)
-    on_a, on_b = np.zeros((len(ta), 3)), np.zeros((len(ta), 3))
-
-    def keep(d, pa, pb):
-        better = d < best
-        best[better], on_a[better], on_b[better] = d[better], pa[better], pb[better]
-
-    for k in range(3):
-        q = closest_on_triangles(ta[:, k], tb[:, 0], tb[:, 1], tb[:, 2])
-        keep(np.linalg.norm(ta[:, k] - q, axis=1), ta[:, k], q)
-        q = closest_on_triangles(tb[:, k], ta[:, 0], ta[:, 1], ta[:, 2])
-        keep(np.linalg.norm(tb[:, k] - q, axis=1), q, tb[:, k])
-        for j in range(3):
-            keep(*_segment_closest(ta[:, k], ta[:, (k + 1) % 3], tb[:, j], tb[:, (j + 1) % 3]))
-    return np.where(triangles_intersect(ta, tb), 0.0, best), on_a, on_b
+    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+    n = len(ta)
+    if n == 0:
+        return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    d, on_a, on_b = _stacked_queries(ta, tb)
+    k = d.argmin(axis=0)  # the first of equal distances, as the plain loop's strict `<` keeps
+    rows = np.arange(n)
+    best = d[k, rows]
+    return np.where(triangles_intersect(ta, tb), 0.0, best), on_a[k, rows], on_b[k, rows]
 
 
 def close_face_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, reach: float):
@@ -184,13 +206,17 @@ def _candidate_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndar
 
 def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
     """(N,) float64: distance between triangles ta[i] and tb[i] ((N, 3, 3) each); 0 when they meet."""
-    best = np.full(len(ta), np.inf)
-    for k in range(3):
-        for x, t in ((ta[:, k], tb), (tb[:, k], ta)):
-            q = closest_on_triangles(x, t[:, 0], t[:, 1], t[:, 2])
-            best = np.minimum(best, np.linalg.norm(x - q, axis=1))
-        for j in range(3):
-            best = np.minimum(best, _segment_distance(ta[:, k], ta[:, (k + 1) % 3], tb[:, j], tb[:, (j + 1) % 3]))
+    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+    n = len(ta)
+    if n == 0:
+        return np.zeros(0)
+    at, bt = ta.transpose(1, 0, 2), tb.transpose(1, 0, 2)
+    x = np.concatenate([at, bt]).reshape(6 * n, 3)
+    t = np.concatenate([np.broadcast_to(tb, (3, n, 3, 3)), np.broadcast_to(ta, (3, n, 3, 3))]).reshape(6 * n, 3, 3)
+    d_vt = np.linalg.norm(x - closest_on_triangles(x, t[:, 0], t[:, 1], t[:, 2]), axis=1).reshape(6, n)
+    d_ee = _segment_distance(at[_EA].reshape(-1, 3), at[(_EA + 1) % 3].reshape(-1, 3),
+                             bt[_EB].reshape(-1, 3), bt[(_EB + 1) % 3].reshape(-1, 3)).reshape(9, n)
+    best = np.minimum(d_vt.min(axis=0), d_ee.min(axis=0))
     return np.where(triangles_intersect(ta, tb), 0.0, best)
 
 
