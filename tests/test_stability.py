@@ -59,6 +59,31 @@ def test_a_shared_hull_cache_gives_the_same_result():
     assert plain == first == again
 
 
+def test_hulls_are_cached_by_content_for_equal_meshes_built_as_new_objects():
+    """Equal meshes in different Body objects (a level's children rebuilt for every plane attempt, in any
+    task of the worker) get the very hulls computed for the first, which equal a fresh computation."""
+    from nestcraft.tasks.stability import assembly
+    from nestcraft.tasks.stability.physics import shell_inertia as inertia
+
+    def made() -> Body:
+        return hollow_box()[0]  # the bowl: concave, several slabs
+
+    a, b = made(), made()
+    assert a is not b and a.vertices is not b.vertices and np.array_equal(a.vertices, b.vertices)
+    sa, sb = inertia(a.vertices, a.faces, a.density), inertia(b.vertices, b.faces, b.density)
+    first = assembly._hulls(a, sa, slab_parts, "slab", {})
+    again = assembly._hulls(b, sb, slab_parts, "slab", {})
+    assert again is first
+    assembly._HULLS.clear()
+    fresh = assembly._hulls(b, sb, slab_parts, "slab", {})
+    assert fresh is not first and len(fresh[1]) == len(first[1]) > 1
+    for x, y in zip(fresh[0] + fresh[1], first[0] + first[1], strict=True):
+        assert np.array_equal(x, y)
+    heavier = assembly._hulls(Body("inner", a.vertices, a.faces, 2 * a.density), sa, slab_parts, "slab", {})
+    assert heavier is not fresh  # another density is another key (its principal frame could differ)
+    assert len(assembly._HULLS) <= assembly.HULL_CACHE_SIZE
+
+
 def test_shell_inertia_of_a_cube_is_that_of_six_plates():
     a, gsm = 60.0, 160.0
     V, F = _mesh(m3d.Manifold.cube((a, a, a), center=True).translate((5.0, -3.0, 40.0)))
@@ -97,20 +122,85 @@ def test_assembled_box_with_inner_stands_still():
     assert check_stability(bodies) == r  # deterministic: equal figures (wall time excluded)
 
 
-def test_stopping_at_rest_changes_no_figure_beyond_the_creep_bound(monkeypatch):
-    import nestcraft.tasks.stability.assembly as stability
-
+def test_stopping_at_rest_changes_no_figure_beyond_the_creep_bound():
+    """A world that comes to rest stops early (poses quiet over two windows) with the full run's verdict."""
     bodies = hollow_box() + [inner_box()]
     early = check_stability(bodies)
-    monkeypatch.setattr(stability, "REST_SPEED_MM_S", -1.0)  # never at rest: all 720 steps
-    full = check_stability(bodies)
+    full = check_stability(bodies, rest_s=None)  # every one of the 720 steps simulated
     assert full.steps == 720 and early.steps < 720 and early.stable == full.stable
+    assert early.simulated_s == full.simulated_s == pytest.approx(3.0)
     for a, b in zip(early.bodies, full.bodies, strict=True):
-        assert a.support == b.support
+        assert a.support == b.support and a.failed == b.failed
         for name in ("max_move_mm", "final_move_mm", "rest_move_mm"):
             assert getattr(a, name) == pytest.approx(getattr(b, name), abs=0.05), name
         for name in ("max_turn_deg", "final_turn_deg", "rest_turn_deg"):
             assert getattr(a, name) == pytest.approx(getattr(b, name), abs=0.05), name
+
+
+def test_a_toppling_body_is_never_at_rest_early():
+    """The edge-balanced cube falls the same whether or not the run may stop at rest."""
+    cube = _body("edge", m3d.Manifold.cube((60.0,) * 3, center=True).rotate((45.0, 0.0, 0.0)))
+    early, full = check_stability([cube]), check_stability([cube], rest_s=None)
+    assert not early.stable and early.body("edge").failed == full.body("edge").failed == ("move", "turn")
+    assert early.body("edge").max_turn_deg == pytest.approx(full.body("edge").max_turn_deg, abs=0.5)
+
+
+def _creeping(monkeypatch, turn_deg_per_step: float, move_mm_per_step: float) -> None:
+    """Make the first dynamic body of every pybullet world creep as the check sees it: its reported pose is
+    turned about the vertical through its centre and shifted along x by these amounts per step simulated.
+    (Moving the body itself does not work: friction anchors pull it back to where it stood.)"""
+    import pybullet
+
+    from nestcraft.tasks.stability import assembly
+
+    real_connect, real_step = pybullet.connect, pybullet.stepSimulation
+    real_pose = pybullet.getBasePositionAndOrientation
+    steps = {}
+
+    def connect(*args, **kwargs) -> int:
+        client = real_connect(*args, **kwargs)
+        steps[client] = 0
+        return client
+
+    def step(physicsClientId: int = 0) -> None:
+        real_step(physicsClientId=physicsClientId)
+        steps[physicsClientId] += 1
+
+    def pose(body: int, physicsClientId: int = 0):
+        p, q = real_pose(body, physicsClientId=physicsClientId)
+        if body != 1:  # the table is created first, then the bodies
+            return p, q
+        n = steps[physicsClientId]
+        spin = pybullet.getQuaternionFromEuler([0.0, 0.0, np.radians(n * turn_deg_per_step)])
+        _, q = pybullet.multiplyTransforms([0, 0, 0], spin, [0, 0, 0], q)
+        return (p[0] + n * move_mm_per_step / assembly.UNIT_MM, p[1], p[2]), q
+
+    monkeypatch.setattr(pybullet, "connect", connect)
+    monkeypatch.setattr(pybullet, "stepSimulation", step)
+    monkeypatch.setattr(pybullet, "getBasePositionAndOrientation", pose)
+
+
+def test_a_body_creeping_below_the_rest_bounds_still_fails_when_the_run_stops_early(monkeypatch):
+    """A cube turning 0.015 deg and sliding 0.006 mm per 0.25 s window (under REST_TURN_DEG and REST_MOVE_MM,
+    so the world counts as at rest) turns 2.4 deg in 40 s: the full run fails it, and so does the early stop,
+    which carries the creep on to the end of the run instead of freezing the last pose."""
+    from nestcraft.tasks.stability import assembly
+
+    window = assembly.REST_S * assembly.STEP_HZ
+    turn, move = 0.015 / window, 0.006 / window
+    assert 0.015 < assembly.REST_TURN_DEG and 0.006 < assembly.REST_MOVE_MM
+    _creeping(monkeypatch, turn, move)
+    cube = [_body("cube", m3d.Manifold.cube((40.0,) * 3, center=True))]
+    full = check_stability(cube, seconds=40.0, rest_s=None).body("cube")
+    early_run = check_stability(cube, seconds=40.0)
+    early = early_run.body("cube")
+    assert early_run.steps < 40 * assembly.STEP_HZ // 4  # it did stop early ...
+    assert early_run.steps * turn < 0.1  # ... where it had turned too little to fail without the extrapolation
+    assert full.failed == early.failed == ("turn",)
+    assert full.rest_turn_deg == pytest.approx(39.5 * assembly.STEP_HZ * turn, rel=0.05)
+    assert early.rest_turn_deg == pytest.approx(full.rest_turn_deg, rel=0.05)
+    assert early.final_move_mm == pytest.approx(full.final_move_mm, rel=0.05)
+    assert full.final_move_mm == pytest.approx(40.0 * assembly.STEP_HZ * move, rel=0.05)
 
 
 def test_cube_balanced_on_an_edge_topples():

@@ -11,8 +11,12 @@ then settle for SETTLE_S seconds (within SETTLE_MOVE_MM and SETTLE_TURN_DEG); th
 from the settled pose. The table is tilted by `tilt_deg` (1 degree by default): a body balanced on a knife
 edge, which an exact simulation keeps balanced forever, falls as on a real table, while a body that stands is
 held by friction. A body passes if, after settling, its centre of mass never moves more than `max_move_mm` and it
-never turns more than `max_turn_deg`. Once every body has stayed slower than REST_SPEED_MM_S and
-REST_SPIN_DEG_S for REST_S after settling, the world is at rest and the rest of the run is not simulated.
+never turns more than `max_turn_deg`. After settling the run is cut into REST_S windows; once REST_WINDOWS
+windows in a row see no body stray more than REST_MOVE_MM or turn more than REST_TURN_DEG from its pose at the
+window's start, the world is at rest: the rest of the run is not simulated but extrapolated, every body going
+on at its last window's drift, so a body creeping towards the limits still fails (`_extrapolate`). Poses are
+compared, not velocities: small light bodies keep a contact jitter of 0.01-0.03 mm/s and 0.1-0.4 deg/s at
+rest, which moves them by less than a micrometre.
 
 Lengths are simulated in units of `UNIT_MM` millimetres, with gravity scaled to match (the motion in
 seconds is unchanged); results are converted back to mm. Every hull is shrunk by Bullet's collision
@@ -25,6 +29,7 @@ import dataclasses
 import math
 import tempfile
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -33,7 +38,14 @@ import numpy as np
 
 from nestcraft.errors import InputError, MeshError, NestingError
 from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
-from nestcraft.tasks.stability.physics import quiet_stdout, shell_inertia, shrink_hull, vertex_normals, write_hulls_obj
+from nestcraft.tasks.stability.physics import (
+    mesh_digest,
+    quiet_stdout,
+    shell_inertia,
+    shrink_hull,
+    vertex_normals,
+    write_hulls_obj,
+)
 from nestcraft.tasks.stability.resting import resting_rotation
 
 UNIT_MM = 100.0  # millimetres per simulation length unit: models of 1-2.5 units suit Bullet best
@@ -49,9 +61,10 @@ RAMP_S = 0.1  # gravity is ramped up over this simulated time (counted in `secon
 SETTLE_S = 0.5  # simulated time for the bodies to come to rest before the limits are measured
 SETTLE_MOVE_MM = 3.0  # a body may settle by at most this (a cavity gap is <= 1 mm; a fall is more)
 SETTLE_TURN_DEG = 8.0  # ... and turn by at most this while settling (toppling is far more)
-REST_S = 0.25  # simulated time every body must stay below these speeds for the world to be at rest
-REST_SPEED_MM_S = 0.015
-REST_SPIN_DEG_S = 0.015
+REST_S = 0.25  # length of a rest window: the world is at rest once REST_WINDOWS windows in a row are quiet
+REST_WINDOWS = 2
+REST_MOVE_MM = 0.01  # ... no body straying farther than this from its pose at a window's start
+REST_TURN_DEG = 0.05  # ... nor turning further (the contact jitter of a 0.03 g hippocampus moves it far less)
 REST_TILT_DEG = 8.0  # a model is set down on a hull facet at most this far off level (as far as it may settle)
 ON_TABLE_MM = 0.5  # a model whose lowest point is this close to the table stands on it (and is set down)
 SUPPORT_STEPS = 12  # steps over which the contact forces that name a body's support are summed
@@ -222,6 +235,7 @@ def check_stability(
     settle_turn_deg: float = SETTLE_TURN_DEG,
     hull_cache: dict | None = None,
     rest_tilt_deg: float = REST_TILT_DEG,
+    rest_s: float | None = REST_S,
 ) -> StabilityResult:
     """Simulate bodies standing on a table and report which of them moved or turned too far.
 
@@ -238,13 +252,16 @@ def check_stability(
         rocks onto its facets, an inner level drops through the cavity gap and leans on the wall) for
         `settle_s` simulated seconds, moving and turning at most this much; the 2 mm / 2 degree limits are
         measured from the settled pose over the rest of the run
-    hull_cache : a dict kept by the caller across checks of the same Body objects (both poses of a level,
-        its children in every attempt): each body's convex parts and shrunk hulls are computed once
+    hull_cache : a dict kept by the caller across checks (both poses of a level, its children in every
+        attempt), keyed by body content; a process-wide LRU backs it (`_hulls`), so it is an optimisation only
     rest_tilt_deg : bodies standing on the table (none fixed, the lowest within ON_TABLE_MM of it) are first
         set down together on the hull facet under their centre of mass if it is at most this far off level
         (0: never; `set_down_deg` says by how much). Moves are measured from that pose, and so is every turn
         but the settling one, which counts from the display pose: the set-down and the settling after it
         share `settle_turn_deg`
+    rest_s : length of a rest window; once REST_WINDOWS windows in a row after settling see no body stray
+        more than REST_MOVE_MM / REST_TURN_DEG, the rest of the run is extrapolated from the last window's
+        drift instead of simulated (`steps` says how many were). None: every step is simulated
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -269,8 +286,9 @@ def check_stability(
             tilt, azimuth = math.radians(tilt_deg), TILT_AZIMUTH_RAD
             down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
+            rest_steps = 0 if rest_s is None else SAMPLE_EVERY * max(1, int(round(rest_s * STEP_HZ / SAMPLE_EVERY)))
             pos, quat, support, simulated = _run(pb, client, ids, steps, gravity,
-                                                 rest_from=int(round(settle_s * STEP_HZ)))
+                                                 rest_from=int(round(settle_s * STEP_HZ)), rest_steps=rest_steps)
         finally:
             pb.disconnect(client)
     motions = []
@@ -325,15 +343,38 @@ def _set_down(bodies: list[Body], shell, lowest: float, ground: float, max_tilt_
     return rotation, np.array([0.0, 0.0, lowest - float(z.min())]), tilt, centre
 
 
+_HULLS: OrderedDict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = OrderedDict()
+HULL_CACHE_SIZE = 64  # bodies whose hulls the process keeps (a level's children across its plane attempts)
+
+
 def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-    """A dynamic body's convex parts and their hulls shrunk by the margin in its principal frame; cached by
-    the Body object (frozen, compared by identity), which the cache keeps alive."""
-    key = (id(b), decomposition)
-    if key not in cache or cache[key][0] is not b:
-        parts = split(b.vertices, b.faces, source=b.name)
+    """A dynamic body's convex parts and their hulls shrunk by the margin in its principal frame.
+
+    Cached by content (vertices, faces, density, decomposition, margin), in the caller's `cache` and in a
+    process-wide LRU of HULL_CACHE_SIZE bodies, so a level's children, rebuilt as new Body objects for every
+    plane attempt or in another task of the same worker, are decomposed and shrunk once per process.
+    """
+    key = mesh_digest(b.vertices, b.faces, float(b.density), decomposition, MARGIN_MM)
+    hit = cache.get(key) or _HULLS.get(key)
+    if hit is None:
+        parts = tuple(_frozen(p) for p in split(b.vertices, b.faces, source=b.name))
         local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in parts)  # principal frame at the COM
-        cache[key] = (b, parts, tuple(p for p in local if len(p) >= 4))
-    return cache[key][1:]
+        hit = (parts, tuple(_frozen(p) for p in local if len(p) >= 4))
+    cache[key] = hit
+    _HULLS[key] = hit
+    _HULLS.move_to_end(key)
+    while len(_HULLS) > HULL_CACHE_SIZE:
+        _HULLS.popitem(last=False)
+    return hit
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only array (a cached hull is shared by every check that uses it)."""
+    a = np.asarray(a, np.float64)
+    if a.flags.writeable:
+        a = a.copy()
+        a.flags.writeable = False
+    return a
 
 
 def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_rt) -> list[int]:
@@ -410,59 +451,84 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_r
     return ids
 
 
-def _run(pb, client, ids, steps, gravity, rest_from: int | None = None):
+def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_steps: int = 0):
     """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support and the
     steps simulated.
 
     Gravity ramps up over the first `RAMP_S` seconds: Bullet lets bodies sink a full step of free
-    fall (0.17 mm) into their supports when gravity is switched on at once. After step `rest_from`, once
-    every body has stayed below REST_SPEED_MM_S and REST_SPIN_DEG_S for REST_S, the world is at rest: the
-    remaining samples repeat the last state (a body that slow would creep less than 0.05 mm and 0.05 degrees
-    in the rest of a 3 s test).
+    fall (0.17 mm) into their supports when gravity is switched on at once. From step `rest_from` on, the
+    run is cut into windows of `rest_steps` steps; once REST_WINDOWS consecutive windows are quiet
+    (`_quiet`), the world is at rest and the remaining samples are extrapolated from the last window's
+    drift (`_extrapolate`) instead of simulated. `rest_from` None (or `rest_steps` 0) simulates every step.
     """
     ramp = max(1, int(round(RAMP_S * STEP_HZ)))
     n = len(ids) - 1
     force = np.zeros((n, n + 1))
     index = {body: k for k, body in enumerate(ids)}
     pos, quat = [], []
-    quiet, rest_steps, simulated = 0, max(1, int(round(REST_S * STEP_HZ))), steps
+    window = rest_steps // SAMPLE_EVERY if rest_from is not None else 0  # samples per rest window
+    k0 = -1 if not window else -(-rest_from // SAMPLE_EVERY)  # first sample of the first window
+    quiet, simulated = 0, steps
     for step in range(steps + 1):
         if step % SAMPLE_EVERY == 0 or step == steps:
             states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
             pos.append([s[0] for s in states])
             quat.append([s[1] for s in states])
+            k = len(pos) - 1
+            if window and step < steps and k > k0 and (k - k0) % window == 0:
+                quiet = quiet + 1 if _quiet(np.asarray(pos[k - window :]), np.asarray(quat[k - window :])) else 0
+                if quiet >= REST_WINDOWS:
+                    simulated = step
+                    break
         if step == steps:
             break
         if step <= ramp:
             pb.setGravity(*(gravity * min(1.0, (step + 1) / ramp)).tolist(), physicsClientId=client)
         pb.stepSimulation(physicsClientId=client)
-        if rest_from is not None and step >= rest_from:
-            quiet = quiet + 1 if _at_rest(pb, client, ids[:-1]) else 0
-            if quiet >= rest_steps:
-                n_samples = steps // SAMPLE_EVERY + (1 if steps % SAMPLE_EVERY else 0) + 1
-                states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
-                while len(pos) < n_samples:
-                    pos.append([s[0] for s in states])
-                    quat.append([s[1] for s in states])
-                simulated = step + 1
-                break
         if step < SUPPORT_STEPS:
             for k, b in enumerate(ids[:-1]):
                 for c in pb.getContactPoints(bodyA=b, physicsClientId=client):
                     mine = c[1] == b  # the normal points from body B to body A
                     if (c[7][2] if mine else -c[7][2]) > 0:  # the other body pushes this one up
                         force[k, index[c[2] if mine else c[1]]] += c[9]
+    pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
+    if simulated < steps:
+        pos, quat = _extrapolate(pos, quat, window, simulated, steps)
     support = np.where(force.max(axis=1) > 0, force.argmax(axis=1), -1)
-    return np.asarray(pos, np.float64), np.asarray(quat, np.float64), support, simulated
+    return pos, quat, support, simulated
 
 
-def _at_rest(pb, client, ids) -> bool:
-    """Every body slower than REST_SPEED_MM_S and REST_SPIN_DEG_S."""
-    for b in ids:
-        v, w = pb.getBaseVelocity(b, physicsClientId=client)
-        if math.hypot(*v) * UNIT_MM > REST_SPEED_MM_S or math.degrees(math.hypot(*w)) > REST_SPIN_DEG_S:
-            return False
-    return True
+def _quiet(pos: np.ndarray, quat: np.ndarray) -> bool:
+    """Whether no body, over one window of samples (W+1, B, 3|4), strays from its pose at the window's start by
+    more than REST_MOVE_MM or REST_TURN_DEG (its largest excursion, so a body rocking back is not quiet)."""
+    move = np.linalg.norm(pos - pos[0], axis=2).max(axis=0) * UNIT_MM
+    turn = np.array([_turn_deg(np.broadcast_to(quat[0, i], quat[:, i].shape), quat[:, i]).max()
+                     for i in range(quat.shape[1])])
+    return bool((move <= REST_MOVE_MM).all() and (turn <= REST_TURN_DEG).all())
+
+
+def _extrapolate(pos: np.ndarray, quat: np.ndarray, window: int, simulated: int, steps: int):
+    """The samples of a full run: the simulated ones, then each body carried on at its last window's drift.
+
+    Position and rotation both continue linearly in time from the last sample (step `simulated`): the
+    displacement and the rotation (as a rotation vector) of the last `window` samples, scaled by the steps
+    since. A body creeping towards the move or turn limit keeps creeping to the end of the run, so the early
+    stop never reads a run as stiller than its simulated part showed.
+    """
+    from scipy.spatial.transform import Rotation
+
+    n_samples = steps // SAMPLE_EVERY + (1 if steps % SAMPLE_EVERY else 0) + 1
+    last, first = len(pos) - 1, len(pos) - 1 - window
+    t = np.minimum(np.arange(last + 1, n_samples) * SAMPLE_EVERY, steps) - simulated  # steps after the stop
+    f = t / float(window * SAMPLE_EVERY)
+    drift = pos[last] - pos[first]  # (B, 3) per window
+    more_pos = pos[last][None] + f[:, None, None] * drift[None]
+    more_quat = np.empty((len(t), quat.shape[1], 4))
+    for i in range(quat.shape[1]):
+        end = Rotation.from_quat(quat[last, i])
+        spin = (end * Rotation.from_quat(quat[first, i]).inv()).as_rotvec()  # world-frame turn per window
+        more_quat[:, i] = (Rotation.from_rotvec(f[:, None] * spin[None]) * end).as_quat()
+    return np.concatenate([pos, more_pos]), np.concatenate([quat, more_quat])
 
 
 def check_assembly(
