@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tempfile
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -344,6 +345,7 @@ def _set_down(bodies: list[Body], shell, lowest: float, ground: float, max_tilt_
 
 
 _HULLS: OrderedDict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = OrderedDict()
+_HULLS_LOCK = threading.Lock()  # threads of a worker may share it (pybullet itself runs in one at a time)
 HULL_CACHE_SIZE = 64  # bodies whose hulls the process keeps (a level's children across its plane attempts)
 
 
@@ -355,16 +357,18 @@ def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np
     plane attempt or in another task of the same worker, are decomposed and shrunk once per process.
     """
     key = mesh_digest(b.vertices, b.faces, float(b.density), decomposition, MARGIN_MM)
-    hit = cache.get(key) or _HULLS.get(key)
+    with _HULLS_LOCK:
+        hit = cache.get(key) or _HULLS.get(key)
     if hit is None:
         parts = tuple(_frozen(p) for p in split(b.vertices, b.faces, source=b.name))
         local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in parts)  # principal frame at the COM
         hit = (parts, tuple(_frozen(p) for p in local if len(p) >= 4))
     cache[key] = hit
-    _HULLS[key] = hit
-    _HULLS.move_to_end(key)
-    while len(_HULLS) > HULL_CACHE_SIZE:
-        _HULLS.popitem(last=False)
+    with _HULLS_LOCK:
+        _HULLS[key] = hit
+        _HULLS.move_to_end(key)
+        while len(_HULLS) > HULL_CACHE_SIZE:
+            _HULLS.popitem(last=False)
     return hit
 
 
