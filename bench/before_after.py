@@ -38,7 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {"PYOPENGL_PLATFORM": "egl", "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1",
        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120", "PREFECT_LOGGING_LEVEL": "WARNING",
-       "COLUMNS": "250"}  # wide enough that rich never wraps the build's summary line
+       "COLUMNS": "1000"}  # rich never wraps the build's summary line (tables keep their own width)
 # A hung command must not stall the whole table (seconds; a bench limit, not the product's).
 TIMEOUT = {"help": 300, "unfold": 1200, "build": 2400, "suite": 5400}
 PIPELINE = re.compile(r"([0-9]+(?:\.[0-9]+)?) s pipeline")
@@ -298,6 +298,8 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
                             str(base / "store.zarr")]
                     run, out = timed(label, k, argv, repo, base / "home", TIMEOUT["build"])
                     run.figures = parse_build(out)
+                    run.last = next((ln.strip() for ln in reversed(out.splitlines()) if " s pipeline" in ln),
+                                    run.last)[:400]  # the summary line, not its last wrapped part
                     wall.runs.append(run)
             wall.load1 = load()
             pipe.runs, pipe.load0, pipe.load1 = wall.runs, wall.load0, wall.load1
