@@ -346,6 +346,10 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     if len(degenerate):
         repairs.append(f"dropped {len(degenerate)} degenerate (zero-area) faces: "
                        + ", ".join(f"face {i}" for i in degenerate[:5]) + (" ..." if len(degenerate) > 5 else ""))
+    if meshed:  # the report first: if it confirms the promise, the edge checks below would change nothing
+        report = mesh_report(vertices, faces)
+        if report.closed_manifold and report.consistently_oriented and report.volume > 0:
+            return LoadedSurface(vertices, faces, report, tuple(repairs))
     edges, _, counts = unique_edges(faces)  # topology first; the full report (self-intersections) once, at the end
     if (counts > 2).any():
         shown = "; ".join(f"{_point(vertices[a])}-{_point(vertices[b])}" for a, b in edges[counts > 2][:3])

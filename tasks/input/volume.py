@@ -22,6 +22,7 @@ import nibabel as nib
 import numpy as np
 from nibabel.filebasedimages import ImageFileError
 from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
 from skimage import measure
 
 from nestcraft.errors import CatalogError, InputError, MeshError
@@ -29,6 +30,7 @@ from nestcraft.geometry.measure import face_volumes, signed_volume
 from nestcraft.geometry.topology import face_components, topology, weld
 from nestcraft.resources import check_memory
 from nestcraft.tasks.input import morphology as morph
+from nestcraft.tolerances import TOL
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
 LEVEL_NUDGE = 1e-5  # fraction of the field's range by which samples at the iso-level are lifted
@@ -399,6 +401,62 @@ def _uncrop(mask: np.ndarray, origin: np.ndarray, shape: tuple[int, int, int]) -
     return full
 
 
+def weld_marched(index_vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, affine: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes' vertices (grid index coordinates) to world mm, welded: the same arrays as
+    `weld(world, faces)` at its default tolerance, without its 0.3 CPU s KD-tree over a 370 k-face surface
+    when no two vertices can be that close.
+
+    Why it is safe: a marching-cubes vertex lies on a grid edge (Lewiner's method adds a few inside cubes
+    too). If each edge vertex lies on its own edge, at least `delta` (index units) from both ends, two of
+    them are at least min(1, delta) apart (edges sharing a grid point: sqrt(a^2 + b^2) or a + b with a, b >=
+    delta; edges not touching: >= 1), so at least sigma_min(affine) * min(1, delta) in the world; the few
+    other vertices are checked against all by a KD-tree of those few. When nothing is within twice the weld
+    tolerance (plus rounding room), the weld would merge nothing: it only drops faces with a repeated corner,
+    repeated faces and unused vertices, done here the same way. Otherwise `weld` runs."""
+    ijk = np.asarray(index_vertices).astype(np.float64) + origin
+    world = ijk @ affine[:3, :3].T + affine[:3, 3]
+    faces = np.asarray(faces).astype(np.int64)
+    if len(world) == 0 or len(faces) == 0 or len(world) >= 2**21:  # (face keys below need n^3 < 2^63)
+        return weld(world, faces)
+    tol = TOL.weld_frac * float(np.linalg.norm(world.max(axis=0) - world.min(axis=0)))
+    bound = 2 * tol + 1e-9 * (1.0 + float(np.abs(world).max()))
+    local = np.asarray(index_vertices, np.float64)
+    offset = np.abs(local - np.round(local))  # on an edge: two coordinates whole, the third along the edge
+    along = np.argmax(offset, axis=1)
+    lengthwise = offset.max(axis=1)
+    on_edge = (np.sort(offset, axis=1)[:, :2] == 0).all(axis=1) & (lengthwise > 0)
+    sigma_min = float(np.linalg.svd(affine[:3, :3], compute_uv=False).min())
+    if not on_edge.any() or not sigma_min * min(1.0, float(lengthwise[on_edge].min())) > bound:
+        return weld(world, faces)
+    base = np.floor(local[on_edge]).astype(np.int64)
+    dims = base.max(axis=0) + 2
+    edge = ((base[:, 0] * dims[1] + base[:, 1]) * dims[2] + base[:, 2]) * 3 + along[on_edge]
+    if len(np.unique(edge)) != len(edge):  # two vertices on one edge: let weld merge them
+        return weld(world, faces)
+    inside = np.flatnonzero(~on_edge)
+    if len(inside):
+        k = min(2, len(inside))
+        near, _ = cKDTree(world[inside]).query(world, k=k, distance_upper_bound=bound)
+        near = near.reshape(len(world), k)
+        nearest_other = near[:, 0].copy()
+        nearest_other[inside] = near[inside, 1] if k == 2 else np.inf  # the first is the vertex itself
+        if (nearest_other <= bound).any():
+            return weld(world, faces)
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
+    ordered = np.sort(faces, axis=1)
+    n = len(world)
+    _, first = np.unique((ordered[:, 0] * n + ordered[:, 1]) * n + ordered[:, 2], return_index=True)
+    if len(first) != len(faces):  # repeated faces (either winding): the first of each is kept
+        faces = faces[np.sort(first)]
+    used = np.zeros(n, bool)
+    used[faces.ravel()] = True
+    if not used.all():
+        kept, inverse = np.unique(faces, return_inverse=True)
+        return world[kept], inverse.reshape(-1, 3).astype(np.int64)
+    return world, faces
+
+
 def _mesh(mask: np.ndarray, origin: np.ndarray, affine: np.ndarray, selection: VolumeSelection,
           source: str) -> tuple[np.ndarray, np.ndarray]:
     """Smooth, marching cubes, to world mm, weld, keep the largest piece, wind outward.
@@ -425,8 +483,7 @@ def _mesh(mask: np.ndarray, origin: np.ndarray, affine: np.ndarray, selection: V
     nudge = LEVEL_NUDGE * float(field_.max() - field_.min())
     field_[np.abs(field_ - level) < nudge] = level + nudge
     index_vertices, faces, _, _ = measure.marching_cubes(field_, level, allow_degenerate=False)
-    ijk = index_vertices.astype(np.float64) + origin
-    vertices, faces = weld(ijk @ affine[:3, :3].T + affine[:3, 3], faces.astype(np.int64))
+    vertices, faces = weld_marched(index_vertices, faces, origin, affine)
     if selection.largest_component or selection.component_at_mm is not None:
         count, labels = face_components(faces, len(vertices))
         if count > 1:
