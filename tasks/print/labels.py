@@ -17,6 +17,7 @@ search the free sheet space in vain. `legibility_note` tells the user when numbe
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -211,6 +212,19 @@ def feasible_centres(region: np.ndarray, a: float, b: float, angle_deg: float, c
     return np.array(poly)
 
 
+def _region_rows(region: np.ndarray) -> tuple[float, list[tuple[float, float, float, float]]]:
+    """(`inradius_bound`, `_edge_rows`) of a region, kept per region: the rounds of `place` try the same
+    faces again and again."""
+    region = np.asarray(region, float)
+    return _region_rows_of(region.tobytes(), region.shape)
+
+
+@lru_cache(maxsize=16384)
+def _region_rows_of(data: bytes, shape: tuple[int, ...]) -> tuple[float, list[tuple[float, float, float, float]]]:
+    region = np.frombuffer(data, float).reshape(shape)
+    return inradius_bound(region), _edge_rows(region)
+
+
 def _edge_rows(region: np.ndarray) -> list[tuple[float, float, float, float]]:
     pts, normals = _inward(np.asarray(region, float))
     return [(*p, *n) for p, n in zip(pts.tolist(), normals.tolist(), strict=True)]
@@ -265,34 +279,49 @@ class Placer:
         self.active: list[bool] = []
         self.grid: dict[tuple[int, int], list[int]] = {}
 
-    def _cells(self, cx: float, cy: float, r: float):
-        for i in range(int(np.floor((cx - r) / CELL_MM)), int(np.floor((cx + r) / CELL_MM)) + 1):
-            for j in range(int(np.floor((cy - r) / CELL_MM)), int(np.floor((cy + r) / CELL_MM)) + 1):
-                yield i, j
+    def _cells(self, cx: float, cy: float, r: float) -> list[tuple[int, int]]:
+        cols = range(math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM) + 1)
+        return [(i, j) for i in range(math.floor((cx - r) / CELL_MM), math.floor((cx + r) / CELL_MM) + 1)
+                for j in cols]
 
     def _hits(self, c, u, v, a: float, b: float, leader: bool) -> bool:
-        """Whether an oriented box comes within GAP_MM of a placed box or leader (a leader: of a box)."""
+        """Whether an oriented box comes within GAP_MM of a placed box or leader (a leader: of a box).
+
+        A separating-axis test on the four axes (this box's, then the other's); the terms of this box on
+        its own axes are the same for every other box, so they are summed once (in the same order)."""
         cx, cy = float(c[0]), float(c[1])
         ux, uy, vx, vy = float(u[0]), float(u[1]), float(v[0]), float(v[1])
+        own_u = a * abs(ux * ux + uy * uy) + b * abs(ux * vx + uy * vy)  # reach of this box along u, v
+        own_v = a * abs(vx * ux + vy * uy) + b * abs(vx * vx + vy * vy)
+        items, active, get = self.items, self.active, self.grid.get
+        ab = a + b
         seen = set()
-        for cell in self._cells(cx, cy, a + b + GAP_MM):
-            for k in self.grid.get(cell, ()):
-                if k in seen or not self.active[k]:
+        for cell in self._cells(cx, cy, ab + GAP_MM):
+            for k in get(cell, ()):
+                if k in seen or not active[k]:
                     continue
                 seen.add(k)
-                ox, oy, oux, ouy, ovx, ovy, oa, ob, other_leader = self.items[k]
+                ox, oy, oux, ouy, ovx, ovy, oa, ob, other_leader = items[k]
                 if leader and other_leader:
                     continue  # leaders may cross each other, never a label
                 dx, dy = ox - cx, oy - cy
-                if dx * dx + dy * dy >= (a + b + oa + ob + GAP_MM) ** 2:
+                if dx * dx + dy * dy >= (ab + oa + ob + GAP_MM) ** 2:
                     continue
-                for nx, ny in ((ux, uy), (vx, vy), (oux, ouy), (ovx, ovy)):
-                    reach = (a * abs(nx * ux + ny * uy) + b * abs(nx * vx + ny * vy)
-                             + oa * abs(nx * oux + ny * ouy) + ob * abs(nx * ovx + ny * ovy))
-                    if abs(dx * nx + dy * ny) >= reach + GAP_MM:
-                        break
-                else:
-                    return True
+                if abs(dx * ux + dy * uy) >= (own_u + oa * abs(ux * oux + uy * ouy)
+                                              + ob * abs(ux * ovx + uy * ovy)) + GAP_MM:
+                    continue
+                if abs(dx * vx + dy * vy) >= (own_v + oa * abs(vx * oux + vy * ouy)
+                                              + ob * abs(vx * ovx + vy * ovy)) + GAP_MM:
+                    continue
+                if abs(dx * oux + dy * ouy) >= (a * abs(oux * ux + ouy * uy) + b * abs(oux * vx + ouy * vy)
+                                                + oa * abs(oux * oux + ouy * ouy)
+                                                + ob * abs(oux * ovx + ouy * ovy)) + GAP_MM:
+                    continue
+                if abs(dx * ovx + dy * ovy) >= (a * abs(ovx * ux + ovy * uy) + b * abs(ovx * vx + ovy * vy)
+                                                + oa * abs(ovx * oux + ovy * ouy)
+                                                + ob * abs(ovx * ovx + ovy * ovy)) + GAP_MM:
+                    continue
+                return True
         return False
 
     def free(self, c, a: float, b: float, angle_deg: float, leader: np.ndarray | None = None) -> bool:
@@ -340,10 +369,9 @@ class Placer:
                    texts: tuple[str, ...] | None = None) -> Label | None:
         """The first free label of `req` inside `region` (centres nearest `target` first), or None."""
         texts, sizes = texts or req.texts, sizes or req.sizes
-        room = inradius_bound(region)
+        room, edges = _region_rows(region)
         if all(half_side(t, s, req.bold) + CLEAR_MM > room + 1e-9 for t in texts for s in sizes):
             return None  # no box fits: grown by CLEAR_MM, it holds a disc of half its short side
-        edges = _edge_rows(region)
         for text in texts:
             for size in sizes:
                 x0, y0, x1, y1 = ink_box(text, size, req.bold)

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 from fpdf import FPDF
-from fpdf.drawing import DeviceRGB
+from fpdf.drawing import DeviceRGB, PaintedPath
+from fpdf.enums import PathPaintRule
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, UnfoldError
@@ -34,7 +35,7 @@ from nestcraft.tasks.print.codes import PieceCode, piece_codes
 from nestcraft.tasks.print.guide import draw_guide
 from nestcraft.tasks.print.labels import BOLD_PATH, FONT_PATH, legibility_note
 from nestcraft.tasks.print.layout import FOOTER_MM, HEADER_MM, MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
-from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plan
+from nestcraft.tasks.print.sheet import Label, SheetPlan, edge_label, mirrored, polylines, sheet_plans
 from nestcraft.tasks.print.textures import PieceImage, draw_textures, load_images
 from nestcraft.tasks.projection.colour import FILTER_OF_INK, INKS, MAX_INK
 from nestcraft.workers import run_logger
@@ -92,7 +93,7 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     margin_mm = net.margin_mm if margin_mm is None else margin_mm
     colours = _face_colours(net, textures or {})
     inks = _ink_rows(ink_legend)
-    plans = [sheet_plan(net, k) for k in range(len(net.pages))]
+    plans = sheet_plans(net)
     if note := legibility_note(plans, net.size_mm):  # numbers under the 2 mm floor: say so, and what size would do
         run_logger().warning("%s: %s", title, note)
     pdf = _document(title)
@@ -165,16 +166,18 @@ def _stroke(pdf: FPDF, segments: np.ndarray, width: float, color, dash) -> None:
     """Stroke (N, 2, 2) segments as one path; `dash` is a dash array in mm or None for solid."""
     if len(segments) == 0:
         return
-    with pdf.new_path() as path:
-        path.style.stroke_width = width
-        path.style.stroke_color = DeviceRGB(*color)
-        path.style.fill_color = None
-        path.style.auto_close = False
-        path.style.stroke_dash_pattern = list(dash) if dash else None
-        for line in polylines(segments):
-            path.move_to(float(line[0, 0]), float(line[0, 1]))
-            for x, y in line[1:]:
-                path.line_to(float(x), float(y))
+    path = PaintedPath(x=0, y=0)  # as `pdf.new_path()` makes it, drawn without its deep copy (thousands of lines)
+    path.style.paint_rule = PathPaintRule.AUTO
+    path.style.stroke_width = width
+    path.style.stroke_color = DeviceRGB(*color)
+    path.style.fill_color = None
+    path.style.auto_close = False
+    path.style.stroke_dash_pattern = list(dash) if dash else None
+    for line in polylines(segments):
+        path.move_to(float(line[0, 0]), float(line[0, 1]))
+        for x, y in line[1:].tolist():
+            path.line_to(x, y)
+    pdf.draw_path(path, copy=False)
 
 
 def _text(pdf: FPDF, label: Label) -> None:

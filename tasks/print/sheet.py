@@ -16,6 +16,7 @@ the tab in one patch, the edge in the other. Each front names its patch: code an
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -344,11 +345,22 @@ def name_texts(pc: PieceCode) -> tuple[str, str]:
 def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
     """The drawing of layout page `page` of `net`, planned from the net as saved (`Net.as_saved`): a label's
     place is decided by exact comparisons, so a plan from the unrounded net could differ from the file's."""
+    return sheet_plans(net, [page], tol)[0]
+
+
+def sheet_plans(net: Net, pages: Sequence[int] | None = None, tol: Tolerances = TOL) -> list[SheetPlan]:
+    """`sheet_plan` of each of `pages` (default: all), the net rounded as saved and its piece codes and
+    split-group labels found once for all of them."""
     net = net.as_saved()
-    w, h = net.pages[page]
-    on_page = [(k, p) for k, p in enumerate(net.pieces) if int(p.page) == page]
     codes = piece_codes(net.pieces)
     groups = _group_labels(net)
+    return [_plan(net, k, tol, codes, groups) for k in (range(len(net.pages)) if pages is None else pages)]
+
+
+def _plan(net: Net, page: int, tol: Tolerances, codes: dict, groups: dict) -> SheetPlan:
+    """The plan of one page of a net already as saved."""
+    w, h = net.pages[page]
+    on_page = [(k, p) for k, p in enumerate(net.pieces) if int(p.page) == page]
     parts = [piece_drawing(p, tol, codes[p.name].code, groups.get(p.name)) for _, p in on_page]
     rect = net.usable(page) or PageFrame("", float(w), float(h), float(net.margin_mm)).usable
     space = SheetSpace([t for _, p in on_page for t in np.asarray(p.faces_2d, float)]
