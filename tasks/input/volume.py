@@ -27,9 +27,10 @@ from skimage import measure
 
 from nestcraft.errors import CatalogError, InputError, MeshError
 from nestcraft.geometry.measure import face_volumes, signed_volume
-from nestcraft.geometry.topology import face_components, topology, weld
+from nestcraft.geometry.topology import face_components, weld
 from nestcraft.resources import check_memory
 from nestcraft.tasks.input import morphology as morph
+from nestcraft.tasks.input.fast_topology import topology
 from nestcraft.tolerances import TOL
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
@@ -432,7 +433,7 @@ def weld_marched(index_vertices: np.ndarray, faces: np.ndarray, origin: np.ndarr
     base = np.floor(local[on_edge]).astype(np.int64)
     dims = base.max(axis=0) + 2
     edge = ((base[:, 0] * dims[1] + base[:, 1]) * dims[2] + base[:, 2]) * 3 + along[on_edge]
-    if len(np.unique(edge)) != len(edge):  # two vertices on one edge: let weld merge them
+    if not (np.diff(np.sort(edge)) != 0).all():  # two vertices on one edge: let weld merge them
         return weld(world, faces)
     inside = np.flatnonzero(~on_edge)
     if len(inside):
