@@ -16,7 +16,16 @@ import itertools
 import numpy as np
 
 from nestcraft.geometry.measure import triangle_angles
-from nestcraft.tasks.cut.rim import Limits, Reference, RimMesh, min_angle, min_edge, unit_normal
+from nestcraft.tasks.cut.rim import (
+    Limits,
+    Reference,
+    RimMesh,
+    face_min_angles,
+    face_min_edges,
+    min_angle,
+    min_edge,
+    unit_normal,
+)
 
 SIDE_MARGIN = 0.01  # off-plane vertices keep at least this many min edges from the plane
 MIN_DOT = 0.3  # a changed face may turn its normal by at most ~73 degrees
@@ -113,14 +122,15 @@ def _stalled(seen: list[tuple[int, float]]) -> bool:
 
 def _bad_faces(m: RimMesh, lim: Limits) -> list[tuple[float, int]]:
     """(badness, face) for faces with an angle or edge under the limits, worst first."""
-    out = []
     floor = np.radians(lim.min_angle_deg)
-    for i in m.faces():
-        t = m.tri(i)[None]
-        a, e = min_angle(t), min_edge(t)
-        if a < floor or e < lim.min_edge:
-            out.append((min(a / floor, e / lim.min_edge), i))
-    return sorted(out)
+    faces = m.faces()
+    if not faces:
+        return []
+    tris = np.array(m.V)[np.array([m.F[i] for i in faces])]
+    a, e = face_min_angles(tris), face_min_edges(tris)
+    bad = np.flatnonzero((a < floor) | (e < lim.min_edge)).tolist()
+    a, e = a.tolist(), e.tolist()  # Python floats, as before (the rounds compare `round` of them)
+    return sorted((min(a[k] / floor, e[k] / lim.min_edge), faces[k]) for k in bad)
 
 
 def _ring_state(m: RimMesh, ring: list[int], old_normals: dict[int, np.ndarray], moved: set[int],

@@ -85,6 +85,23 @@ def min_edge(tris: np.ndarray) -> float:
     return float(np.linalg.norm(tris[:, [1, 2, 0]] - tris, axis=2).min())
 
 
+def face_min_angles(tris: np.ndarray) -> np.ndarray:
+    """(T,) float64: `min_angle` of each of (T, 3, 3) triangles on its own, in one batch (the same values:
+    tests/test_repair_batched.py)."""
+    tri = np.asarray(tris, np.float64)
+    a = tri[:, [1, 2, 0]] - tri
+    b = tri[:, [2, 0, 1]] - tri
+    with np.errstate(invalid="ignore"):
+        ang = np.arctan2(np.linalg.norm(cross(a, b), axis=2), np.einsum("fij,fij->fi", a, b)).min(axis=1)
+    zero = ((np.linalg.norm(a, axis=2) == 0) | (np.linalg.norm(b, axis=2) == 0)).any(axis=1)
+    return np.where(zero | np.isnan(ang), 0.0, ang)
+
+
+def face_min_edges(tris: np.ndarray) -> np.ndarray:
+    """(T,) float64: `min_edge` of each of (T, 3, 3) triangles on its own."""
+    return np.linalg.norm(tris[:, [1, 2, 0]] - tris, axis=2).min(axis=1)
+
+
 class Reference:
     """Distances to the uncut surface, to its section polyline and to keep-out meshes."""
 

@@ -5,6 +5,8 @@ results are exact (up to floating point) yet fast for papermeshes of hundreds to
 
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -41,9 +43,9 @@ class PointMeshQuery:
         points = np.asarray(points, np.float64).reshape(-1, 3)
         ub, _ = self.vertex_tree.query(points, workers=1)
         lists = self.center_tree.query_ball_point(points, ub + self.reach + 1e-300, workers=1)
-        counts = np.fromiter((len(x) for x in lists), np.int64, len(points))
+        counts = np.fromiter(map(len, lists), np.int64, len(points))
         pi = np.repeat(np.arange(len(points)), counts)
-        fi = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+        fi = np.fromiter(chain.from_iterable(lists), np.int64, counts.sum())
         best = np.full(len(points), np.inf)
         closest = np.zeros_like(points)
         face = np.zeros(len(points), np.int64)
@@ -196,9 +198,9 @@ def _candidate_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndar
     ca, ra = _face_spheres(VA, FA)
     cb, rb = _face_spheres(VB, FB)
     lists = cKDTree(cb).query_ball_point(ca, reach + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
-    counts = np.fromiter((len(x) for x in lists), np.int64, len(FA))
+    counts = np.fromiter(map(len, lists), np.int64, len(FA))
     ia = np.repeat(np.arange(len(FA)), counts)
-    ib = np.fromiter((f for x in lists for f in x), np.int64, counts.sum())
+    ib = np.fromiter(chain.from_iterable(lists), np.int64, counts.sum())
     keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= reach * (1 + TOL.search_slack)
     ia, ib = ia[keep], ib[keep]
     return ia, ib
