@@ -8,7 +8,7 @@ version can be shown to store the same bytes. Steps chain: project reads the lay
 projections and pdf the textures made here, so a changed net shows up downstream too.
 
     .venv/bin/python bench/print_stage.py STORE [--orig /tmp/c27/store.zarr] [--steps layout,project,colour,pdf]
-        [--entry catalog/colin27.yaml] [--profile DIR] [--repeat N]
+        [--entry catalog/colin27.yaml] [--profile DIR] [--repeat N] [--per-piece]
 
 STORE is written to (new artifacts): run it on a copy (`cp -a`).
 """
@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from nestcraft.catalog import load_entry
+from nestcraft.net import net_from_dataset
 from nestcraft.settings import results_dir
 from nestcraft.store import Store
 from nestcraft.tasks.print.layout import layout_pieces
@@ -129,6 +130,7 @@ def main() -> None:
     ap.add_argument("--steps", default="layout,project,colour,pdf")
     ap.add_argument("--profile", default="", help="folder for cProfile dumps")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--per-piece", action="store_true", help="project one piece per call (the flow's split)")
     args = ap.parse_args()
     store = Store(args.store)
     steps = args.steps.split(",")
@@ -145,7 +147,13 @@ def main() -> None:
         digests["net"] = _sha(store, net_ref)
         proj = {}
         for g, k in kw["project"].items():
-            if "project" in steps:
+            if "project" in steps and args.per_piece:  # one call per piece, as parallel workers would run them
+                names = [p.name for p in net_from_dataset(store.get(net_ref)).pieces if p.name.split("/")[0] == g]
+                proj[g] = {}
+                for name in names:
+                    proj[g].update(_run(project_textures, {"net_ref": net_ref, **k, "pieces": [name]}, store.url,
+                                        f"project/{name}", profile_dir, rows)["refs"])
+            elif "project" in steps:
                 proj[g] = _run(project_textures, {"net_ref": net_ref, **k}, store.url, f"project/{g}",
                                profile_dir, rows)["refs"]
             else:

@@ -95,21 +95,23 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
     inv, ok = affine_inverse(tris)
     good = np.flatnonzero(ok)
     face, lin = _pixels(tris[good], lo, px, H, W, 0.0)
-    face = good[face]
-    lin, first = np.unique(lin, return_index=True)  # faces come in index order: the lowest face wins an edge
-    face, inside = face[first], np.ones(len(lin), bool)
-    grid = np.full(H * W, -1, np.int32)
-    grid[lin] = face
+    grid = np.full(H * W, np.iinfo(np.int32).max, np.int32)
+    np.minimum.at(grid, lin, good[face].astype(np.int32))  # the lowest face wins a pixel on a shared edge
+    grid[grid == np.iinfo(np.int32).max] = -1
+    lin = np.flatnonzero(grid >= 0)
+    face, inside = grid[lin], np.ones(len(lin), bool)
     if bleed_mm > 0:  # each free pixel within the bleed of some face takes the nearest face
-        bf, blin = _pixels(tris[good], lo, px, H, W, bleed_mm)
+        near = _near_free(tris[good], lo, px, H, W, bleed_mm, grid < 0)
+        bf, blin = _pixels(tris[good][near], lo, px, H, W, bleed_mm)
         free = grid[blin] < 0
-        bf, blin = good[bf[free]], blin[free]
+        bf, blin = good[near][bf[free]], blin[free]
         rows, cols = np.divmod(blin, W)
         q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
         d = _distance_outside(q, tris[bf])
         order = np.lexsort((d, blin))
         blin, bf, d = blin[order], bf[order], d[order]
-        blin, first = np.unique(blin, return_index=True)
+        first = np.flatnonzero(np.r_[len(blin) > 0, blin[1:] != blin[:-1]])  # sorted: each pixel's nearest face
+        blin = blin[first]
         keep = d[first] <= bleed_mm
         inside = np.zeros(H * W, bool)
         inside[lin] = True
@@ -123,7 +125,7 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
     corners[:, 2, 1:] = -np.einsum("fij,fj->fi", inv, tris[:, 0])
     corners[:, :, 0] = -corners[:, :, 1:].sum(axis=2)
     corners[:, 2, 0] += 1.0
-    bary = per_face(face, np.column_stack([q, np.ones(len(q))]), corners)
+    bary = per_face(face, q, corners)  # the third column of (x, y, 1): corners[:, 2] added as they are
     return Raster(float(lo[0]), float(lo[1]), px, (int(H), int(W)), rows.astype(np.int32), cols.astype(np.int32),
                   face.astype(np.int32), bary, inside)
 
@@ -167,6 +169,21 @@ def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: f
     c1 = np.minimum(np.floor((xr - lo[0]) / px - 0.5), W - 1).astype(np.int64)
     span, col = _ranges(c0, c1)
     return f[span], row[span] * W + col
+
+
+def _near_free(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float, free: np.ndarray
+               ) -> np.ndarray:
+    """(T,) bool: the triangles whose box grown by `grow` (as `_pixels` bounds it, plus a pixel) holds a free
+    pixel: only those can give a bleed pixel, so the others are not scanned again (same result, in order)."""
+    count = np.zeros((H + 1, W + 1), np.int64)  # summed-area table of the free pixels
+    count[1:, 1:] = np.cumsum(np.cumsum(free.reshape(H, W), axis=0), axis=1)
+    xy_lo, xy_hi = tris.min(axis=1), tris.max(axis=1)
+    c0 = np.clip(np.floor((xy_lo[:, 0] - grow - lo[0]) / px - 0.5).astype(np.int64) - 1, 0, W - 1)
+    c1 = np.clip(np.ceil((xy_hi[:, 0] + grow - lo[0]) / px - 0.5).astype(np.int64) + 1, 0, W - 1)
+    r0 = np.clip(np.floor((xy_lo[:, 1] - grow - lo[1]) / px - 0.5).astype(np.int64) - 1, 0, H - 1)
+    r1 = np.clip(np.ceil((xy_hi[:, 1] + grow - lo[1]) / px - 0.5).astype(np.int64) + 1, 0, H - 1)
+    inside = count[r1 + 1, c1 + 1] - count[r0, c1 + 1] - count[r1 + 1, c0] + count[r0, c0]
+    return inside > 0
 
 
 def _distance_outside(q: np.ndarray, tris: np.ndarray) -> np.ndarray:

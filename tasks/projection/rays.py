@@ -51,12 +51,14 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def per_face(face: np.ndarray, bary: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """(P, m) sum_k bary[p, k] * corners[face[p], k]: streamed per output column from the small (F, k, m) table,
-    with no (P, k, m) gather."""
+    with no (P, k, m) gather. `bary` may leave out its last column when that is all ones (k = bary's columns
+    + 1): that corner is then added as it is (the same sums: x * 1.0 is x)."""
     out = np.zeros((len(face), corners.shape[2]))
-    for k in range(corners.shape[1]):
-        b = bary[:, k]
-        for j in range(corners.shape[2]):
-            out[:, j] += b * corners[:, k, j][face]
+    for j in range(corners.shape[2]):
+        col = out[:, j]
+        for k in range(corners.shape[1]):
+            c = corners[:, k, j][face]
+            col += bary[:, k] * c if k < bary.shape[1] else c
     return out
 
 

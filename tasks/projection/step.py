@@ -131,21 +131,27 @@ def _grid(ds: xr.Dataset, values: np.ndarray, fill) -> np.ndarray:
 @step_task("project", version="2")
 def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit: float, store_url: str,
                      dpi: int = DEFAULT_DPI, bleed_mm: float = BLEED_MM,
-                     frames: dict[str, list[str]] | None = None) -> dict:
+                     frames: dict[str, list[str]] | None = None, pieces: list[str] | None = None) -> dict:
     """Cast every texture of every textured group from each printed pixel of its pieces; store hit and depth.
 
     textures : group -> [{"name", "ref" (a loaded surface), "mode", "near_mm", "far_mm"}] (no inks: colour is
         the next step's).
     frames : group -> [papermesh ref, fitted ref]: the fit's move of that group, applied to its textures.
+    pieces : only these pieces (net piece names) of the groups, e.g. one call per piece so that the pieces of
+        a big group run in parallel workers; each piece's artifact is the same as in a call for its group.
     """
     logger = run_logger()
     store = Store(store_url)
     net = net_from_dataset(store.get(net_ref))
+    only = None if pieces is None else set(pieces)
+    if only is not None and only - {p.name for p in net.pieces}:
+        raise InputError(f"no piece(s) {', '.join(sorted(only - {p.name for p in net.pieces}))} in the net",
+                         f"project_textures {net_ref}")
     t0 = time.perf_counter()
     refs, created, rays = {}, [], 0
     for group, specs in sorted(textures.items()):
-        pieces = [p for p in net.pieces if group_of(p.name) == group]
-        if not pieces or not specs:
+        chosen = [p for p in net.pieces if group_of(p.name) == group and (only is None or p.name in only)]
+        if not chosen or not specs:
             continue
         fit = (1.0, np.zeros(3))
         if frames and group in frames:
@@ -160,7 +166,7 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
             V = to_piece_frame(surface["vertices"].values, mm_per_unit, fit)
             texs.append(Texture(spec["name"], Caster(V, surface["faces"].values), spec.get("mode", "inflation"),
                                 spec.get("near_mm"), spec.get("far_mm")))
-        for piece in pieces:
+        for piece in chosen:
             pr = project_piece(piece, texs, dpi, bleed_mm, back_mm(net.size_mm))
             rays += pr.hit.size
             covered = pr.raster.image(np.ones(len(pr.raster.rows), np.uint8))
