@@ -307,14 +307,14 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
 
     if args.suite:
         for name, extra in (("test suite (`infra/test.sh`)", []), ("fast loop (`infra/test.sh --fast`)", ["--fast"])):
-            row = Row(name, "suite", load0=load())
+            row = Row(name + (f" + `{args.suite_args}`" if args.suite_args else ""), "suite", load0=load())
             say(f"{name}:")
             for label, repo in repos.items():
                 if extra and not has_fast_loop(repo):
                     row.none.append(label)
                     continue
-                run, out = timed(label, 0, ["bash", "infra/test.sh", *extra], repo, tmp / f"suite-{label}{extra}",
-                                 TIMEOUT["suite"])
+                argv = ["bash", "infra/test.sh", *extra, *args.suite_args.split()]
+                run, out = timed(label, 0, argv, repo, tmp / f"suite-{label}{extra}", TIMEOUT["suite"])
                 run.figures = parse_pytest(out)
                 row.runs.append(run)
             row.load1 = load()
@@ -334,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--entry", default="catalog/colin27.yaml", help="the catalog entry built cold and warm")
     parser.add_argument("--skip-build", action="store_true", help="no catalog builds")
     parser.add_argument("--suite", action="store_true", help="also the full test suite and the fast loop")
+    parser.add_argument("--suite-args", default="", help="more pytest arguments for both suite rows (to check "
+                        "the harness on one test file; the table's suite rows leave it empty)")
     parser.add_argument("--out", type=Path, help="also write the table and raw figures here (markdown)")
     parser.add_argument("--json", type=Path, help="also write the raw figures here")
     args = parser.parse_args(argv)
