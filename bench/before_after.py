@@ -158,6 +158,10 @@ def timed(repo_label: str, k: int, argv: list[str], cwd: Path, home: Path, timeo
         os.killpg(proc.pid, signal.SIGKILL)
         out, _ = proc.communicate()
         rc, out = -9, (out or "") + f"\nTIMEOUT after {timeout:.0f} s"
+    except BaseException:  # Ctrl-C: the command's own session does not get the SIGINT, so stop it here
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
     wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     lines = [ln.strip() for ln in out.splitlines() if re.search(r"\w", ln)]  # not a table's border
     run = Run(repo_label, k, round(wall, 3), rc, l0, load(), cpu=round(cpu, 2),
@@ -257,12 +261,13 @@ def has_fast_loop(repo: Path) -> bool:
     return test.is_file() and "--fast" in test.read_text()
 
 
-def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list[Row]:
-    """Every row, the repos alternating run by run."""
-    rows: list[Row] = []
+def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path, rows: list[Row], done) -> None:
+    """Every row into `rows` (each as it starts), the repos alternating run by run; `done()` after each run
+    (writes the table so far)."""
 
     def simple(name: str, kind: str, make, repeat: int, timeout: float) -> None:
         row = Row(name, "wall", load0=load())
+        rows.append(row)
         say(f"{name} ({kind}):")
         for k in range(repeat):
             for label, repo in repos.items():
@@ -270,8 +275,8 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
                 run, out = timed(label, k, argv, repo, home, timeout)
                 run.figures = parse_unfold(out) if kind == "unfold" else {}
                 row.runs.append(run)
+                done()
         row.load1 = load()
-        rows.append(row)
 
     def nc(repo: Path) -> str:
         return str(repo / ".venv/bin/nestcraft")
@@ -290,6 +295,8 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
         for phase in ("cold", "warm"):
             wall, pipe = Row(f"`nestcraft build colin27` {phase}: wall s", "wall", load0=load()), \
                 Row(f"`nestcraft build colin27` {phase}: pipeline s", "pipeline")
+            pipe.runs, pipe.load0 = wall.runs, wall.load0  # the same runs, read for their pipeline seconds
+            rows += [wall, pipe]
             say(f"build colin27 {phase}:")
             for k in range(n):
                 for label, repo in repos.items():
@@ -301,13 +308,13 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
                     run.last = next((ln.strip() for ln in reversed(out.splitlines()) if " s pipeline" in ln),
                                     run.last)[:400]  # the summary line, not its last wrapped part
                     wall.runs.append(run)
-            wall.load1 = load()
-            pipe.runs, pipe.load0, pipe.load1 = wall.runs, wall.load0, wall.load1
-            rows += [wall, pipe]
+                    done()
+            wall.load1 = pipe.load1 = load()
 
     if args.suite:
         for name, extra in (("test suite (`infra/test.sh`)", []), ("fast loop (`infra/test.sh --fast`)", ["--fast"])):
             row = Row(name + (f" + `{args.suite_args}`" if args.suite_args else ""), "suite", load0=load())
+            rows.append(row)
             say(f"{name}:")
             for label, repo in repos.items():
                 if extra and not has_fast_loop(repo):
@@ -317,9 +324,8 @@ def measure(repos: dict[str, Path], args: argparse.Namespace, tmp: Path) -> list
                 run, out = timed(label, 0, argv, repo, tmp / f"suite-{label}{extra}", TIMEOUT["suite"])
                 run.figures = parse_pytest(out)
                 row.runs.append(run)
+                done()
             row.load1 = load()
-            rows.append(row)
-    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -349,27 +355,41 @@ def main(argv: list[str] | None = None) -> int:
     say("\n".join(head))
     warm_up(repos)
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="nestcraft-before-after-") as tmp:
-        rows = measure(repos, args, Path(tmp))
-    labels = list(repos)
-    text = ["## Issue 14: before / after (one run, one machine)", "", *head,
-            f"- finished {time.strftime('%H:%M:%S UTC', time.gmtime())} after {time.perf_counter() - t0:.0f} s; "
-            f"--repeat {args.repeat}; cells: median (min) seconds; before / after: ratio of the medians", "",
-            *table(rows, labels), "", "### Raw figures", "",
-            "| row | repo | # | wall s | CPU s | exit | load 1/5/15 start | end | figures | last line |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
-    for row in rows:
-        if row.kind == "pipeline":
-            continue  # the same runs as the wall row above it
-        for r in row.runs:
-            last = r.last.replace("|", "/")[:160]
-            text.append(f"| {row.name} | {r.repo} | {r.k} | {r.wall:.2f} | {r.cpu:.1f} | {r.rc} | {r.load0} | "
-                        f"{r.load1} | {json.dumps(r.figures)} | {last} |")
-    sys.stdout.write("\n".join(text) + "\n")
-    if args.out:
-        args.out.write_text("\n".join(text) + "\n")
-    if args.json:
-        args.json.write_text(json.dumps({"machine": head, "rows": [asdict(r) for r in rows]}, indent=1))
+    rows: list[Row] = []
+
+    def report(final: bool) -> str:
+        state = "finished" if final else "partial: stopped or still running"
+        text = ["## Issue 14: before / after (one run, one machine)", "", *head,
+                f"- {state} {time.strftime('%H:%M:%S UTC', time.gmtime())} after {time.perf_counter() - t0:.0f} s; "
+                f"--repeat {args.repeat}; cells: median (min) seconds; before / after: ratio of the medians", "",
+                *table(rows, list(repos)), "", "### Raw figures", "",
+                "| row | repo | # | wall s | CPU s | exit | load 1/5/15 start | end | figures | last line |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for row in rows:
+            if row.kind == "pipeline":
+                continue  # the same runs as the wall row above it
+            for r in row.runs:
+                last = r.last.replace("|", "/")[:160]
+                text.append(f"| {row.name} | {r.repo} | {r.k} | {r.wall:.2f} | {r.cpu:.1f} | {r.rc} | {r.load0} | "
+                            f"{r.load1} | {json.dumps(r.figures)} | {last} |")
+        if args.out:
+            args.out.write_text("\n".join(text) + "\n")
+        if args.json:
+            args.json.write_text(json.dumps({"machine": head, "rows": [asdict(r) for r in rows]}, indent=1))
+        return "\n".join(text) + "\n"
+
+    def stop(signum: int, _frame) -> None:
+        raise SystemExit(128 + signum)  # a SIGTERM ends the run like Ctrl-C: the running command is killed
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
+    final = False
+    try:
+        with tempfile.TemporaryDirectory(prefix="nestcraft-before-after-") as tmp:
+            measure(repos, args, Path(tmp), rows, lambda: report(False))  # --out always holds the rows so far
+        final = True
+    finally:  # also on Ctrl-C: the finished rows are printed
+        sys.stdout.write(report(final))
     return 0
 
 
