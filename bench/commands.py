@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {"PYOPENGL_PLATFORM": "egl", "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1",
        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120", "PREFECT_LOGGING_LEVEL": "WARNING",
-       "COLUMNS": "250"}  # rich must not wrap the build's summary line between a figure and its name
+       "COLUMNS": "1000"}  # rich must not wrap the build's summary line between a figure and its name
 
 
 def say(line: str) -> None:
