@@ -9,7 +9,14 @@ import pytest
 
 from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.meshcheck import _orient, _seg_tri, triangles_intersect
-from nestcraft.tasks.nesting.proximity import _segment_closest, triangle_pair_closest, triangle_pair_distance
+from nestcraft.tasks.nesting.proximity import (
+    _candidate_pairs,
+    _segment_closest,
+    point_mesh_distance,
+    surface_gap,
+    triangle_pair_closest,
+    triangle_pair_distance,
+)
 
 
 def plain_triangles_intersect(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
@@ -102,3 +109,33 @@ def test_batched_kernels_on_empty_input():
     assert triangles_intersect(empty, empty).shape == (0,)
     assert triangle_pair_distance(empty, empty).shape == (0,)
     assert triangle_pair_closest(empty, empty)[1].shape == (0, 3)
+
+
+def plain_surface_gap(VA, FA, VB, FB):
+    """`surface_gap` as it was: the two point-mesh distances bound the gap, every candidate pair is measured."""
+    da = point_mesh_distance(VA[np.unique(FA)], VB, FB)[0]
+    db = point_mesh_distance(VB[np.unique(FB)], VA, FA)[0]
+    ia, ib = _candidate_pairs(VA, FA, VB, FB, min(da.min(), db.min()))
+    d = plain_triangle_pair_distance(VA[FA[ia]], VB[FB[ib]])
+    k = int(d.argmin())
+    return float(d[k]), int(ia[k]), int(ib[k])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_surface_gap_equals_plain(seed):
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    F = np.asarray(ball.faces, np.int64)
+    zero = 0
+    for _ in range(12):
+        VA = ball.vertices * (1 + 0.1 * rng.random((len(ball.vertices), 1)))
+        VB = ball.vertices * rng.uniform(0.3, 0.9) + rng.normal(scale=0.4, size=3)  # inside, crossing or apart
+        got = surface_gap(VA, F, VB, F)
+        assert got == plain_surface_gap(VA, F, VB, F)
+        zero += got[0] == 0.0
+    VB = VA.copy()
+    VB[F[0]] = VA[F[0]]  # identical surfaces touch everywhere
+    assert surface_gap(VA, F, VB, F) == plain_surface_gap(VA, F, VB, F)
+    assert 0 < zero < 12  # crossing and apart pairs both exercised

@@ -16,6 +16,9 @@ from nestcraft.meshcheck import triangles_intersect
 from nestcraft.tolerances import TOL
 
 _CHUNK = 200_000  # pair rows per vectorised batch
+_UB_SLACK = 1e-9  # relative room of a vertex-pair distance as an upper bound of a face-pair distance
+_LB_ROOM = 1e-9  # room (relative to the coordinates) of a sphere gap as a lower bound of a computed distance
+_FIRST_PAIRS = 64  # pairs with the closest spheres whose distances bound the gap before the others are pruned
 
 
 def _face_spheres(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,34 +195,42 @@ def close_face_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndar
     return ia[near], ib[near], d[near], pa[near], pb[near]
 
 
-def _candidate_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, reach: float
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Face pairs (ia, ib) whose bounding spheres come within `reach`: a superset of the pairs closer than it."""
+def _candidate_pairs(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, reach: float,
+                     with_bound: bool = False):
+    """Face pairs (ia, ib) whose bounding spheres come within `reach`: a superset of the pairs closer than it,
+    in (ia, ib) order; with `with_bound` also their spheres' gap (a lower bound of their distance)."""
     ca, ra = _face_spheres(VA, FA)
     cb, rb = _face_spheres(VB, FB)
     lists = cKDTree(cb).query_ball_point(ca, reach + ra + rb.max() * (1 + TOL.search_slack) + 1e-300, workers=1)
     counts = np.fromiter(map(len, lists), np.int64, len(FA))
     ia = np.repeat(np.arange(len(FA)), counts)
     ib = np.fromiter(chain.from_iterable(lists), np.int64, counts.sum())
-    keep = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib] <= reach * (1 + TOL.search_slack)
-    ia, ib = ia[keep], ib[keep]
-    return ia, ib
+    gap = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib]
+    keep = gap <= reach * (1 + TOL.search_slack)
+    if with_bound:
+        return ia[keep], ib[keep], gap[keep]
+    return ia[keep], ib[keep]
 
 
-def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
-    """(N,) float64: distance between triangles ta[i] and tb[i] ((N, 3, 3) each); 0 when they meet."""
-    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+def _pair_distances(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """(N,) float64: `triangle_pair_distance` without the intersection test (the closest vertex-triangle or
+    edge-edge distance)."""
     n = len(ta)
-    if n == 0:
-        return np.zeros(0)
     at, bt = ta.transpose(1, 0, 2), tb.transpose(1, 0, 2)
     x = np.concatenate([at, bt]).reshape(6 * n, 3)
     t = np.concatenate([np.broadcast_to(tb, (3, n, 3, 3)), np.broadcast_to(ta, (3, n, 3, 3))]).reshape(6 * n, 3, 3)
     d_vt = np.linalg.norm(x - closest_on_triangles(x, t[:, 0], t[:, 1], t[:, 2]), axis=1).reshape(6, n)
     d_ee = _segment_distance(at[_EA].reshape(-1, 3), at[(_EA + 1) % 3].reshape(-1, 3),
                              bt[_EB].reshape(-1, 3), bt[(_EB + 1) % 3].reshape(-1, 3)).reshape(9, n)
-    best = np.minimum(d_vt.min(axis=0), d_ee.min(axis=0))
-    return np.where(triangles_intersect(ta, tb), 0.0, best)
+    return np.minimum(d_vt.min(axis=0), d_ee.min(axis=0))
+
+
+def triangle_pair_distance(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """(N,) float64: distance between triangles ta[i] and tb[i] ((N, 3, 3) each); 0 when they meet."""
+    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+    if len(ta) == 0:
+        return np.zeros(0)
+    return np.where(triangles_intersect(ta, tb), 0.0, _pair_distances(ta, tb))
 
 
 def surface_gap(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray) -> tuple[float, int, int]:
@@ -232,15 +243,39 @@ def surface_gap(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray) 
     """
     VA, VB = np.asarray(VA, np.float64), np.asarray(VB, np.float64)
     FA, FB = np.asarray(FA, np.int64), np.asarray(FB, np.int64)
-    da, _, _ = point_mesh_distance(VA[np.unique(FA)], VB, FB)
-    db, _, _ = point_mesh_distance(VB[np.unique(FB)], VA, FA)
-    ub = min(da.min(), db.min())
-    ia, ib = _candidate_pairs(VA, FA, VB, FB, ub)
-    best, pair = np.inf, (0, 0)
+    # any upper bound of the gap gives the same answer (the candidates are a superset of the pairs within it, in
+    # the same (face_a, face_b) order, so the first closest pair is the same): the closest vertex pair's
+    # distance, with room for rounding, is cheaper than the two point-mesh distances and nearly as tight
+    ub = float(cKDTree(VB[np.unique(FB)]).query(VA[np.unique(FA)], workers=1)[0].min()) * (1 + _UB_SLACK)
+    ia, ib, lb = _candidate_pairs(VA, FA, VB, FB, ub, with_bound=True)
+    if len(ia) == 0:
+        return np.inf, 0, 0
+    d = np.full(len(ia), np.inf)  # the pairs' `triangle_pair_distance`, where it can be the smallest
+    hit = np.zeros(len(ia), bool)
     for lo in range(0, len(ia), _CHUNK // 16):
         a, b = ia[lo : lo + _CHUNK // 16], ib[lo : lo + _CHUNK // 16]
-        d = triangle_pair_distance(VA[FA[a]], VB[FB[b]])
-        k = int(d.argmin())
-        if d[k] < best:
-            best, pair = float(d[k]), (int(a[k]), int(b[k]))
-    return best, pair[0], pair[1]
+        hit[lo : lo + len(a)] = triangles_intersect(VA[FA[a]], VB[FB[b]])
+    # the distance kernels only where a pair's sphere gap does not rule it out: first the closest spheres, then
+    # every pair whose gap is under the best distance found plus room for rounding (a skipped pair's distance
+    # exceeds it), so the smallest distance and its first pair in (face_a, face_b) order are those of all pairs
+    room = _LB_ROOM * max(float(np.abs(VA).max()), float(np.abs(VB).max()), np.finfo(float).tiny)
+    d[hit] = 0.0
+    if hit.any():  # the first pair at distance 0: a hit, or an earlier pair whose distance is exactly 0
+        todo = np.flatnonzero((np.arange(len(ia)) < hit.argmax()) & (lb <= room))
+        d[todo] = _chunked_distances(VA, FA, VB, FB, ia[todo], ib[todo])
+    else:
+        todo = np.argsort(lb, kind="stable")[: max(_FIRST_PAIRS, len(ia) // 8)]
+        d[todo] = _chunked_distances(VA, FA, VB, FB, ia[todo], ib[todo])
+        todo = np.flatnonzero(np.isinf(d) & (lb <= float(d.min()) + room))
+        d[todo] = _chunked_distances(VA, FA, VB, FB, ia[todo], ib[todo])
+    k = int(d.argmin())
+    return float(d[k]), int(ia[k]), int(ib[k])
+
+
+def _chunked_distances(VA, FA, VB, FB, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(P,) `_pair_distances` of face pairs (ia, ib), in batches of bounded memory."""
+    out = np.empty(len(ia))
+    for lo in range(0, len(ia), _CHUNK // 16):
+        a, b = ia[lo : lo + _CHUNK // 16], ib[lo : lo + _CHUNK // 16]
+        out[lo : lo + len(a)] = _pair_distances(VA[FA[a]], VB[FB[b]])
+    return out
