@@ -154,6 +154,9 @@ def read_volume(path: str | Path) -> Volume:
     if path.stat().st_size == 0:
         raise InputError("empty file (0 bytes)", source)
     image = read_volume_header(source)  # the voxels are read below, once their size is checked
+    key = (source, hashlib.blake2b(path.read_bytes(), digest_size=16).hexdigest())
+    if key in _READ:
+        return _READ[key]
     try:
         data = np.asarray(image.dataobj)
     except (ImageFileError, OSError, EOFError, ValueError, zlib.error, MemoryError) as exc:
@@ -175,8 +178,20 @@ def read_volume(path: str | Path) -> Volume:
                              "cannot tell inside from outside there: replace them (e.g. by 0)", source)
     data = np.ascontiguousarray(data)
     data.flags.writeable = False
+    affine.flags.writeable = False
     voxel_mm = tuple(float(v) for v in np.linalg.norm(affine[:3, :3], axis=0))
-    return Volume(data=data, affine=affine, voxel_mm=voxel_mm, path=source)
+    volume = Volume(data=data, affine=affine, voxel_mm=voxel_mm, path=source)
+    if data.nbytes <= READ_MEMO_BYTES:
+        _READ.clear()  # one volume kept: the atlas that several structures are selected from
+        _READ[key] = volume
+    return volume
+
+
+# The last NIfTI read, by its path and a digest of its file's bytes (hashing the file costs a tenth of
+# decompressing it and making it C-ordered): Colin27 selects ten structures from one atlas, each read anew.
+# The header (and its memory check) is read every time; only the voxels are reused, read-only like the affine.
+_READ: dict[tuple[str, str], Volume] = {}
+READ_MEMO_BYTES = 64 * 2**20
 
 
 def _line(exc: BaseException) -> str:
