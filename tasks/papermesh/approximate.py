@@ -35,15 +35,20 @@ from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecti
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import refine_fit, untangle
-from nestcraft.tasks.papermesh.shrinkwrap import sample_surface, shrink_wrap
+from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
 
-DENSE_SAMPLES = 100_000  # closest-point sample of the structure
+DENSE_SAMPLES = 100_000  # closest-point sample of the structure (at most; see `_dense_samples`)
+DENSE_PER_FACE = 10  # a small structure's dense sample: this many points per input face, at least STATS_SAMPLES
+# (each closest-point query goes to its nearest sample, then that sample's face plane: with several samples per
+# face the nearest is on the closest face or a neighbour); the inputs of 10 k faces or more keep all 100 k
 ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
 STATS_SAMPLES = 30_000  # per surface, for the reported mean and Hausdorff distances
 REFINE_ITERATIONS = 12  # least-squares fitting rounds of the decimated mesh against the structure
 REFINE_DAMPING = 0.3
+REFINE_SAMPLES_PER_FACE = 100  # structure samples per coarse face in each fitting round, at most 10 000 (a
+# 150-face papermesh keeps all 10 000; a 6-face one gets 2 000 for its 5 vertices, still 400 per vertex)
 POLISH_ITERATIONS = {"shrink-wrap": 4, "direct": 12}  # fitting rounds after the quality fix-up, guarded by
 # the papermesh limits: 4 for the wrap, as the shipped models' cuts were validated on; the direct candidate
 # starts far from its optimum where the structure is thin (4 left the chamber at 2.6 % Hausdorff, 12 at 1.9 %)
@@ -61,6 +66,14 @@ PRESIMPLIFY_TOLERANCE = 2e-3  # edge collapses that move its surface by at most 
 # (2.07 % Hausdorff where its direct candidate had 1.66 %). Not under 200 k faces: at 40 k, fsaverage's 106 k-face
 # right pial took the direct candidate (3.61 % Hausdorff, 4.56 % before) and its inner-skull level no longer cut
 # ("cavity meets its child" on every plane); every shipped input over 200 k builds as before or keeps its mesh
+PRESIMPLIFY_MIN_WALL = 0.025  # ... and only structures whose thin walls (`_wall_thickness`) are at least this
+# share of the diagonal: the decimation's outcome moves by chance with its source, most where walls are thin,
+# and a tighter tolerance did not help there (the CT head's skull, thin walls 2.1 % of its diagonal: 1.93 %
+# Hausdorff from the 0.2 % source, so its wrap's 2.07 % was kept, where the whole input gives 1.66 %; 1.85 % at
+# 0.1 %; a cup with 2 mm walls: 1.93 % where the whole gives 1.14 %). Colin27's head (4.0 %) and brain (2.9 %)
+# stay pre-simplified; the CT skull and skin (1.3 %) are decimated whole
+WALL_POINTS = 1000  # dense samples (evenly strided) whose wall thickness is measured
+WALL_PERCENTILE = 1  # the structure's thin walls: this percentile of their thickness
 
 
 @dataclass(frozen=True)
@@ -104,7 +117,7 @@ def approximate(
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
     When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
-    directly the same way (from its `_presimplified` copy when dense); of the valid candidates the one with
+    directly the same way (from its `_direct_source`: pre-simplified when dense); of the valid candidates the one with
     the lower `_score` is kept (a tie keeps the shrink-wrap's).
 
     Parameters
@@ -149,20 +162,20 @@ def approximate(
             f"face budget {face_budget} cannot be met: the structure spans {diag * mm_per_unit:.2f} mm at "
             f"print scale, less than the {tol.min_edge_mm} mm minimum edge of even a tetrahedron"
         )
-    sample = sample_surface(V, F, DENSE_SAMPLES, seed)
+    sample = sample_surface(V, F, _dense_samples(len(F)), seed)
     notes: list[str] = []
+    target = face_budget - face_budget % 2
     sources = [("shrink-wrap", *shrink_wrap(sample, sample.points[::ATTRACT_EVERY]))]
     if len(F) > DIRECT_MAX_FACES:
         notes.append(f"direct decimation skipped: {len(F)} faces is over the {DIRECT_MAX_FACES} it is tried for "
                      "(time and memory); the shrink-wrap decimates its own fine wrap")
     elif _is_sphere(F, len(V)):
-        sources.append(("direct", *_presimplified(V, F, diag, notes)))
+        sources.append(("direct", *_direct_source(V, F, diag, notes, sample)))
     else:
         notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
     first = None  # the shrink-wrap's result, for the error message when no candidate is valid
     best = None
     near = _NearFaces(V, F)  # the structure's vertex tree and vertex faces, built once for both candidates
-    target = face_budget - face_budget % 2
     for label, S, SF in sources:
         P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit,
                                                        POLISH_ITERATIONS[label])
@@ -245,9 +258,29 @@ def _fidelity(P, PF, sample, V, F, seed, near=None):
     return float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
 
 
+def _dense_samples(n_faces: int) -> int:
+    """Size of the structure's dense sample: `DENSE_PER_FACE` per face, within STATS_SAMPLES..DENSE_SAMPLES."""
+    return int(min(DENSE_SAMPLES, max(STATS_SAMPLES, DENSE_PER_FACE * n_faces)))
+
+
 def _score(mean: float, hausdorff: float, diag: float, tol) -> float:
     """Error of a candidate: mean and Hausdorff distance, each as a share of its tolerance, summed."""
     return mean / (tol.mean_error_frac * diag) + hausdorff / (tol.hausdorff_frac * diag)
+
+
+def _direct_source(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str], sample: SurfaceSample
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The direct candidate's decimation source: `_presimplified` over `PRESIMPLIFY_FACES` faces unless the
+    structure's thin walls (`_wall_thickness`, on its dense `sample`) are under `PRESIMPLIFY_MIN_WALL` of the
+    diagonal, else the structure itself."""
+    if len(F) <= PRESIMPLIFY_FACES:
+        return V, F
+    wall = _wall_thickness(sample, PRESIMPLIFY_MIN_WALL * diag)
+    if wall < PRESIMPLIFY_MIN_WALL * diag:
+        notes.append(f"direct: decimating all {len(F)} faces: its thin walls ({wall / diag:.2%} of the diagonal) "
+                     f"are under the {PRESIMPLIFY_MIN_WALL:.1%} a pre-simplification needs")
+        return V, F
+    return _presimplified(V, F, diag, notes)
 
 
 def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -270,6 +303,22 @@ def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) 
     return S, SF
 
 
+def _wall_thickness(sample: SurfaceSample, cap: float) -> float:
+    """Thickness of the structure's thin walls, at most `cap`: the `WALL_PERCENTILE` percentile, over
+    `WALL_POINTS` strided samples, of the distance to the nearest sample behind it (facing away, normals
+    more than 120 degrees apart) within `cap`."""
+    idx = np.arange(0, len(sample.points), max(1, len(sample.points) // WALL_POINTS))
+    P, N = sample.points[idx], sample.normals[idx]
+    wall = np.full(len(idx), cap)
+    for i, near in enumerate(sample.tree.query_ball_point(P, cap, workers=1)):
+        near = np.asarray(near, np.int64)
+        d = sample.points[near] - P[i]
+        behind = (sample.normals[near] @ N[i] < -0.5) & (d @ N[i] < 0)
+        if behind.any():
+            wall[i] = np.linalg.norm(d[behind], axis=1).min()
+    return float(np.percentile(wall, WALL_PERCENTILE))
+
+
 def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
     """One closed 2-manifold surface of Euler characteristic 2 (edges with exactly two faces; a pinched
     vertex would still pass, and the decimated candidate is checked in full anyway)."""
@@ -287,7 +336,8 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, po
     """
     project = _projector(sample)
     P, PF = _decimate(W, WF, target, quality_thr)
-    P = refine_fit(P, PF, sample, iterations=REFINE_ITERATIONS, damping=REFINE_DAMPING, seed=seed)
+    n_fit = _fit_samples(len(PF))
+    P = refine_fit(P, PF, sample, iterations=REFINE_ITERATIONS, damping=REFINE_DAMPING, seed=seed, n_structure=n_fit)
     notes = []
     for _ in range(3):
         P, PF, log = enforce_quality(P, PF, project, target, tol.min_angle_deg, min_edge * 1.001, 0.005 * diag)
@@ -300,10 +350,15 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, po
         notes.append("untangled self-intersections")
     # polish: a last fit that may not break any limit (angles, edges, no new self-intersection)
     P = refine_fit(
-        P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed,
+        P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed, n_structure=_fit_samples(len(PF)),
         min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001, self_intersections=crossing,
     )
     return P, PF, notes
+
+
+def _fit_samples(n_faces: int) -> int:
+    """Structure samples per fitting round: `REFINE_SAMPLES_PER_FACE` per coarse face, within 2 000..10 000."""
+    return int(min(10_000, max(2_000, REFINE_SAMPLES_PER_FACE * n_faces)))
 
 
 def _face_cap(W, WF, min_edge):
