@@ -150,16 +150,21 @@ def main() -> None:
     hi = np.max([v.max(axis=0) for v, _ in meshes.values()], axis=0)
     mm_per_unit = SIZE_MM / float(np.max(hi - lo))
     if "approximate" in steps:
+        import dataclasses
+
+        from nestcraft.catalog import load_entry
         from nestcraft.geometry.topology import join_meshes
         from nestcraft.tasks.papermesh.approximate import approximate
+        from nestcraft.tolerances import TOL
 
-        budgets = {"head": 150, "brain": 150}
-        for g, names in GROUPS.items():
+        entry = load_entry(args.entry)  # the build's budgets, minimum edges and seed, per group
+        for g in entry.group_names():
             if only and g not in only:
                 continue
-            V, F = join_meshes(meshes[n] for n in names)
-            res, cpu, wall = _timed(f"approximate-{g}", lambda V=V, F=F, g=g: approximate(
-                V, F, budgets.get(g, 40 if g == "thalamus" else 30), mm_per_unit, seed=0), profile_dir)
+            V, F = join_meshes(meshes[s.name] for s in entry.structures if s.role == "shell" and s.group_name == g)
+            tol = dataclasses.replace(TOL, min_edge_mm=entry.min_edge_mm(g))
+            res, cpu, wall = _timed(f"approximate-{g}", lambda V=V, F=F, g=g, tol=tol: approximate(
+                V, F, entry.face_budget(g), mm_per_unit, seed=entry.options.seed, tol=tol), profile_dir)
             s = res.stats
             rows.append(("approximate", g, cpu, wall, _digest(res.vertices, res.faces),
                          f"{s.candidate} {s.faces}f mean {s.mean_error / s.bbox_diag:.3%} "
