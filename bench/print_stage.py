@@ -10,7 +10,8 @@ projections and pdf the textures made here, so a changed net shows up downstream
     .venv/bin/python bench/print_stage.py STORE [--orig /tmp/c27/store.zarr] [--steps layout,project,colour,pdf]
         [--entry catalog/colin27.yaml] [--profile DIR] [--repeat N] [--per-piece]
 
-STORE is written to (new artifacts): run it on a copy (`cp -a`).
+STORE is written to: the build's artifacts of the steps run are removed first and each repeat's are removed
+before the next, so every run writes its artifacts as a build does. Run it on a copy (`cp -a`).
 """
 
 from __future__ import annotations
@@ -106,6 +107,9 @@ def inputs(store: Store, entry_path: str, orig_url: str) -> dict[str, dict]:
     return {"layout": layout, "project": project, "colour": colour, "pdf": pdf}
 
 
+CREATED: list[str] = []  # the artifacts this run wrote (removed between repeats, so each repeat writes its own)
+
+
 def _run(step, kwargs: dict, run_url: str, label: str, profile_dir: Path | None, rows: list) -> dict:
     """Run `step.fn` on the copy; check the original key names a record; one row of figures."""
     key = step.key(step.bind(kwargs))
@@ -115,6 +119,7 @@ def _run(step, kwargs: dict, run_url: str, label: str, profile_dir: Path | None,
     if prof:
         prof.enable()
     out = step.fn(**{**kwargs, "store_url": run_url})
+    CREATED.extend(out.get("created", []))
     if prof:
         prof.disable()
         prof.dump_stats(profile_dir / f"{label.replace('/', '-')}.prof")
@@ -138,9 +143,18 @@ def main() -> None:
     if profile_dir:
         profile_dir.mkdir(parents=True, exist_ok=True)
     kw = inputs(store, args.entry, args.orig)
+    for step in steps:  # the build's own artifacts of the steps run: away, so that each run writes its own
+        for rec in _records(store.url, step):
+            for ref in rec.get("created", []):
+                if store.exists(ref):
+                    store.delete(ref)
     digests: dict[str, str] = {}
     rows: list[tuple] = []
-    for _ in range(args.repeat):
+    for rep in range(args.repeat):
+        if rep:  # the artifacts of the last repeat are written again, as a build writes them
+            for ref in CREATED:
+                store.delete(ref)
+            CREATED.clear()
         net_ref = _records(store.url, "layout")[0]["ref"]
         if "layout" in steps:
             net_ref = _run(layout_pieces, kw["layout"], store.url, "layout", profile_dir, rows)["ref"]
