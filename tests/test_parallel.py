@@ -10,6 +10,7 @@ from nestcraft import workers
 from nestcraft.caching import _named
 from nestcraft.errors import BudgetError
 from nestcraft.flows.build import build_model
+from nestcraft.tasks.cut import level_cut
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 
 from .test_build_flow import write_model
@@ -28,13 +29,19 @@ def builds(tmp_path_factory, prefect_harness):
         calls.append(fn.__name__)
         return real_call(self, fn, kwargs)
 
+    def submitted(fn, kwargs):  # the cut step's planes, sent from the build's process
+        calls.append(fn.__name__)
+        return workers.submit(fn, kwargs)
+
     workers.StepPool.call = counted
+    level_cut.submit = submitted
     try:
         serial = build_model(str(entry), str(root / "serial"), str(root / "serial.zarr"), workers=1)
         serial_calls = list(calls)
         parallel = build_model(str(entry), str(root / "parallel"), str(root / "parallel.zarr"), workers=2)
     finally:
         workers.StepPool.call = real_call
+        level_cut.submit = workers.submit
     return root, serial, parallel, serial_calls, calls[len(serial_calls):]
 
 
@@ -51,9 +58,13 @@ def test_parallel_and_serial_builds_give_byte_identical_files(builds):
 
 
 def test_one_worker_runs_in_process_and_two_run_every_step_in_workers(builds):
+    """Every step's body runs in a worker, but the cut's, which sends each plane it tries to one."""
     root, serial, parallel, serial_calls, parallel_calls = builds
     assert serial_calls == []
-    assert sorted(parallel_calls) == sorted(_fn_name(r.step) for r in parallel.records)
+    steps = [r.step for r in parallel.records]
+    assert sorted(c for c in parallel_calls if c != "try_plane") == sorted(_fn_name(s) for s in steps if s != "cut")
+    tried = sum(sum(a["cut_s"] > 0 for a in r.result["attempts"]) for r in parallel.records if r.step == "cut")
+    assert steps.count("cut") >= 1 and parallel_calls.count("try_plane") >= tried
 
 
 def _fn_name(step: str) -> str:
