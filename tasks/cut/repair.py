@@ -143,9 +143,11 @@ def _ring_state(m: RimMesh, ring: list[int], old_normals: dict[int, np.ndarray],
                 return None
         elif abs(float(m.V[v] @ m.n - m.c)) > 1e-9 * max(1.0, float(np.abs(m.V[v]).max())):
             return None
-    tris = np.array([m.tri(i) for i in ring])
+    tris = np.array([[m.V[x] for x in m.F[i]] for i in ring])
+    side = {x: m.side(x) for i in ring for x in m.F[i]}  # `m.face_side`, each vertex's side computed once
     for i, t in zip(ring, tris, strict=True):
-        if m.face_side(i) not in (1, -1):
+        s = {side[x] for x in m.F[i]} - {0}
+        if len(s) != 1:  # a face across the plane or in it
             return None
         nn = unit_normal(t)
         if not np.any(nn) or nn @ old_normals[i] < MIN_DOT:

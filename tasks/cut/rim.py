@@ -146,18 +146,25 @@ class Reference:
         faces that can come that close)."""
         centre = tris.reshape(-1, 3).mean(axis=0)
         radius = float(np.linalg.norm(tris.reshape(-1, 3) - centre, axis=1).max())
+        tc = tr = None
+        ta, tb, floors = [], [], []  # the close pairs of every keep-out mesh, measured in one batch
         for (V, G, dist), (fc, fr), floor in zip(self.limits.keep_out, self._spheres, self._floors, strict=True):
             near = np.flatnonzero(np.linalg.norm(fc - centre, axis=1) <= radius + fr + dist)
             if len(near) == 0:
                 continue
-            tc = tris.mean(axis=1)
-            tr = np.linalg.norm(tris - tc[:, None], axis=2).max(axis=1)
+            if tc is None:
+                tc = tris.mean(axis=1)
+                tr = np.linalg.norm(tris - tc[:, None], axis=2).max(axis=1)
             a = np.repeat(np.arange(len(tris)), len(near))
             b = np.tile(near, len(tris))
             close = np.linalg.norm(tc[a] - fc[b], axis=1) - tr[a] - fr[b] < dist  # the others are clear
-            if close.any() and (triangle_pair_distance(tris[a[close]], V[G[b[close]]]) < floor[b[close]]).any():
-                return False
-        return True
+            if close.any():
+                ta.append(tris[a[close]])
+                tb.append(V[G[b[close]]])
+                floors.append(floor[b[close]])
+        if not ta:
+            return True
+        return not (triangle_pair_distance(np.concatenate(ta), np.concatenate(tb)) < np.concatenate(floors)).any()
 
     def on_surface(self, p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, np.float64)
