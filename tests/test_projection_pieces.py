@@ -14,7 +14,7 @@ from nestcraft.net import Net, net_to_dataset
 from nestcraft.store import Store
 from nestcraft.tasks.projection.raster import rasterize
 from nestcraft.tasks.projection.rays import per_face
-from nestcraft.tasks.projection.step import project_textures
+from nestcraft.tasks.projection.step import merge_projections, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold
 from tests.conftest import icosphere
 
@@ -29,8 +29,10 @@ def ball_piece():
 
 def test_a_call_per_piece_stores_what_the_group_call_stores(tmp_path, ball_piece):
     store = Store(tmp_path / "store.zarr")
-    moved = dataclasses.replace(ball_piece, name="ball/bottom", faces_2d=np.asarray(ball_piece.faces_2d) + 150.0)
-    net = Net(pages=[(297.0, 420.0)], pieces=[dataclasses.replace(ball_piece, name="ball/top"), moved])
+    moved = dataclasses.replace(ball_piece, name="ball/bottom.1", base="ball/bottom", split="page",
+                                faces_2d=np.asarray(ball_piece.faces_2d) + 150.0)  # a page-split patch
+    top = dataclasses.replace(ball_piece, name="ball/top", base="ball/top")
+    net = Net(pages=[(297.0, 420.0)], pieces=[top, moved])
     net_ref, _ = store.put("net", net_to_dataset(net))
     V, F = icosphere(2, 5.0, (9.0, 2.0, 0.5))  # off centre: some rays miss it
     egg = xr.Dataset({"vertices": (("vertex", "xyz"), V), "faces": (("face", "corner"), F)})
@@ -38,13 +40,17 @@ def test_a_call_per_piece_stores_what_the_group_call_stores(tmp_path, ball_piece
     tex = {"ball": [{"name": "egg", "ref": egg_ref, "mode": "inflation", "near_mm": None, "far_mm": None}]}
     kw = dict(net_ref=net_ref, textures=tex, mm_per_unit=1.0, store_url=store.url, dpi=60)
     whole = project_textures.fn(**kw)["refs"]
-    assert sorted(whole) == ["ball/bottom", "ball/top"]
+    assert sorted(whole) == ["ball/bottom.1", "ball/top"]
     one = {}
-    for name in ("ball/bottom", "ball/top"):
+    for name in ("ball/bottom", "ball/top"):  # a piece takes its patches
         part = project_textures.fn(**kw, pieces=[name])["refs"]
-        assert list(part) == [name]
+        assert list(part) == [{"ball/bottom": "ball/bottom.1"}.get(name, name)]
         one.update(part)
     assert one == whole  # content-addressed: the same artifacts, byte for byte
+    parts = [project_textures.fn(**kw, pieces=[name]) for name in ("ball/top", "ball/bottom")]
+    merged, group = merge_projections(parts), project_textures.fn(**kw)
+    assert merged["refs"] == group["refs"] and list(merged["refs"]) == sorted(group["refs"])
+    assert merged["stats"]["rays"] == group["stats"]["rays"] and merged["stats"]["dpi"] == 60
     hit = store.get(whole["ball/top"])["hit"].values
     assert 0 < hit.sum() < hit.size
     with pytest.raises(InputError, match="ball/side"):

@@ -137,20 +137,22 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
     textures : group -> [{"name", "ref" (a loaded surface), "mode", "near_mm", "far_mm"}] (no inks: colour is
         the next step's).
     frames : group -> [papermesh ref, fitted ref]: the fit's move of that group, applied to its textures.
-    pieces : only these pieces (net piece names) of the groups, e.g. one call per piece so that the pieces of
-        a big group run in parallel workers; each piece's artifact is the same as in a call for its group.
+    pieces : only these pieces of the groups (net patch names, or the piece a patch belongs to: `brain/top`
+        takes its page-split patches too), e.g. one call per piece so that the pieces of a big group run in
+        parallel workers (`merge_projections` joins their results); each artifact is the same as in a call
+        for the whole group.
     """
     logger = run_logger()
     store = Store(store_url)
     net = net_from_dataset(store.get(net_ref))
     only = None if pieces is None else set(pieces)
-    if only is not None and only - {p.name for p in net.pieces}:
-        raise InputError(f"no piece(s) {', '.join(sorted(only - {p.name for p in net.pieces}))} in the net",
-                         f"project_textures {net_ref}")
+    if only is not None and (unknown := only - {n for p in net.pieces for n in (p.name, p.base)}):
+        raise InputError(f"no piece(s) {', '.join(sorted(unknown))} in the net", f"project_textures {net_ref}")
     t0 = time.perf_counter()
     refs, created, rays = {}, [], 0
     for group, specs in sorted(textures.items()):
-        chosen = [p for p in net.pieces if group_of(p.name) == group and (only is None or p.name in only)]
+        chosen = [p for p in net.pieces
+                  if group_of(p.name) == group and (only is None or p.name in only or p.base in only)]
         if not chosen or not specs:
             continue
         fit = (1.0, np.zeros(3))
@@ -185,6 +187,20 @@ def project_textures(net_ref: str, textures: dict[str, list[dict]], mm_per_unit:
                 sum(len(s) for s in textures.values()), len(refs), rays, seconds, rays / max(seconds, 1e-9), dpi)
     return {"refs": refs, "created": created,
             "stats": {"rays": rays, "seconds": seconds, "rays_per_s": rays / max(seconds, 1e-9), "dpi": dpi}}
+
+
+def merge_projections(results: Sequence[Mapping]) -> dict:
+    """One `project_textures` result from those of calls on parts of the same groups (e.g. one per piece):
+    refs and created joined, rays and seconds summed (seconds: CPU spent, not wall)."""
+    refs = {p: r for res in results for p, r in res["refs"].items()}
+    rays = sum(res["stats"]["rays"] for res in results)
+    seconds = sum(res["stats"]["seconds"] for res in results)
+    dpis = {res["stats"]["dpi"] for res in results}
+    if len(dpis) > 1:
+        raise ValueError(f"merge_projections: results at different resolutions {sorted(dpis)}")
+    return {"refs": dict(sorted(refs.items())), "created": [r for res in results for r in res["created"]],
+            "stats": {"rays": rays, "seconds": seconds, "rays_per_s": rays / max(seconds, 1e-9),
+                      "dpi": dpis.pop() if dpis else DEFAULT_DPI}}
 
 
 @step_task("colour", version="1")
