@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import NestingError
-from nestcraft.tasks.cut.attempts import candidates, search_planes
+from nestcraft.tasks.cut.attempts import DROPPED, candidates, search_planes, try_plane
 from nestcraft.tasks.cut.envelope import CutResult
 from nestcraft.tasks.papermesh.approximate import approximate
 from nestcraft.workers import step_workers, submit, width
@@ -88,3 +88,17 @@ def test_first_plane_accepted_in_parallel(level):
     serial = _search(level, None)
     assert serial.attempts[-1].ok and serial.kept is None
     _same(serial, _search(level, None, parallel=True))
+
+
+def test_an_attempt_runs_only_while_its_token_exists(level, tmp_path):
+    """The search drops the attempts it no longer needs by removing their token files: an attempt whose
+    token is gone does no work; one whose token exists cuts and is tested."""
+    outer, kids = level
+    c = next(c for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None)
+    args = dict(outer=outer, children=kids, rank=c.rank, normal=c.direction, point=centroid_of(kids),
+                mm_per_unit=MM, face_budget=BUDGET, accept=Reject())
+    gone = try_plane(**args, token=str(tmp_path / "removed"))
+    assert gone.result is None and gone.attempt.reason == DROPPED and gone.attempt.cut_s == 0
+    (tmp_path / "kept").touch()
+    kept = try_plane(**args, token=str(tmp_path / "kept"))
+    assert kept.attempt.ok and kept.kept == len(kept.result.pieces) and kept.attempt.cut_s > 0

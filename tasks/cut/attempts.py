@@ -14,6 +14,9 @@ one choose the same cut. At most `window - 1` attempts past the chosen one are c
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, wait
@@ -28,6 +31,7 @@ from nestcraft.tolerances import TOL
 from nestcraft.workers import Job
 
 DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the same plane
+DROPPED = "dropped: a plane before it was chosen"  # an attempt the search no longer needed (never listed)
 
 
 @dataclass(frozen=True)
@@ -99,16 +103,22 @@ def candidates(ranking_directions: np.ndarray, children: list[tuple[np.ndarray, 
 
 def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndarray, np.ndarray]], rank: int,
               normal: np.ndarray, point: np.ndarray, mm_per_unit: float, face_budget: int, tol=TOL,
-              min_gap_mm: float | None = None, accept: Accept | None = None) -> Outcome:
+              min_gap_mm: float | None = None, accept: Accept | None = None, token: str | None = None) -> Outcome:
     """Cut along one plane (with convex cavities if that fails, and with shared cavities at the paper's gap
     if that fails too), then `accept` the cut: it returns None or why not, or (that, something to keep).
-    A module-level function of plain arguments, so a worker process can run it."""
+    A module-level function of plain arguments, so a worker process can run it. With a `token` (a file's
+    path), each phase starts only while that file exists: the search removes it when the plane is no longer
+    needed, and the attempt ends as DROPPED."""
     t0 = time.perf_counter()
+    if token is not None and not os.path.exists(token):
+        return Outcome(None, CutAttempt(rank, DROPPED))
     try:
         result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, min_gap_mm=min_gap_mm)
     except (NestingError, BudgetError, MeshError) as exc:
         if getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's own cut
             return Outcome(None, CutAttempt(rank, str(exc), time.perf_counter() - t0))
+        if token is not None and not os.path.exists(token):
+            return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
         try:  # the same plane with convex cavities, which part cleanly
             result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, hull_cavities=True,
                                min_gap_mm=min_gap_mm)
@@ -124,6 +134,8 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
             if result is None:
                 return Outcome(None, CutAttempt(rank, why, time.perf_counter() - t0))
     t1 = time.perf_counter()
+    if token is not None and not os.path.exists(token):
+        return Outcome(None, CutAttempt(rank, DROPPED, t1 - t0))
     verdict = accept(result) if accept is not None else None
     why, kept = verdict if isinstance(verdict, tuple) else (verdict, None)
     return Outcome(result, CutAttempt(rank, why or "ok", t1 - t0, time.perf_counter() - t1), kept)
@@ -169,29 +181,42 @@ def search_planes(
     if len(cut_at) == max_attempts:  # the search stops after its last allowed cut
         visits = visits[: cut_at[-1] + 1] if cut_at else []
 
+    width = max(1, int(window)) if submit is not None else 1
+    tokens = tempfile.mkdtemp(prefix="nestcraft-planes-") if width > 1 else None
+
     def launch(j: int) -> Job:
         c = visits[cut_at[j]]
         kwargs = dict(outer=outer, children=children, rank=c.rank, normal=c.direction,
                       point=point(c.direction) if callable(point) else point, mm_per_unit=mm_per_unit,
                       face_budget=face_budget, tol=tol, min_gap_mm=min_gap_mm, accept=accept)
-        return submit(try_plane, kwargs) if submit is not None else Job(value=try_plane(**kwargs))
+        if tokens is None:
+            return Job(value=try_plane(**kwargs))
+        token = os.path.join(tokens, str(j))
+        open(token, "w").close()
+        return submit(try_plane, {**kwargs, "token": token})
 
     jobs: dict[int, Job] = {}
     outcomes: dict[int, Outcome] = {}
-    launched, width = 0, max(1, int(window)) if submit is not None else 1
-    chosen = None
-    while chosen is None and len(outcomes) < len(cut_at):
-        first_ok = min((j for j, o in outcomes.items() if o.attempt.ok), default=len(cut_at))
-        while launched < first_ok and len(jobs) < width:  # never past a plane already known to work
-            jobs[launched] = launch(launched)
-            launched += 1
-        running = [job.future for job in jobs.values() if job.future is not None and not job.done()]
-        if running and not any(job.done() for job in jobs.values()):
-            wait(running, return_when=FIRST_COMPLETED)
-        for j in [j for j, job in jobs.items() if job.done()]:
-            outcomes[j] = jobs.pop(j).result()
-        earliest = next((j for j in range(len(cut_at)) if j not in outcomes), len(cut_at))
-        chosen = next((j for j in range(earliest) if outcomes[j].attempt.ok), None)
+    launched, chosen = 0, None
+    try:
+        while chosen is None and len(outcomes) < len(cut_at):
+            first_ok = min((j for j, o in outcomes.items() if o.attempt.ok), default=len(cut_at))
+            while launched < first_ok and len(jobs) < width:  # never past a plane already known to work
+                jobs[launched] = launch(launched)
+                launched += 1
+            running = [job.future for job in jobs.values() if job.future is not None and not job.done()]
+            if running and not any(job.done() for job in jobs.values()):
+                wait(running, return_when=FIRST_COMPLETED)
+            for j in [j for j, job in jobs.items() if job.done()]:
+                outcomes[j] = jobs.pop(j).result()
+            earliest = next((j for j in range(len(cut_at)) if j not in outcomes), len(cut_at))
+            chosen = next((j for j in range(earliest) if outcomes[j].attempt.ok), None)
+    finally:  # the attempts still running are no longer needed: they stop at their next phase
+        for job in jobs.values():
+            if job.future is not None:
+                job.future.cancel()
+        if tokens is not None:
+            shutil.rmtree(tokens, ignore_errors=True)
     attempts: list[CutAttempt] = []
     for k, c in enumerate(visits):
         if c.skip is not None:
