@@ -469,10 +469,29 @@ def level_cavities(OV, OF, kids, mm_per_unit: float, tol=TOL, hull: bool = False
     return list(gaps), [(v.copy(), f.copy()) for v, f in cavities]
 
 
+_CHECKED: dict[str, bool] = {}  # digests of the levels' cavities that passed `_check_cavities`
+
+
 def _check_cavities(OV, OF, kids, cavities, groups=None) -> None:
     """Each grown cavity (one per group of children, see `shared_cavity`; default one per child) is a clean
-    closed surface inside the outer, apart from the others, around its children."""
+    closed surface inside the outer, apart from the others, around its children. Plane-independent, so the
+    fallback's attempts share a pass: memoised per process by a digest of the inputs (a failure is checked
+    again, and raises again)."""
     groups = groups or [[k] for k in range(len(kids))]
+    h = hashlib.sha256(repr(groups).encode())
+    for a in (OV, OF, *(x for kid in kids for x in kid), *(x for cv in cavities for x in cv)):
+        h.update(repr((a.dtype, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.hexdigest()
+    if key in _CHECKED:
+        return
+    _check_cavities_once(OV, OF, kids, cavities, groups)
+    if len(_CHECKED) >= CAVITY_MEMO:
+        _CHECKED.pop(next(iter(_CHECKED)))
+    _CHECKED[key] = True
+
+
+def _check_cavities_once(OV, OF, kids, cavities, groups) -> None:
     for i, (V, F) in enumerate(cavities):
         k = groups[i][0]
         r = mesh_report(V, F)

@@ -7,6 +7,7 @@ from the uncut surface, where is the uncut section, and do these faces keep clea
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,8 @@ SHIFTS = (1.0, 2.0, 4.0, 8.0)  # outward offsets (in keep-out distances) tried s
 HUG_SHARE = 0.5  # where the uncut surface is closer to a keep-out face than the keep-out distance (a cavity
 # grown around a sharp corner of a coarse child, a child touching its parent), repaired faces keep this share of
 # that distance from it instead
+FLOOR_MEMO = 256  # keep-out floors (`keep_out_floors`) kept per process, by a digest of their surfaces
+_FLOORS: dict[str, np.ndarray] = {}
 
 
 @dataclass(frozen=True)
@@ -190,11 +193,21 @@ def keep_out_floors(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, G: np.ndarray
     than the keep-out, so every move of a nearby rim vertex (whose faces span that corner) was refused, and the
     plane's slivers stayed. Elsewhere the keep-out is unchanged; a floor is zero only where the uncut surface
     already touches the keep-out (the cut refuses such cavities before)."""
-    floor = np.full(len(G), float(dist))
-    if dist > 0 and len(G):
-        _, face, d, _, _ = close_face_pairs(V0, F0, V, G, dist)
-        np.minimum.at(floor, face, np.minimum(dist, HUG_SHARE * d))
-    return floor
+    h = hashlib.sha256(repr(float(dist)).encode())
+    for a in (V0, F0, V, G):
+        a = np.asarray(a)
+        h.update(repr((a.dtype, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.hexdigest()
+    if key not in _FLOORS:  # the same surfaces come back for every plane a level tries
+        floor = np.full(len(G), float(dist))
+        if dist > 0 and len(G):
+            _, face, d, _, _ = close_face_pairs(V0, F0, V, G, dist)
+            np.minimum.at(floor, face, np.minimum(dist, HUG_SHARE * d))
+        if len(_FLOORS) >= FLOOR_MEMO:
+            _FLOORS.pop(next(iter(_FLOORS)))
+        _FLOORS[key] = floor
+    return _FLOORS[key].copy()
 
 
 def face_samples(tris: np.ndarray) -> np.ndarray:
