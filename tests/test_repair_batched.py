@@ -20,3 +20,17 @@ def test_face_min_angles_and_edges_equal_one_face_at_a_time():
     assert got_a.tolist() == want_a
     assert np.array_equal(got_e, want_e, equal_nan=True)
     assert got_a[0] == 0.0 and got_a[5] == 0.0 and (got_a > 0).sum() > 400
+
+
+def test_batched_scores_equal_one_ring_at_a_time():
+    from nestcraft.tasks.cut.repair import _score, _scores
+    from nestcraft.tasks.cut.rim import Limits
+
+    rng = np.random.default_rng(4)
+    lim = Limits(min_angle_deg=20.0, min_edge=0.3, fidelity=1.0)
+    rings = [rng.normal(size=(6, 3, 3)) for _ in range(200)]
+    rings[3][2, 1] = rings[3][2, 0]  # a zero-length edge in one face
+    rings[7][0, :, 2] = 0.0
+    rings[7][0, 2] = (rings[7][0, 0] + rings[7][0, 1]) / 2  # a flat face
+    assert _scores(rings, lim) == [_score(r, lim) for r in rings]
+    assert _scores([], lim) == []

@@ -346,13 +346,17 @@ def _try_move(m: RimMesh, ref: Reference, v: int, by_score: bool) -> bool:
     project = ref.on_section if m.plane[v] else ref.on_surface
     shifts = (0.0, *ref.shifts)
     projected = [project(p) for p in base]  # once per base point, for every shift
+    valid = []  # (k, q, tris) of the candidates whose ring is valid; their scores in one batch
     for k, (at, s) in enumerate(itertools.product(projected, shifts)):
         q = _plane_point(m, at + s * nu) if m.plane[v] else at + s * nu
         m.V[v] = q
         tris = _ring_state(m, ring, old_normals, {v}, sides, lim)
-        if tris is not None and (score := _score(tris, lim)) > old_score:
-            scored.append(((-score[0], -score[1], k), q, tris))
+        if tris is not None:
+            valid.append((k, q, tris))
         m.V[v] = old
+    for (k, q, tris), score in zip(valid, _scores([t for _, _, t in valid], lim), strict=True):
+        if score > old_score:
+            scored.append(((-score[0], -score[1], k), q, tris))
     for _, q, tris in sorted(scored, key=lambda x: x[0] if by_score else x[0][2])[:MAX_TRIALS]:
         m.V[v] = q
         if _accept(m, ref, tris, anchor, []):
@@ -364,8 +368,22 @@ def _try_move(m: RimMesh, ref: Reference, v: int, by_score: bool) -> bool:
 def _score(tris: np.ndarray, lim: Limits) -> tuple[float, float]:
     """(worst share of the angle or edge limit, capped at 1; smallest angle) of a face ring, compared
     lexicographically with a small tolerance so rounding is no improvement."""
-    a, e = min_angle(tris), min_edge(tris)
+    return _score_of(min_angle(tris), min_edge(tris), lim)
+
+
+def _score_of(a: float, e: float, lim: Limits) -> tuple[float, float]:
     return round(min(1.0, a / np.radians(lim.min_angle_deg), e / lim.min_edge), 9), round(a, 9)
+
+
+def _scores(rings: list[np.ndarray], lim: Limits) -> list[tuple[float, float]]:
+    """`_score` of each of equally long (R, 3, 3) face rings, in one batch (a ring's smallest angle and edge
+    are the smallest of its faces' `face_min_angles` and `face_min_edges`: the same values)."""
+    if not rings:
+        return []
+    tris = np.concatenate(rings)
+    a = face_min_angles(tris).reshape(len(rings), -1).min(axis=1).tolist()
+    e = face_min_edges(tris).reshape(len(rings), -1).min(axis=1).tolist()
+    return [_score_of(x, y, lim) for x, y in zip(a, e, strict=True)]
 
 
 def move_within_limits(m: RimMesh, ref: Reference, v: int, q: np.ndarray) -> bool:
