@@ -410,3 +410,77 @@ def test_setting_down_keeps_a_real_fall_a_fall():
     steep = check_stability(_tilted(hollow_box() + [inner_box()], 12.0))
     assert not steep.stable and steep.set_down_deg == 0.0
     assert all(b.settle_turn_deg > 8.0 for b in steep.bodies)
+
+
+def test_shrink_hull_from_the_centroid_equals_the_linear_program():
+    """The vertices' centroid as interior point gives the vertices the Chebyshev centre (linprog) gave, up to
+    round-off and order, on random hulls of every shape: fat, flat slabs (the centroid too shallow: the linear
+    program is used) and slabs thinner than twice the margin (nothing left, by both methods)."""
+    from nestcraft.tasks.stability.physics import INTERIOR_DEPTH, shrink_hull, shrink_hull_by_linprog
+
+    rng = np.random.default_rng(7)
+    kinds = {"fat": 0, "thin": 0, "gone": 0, "shallow": 0}
+    for _ in range(200):
+        P = rng.normal(size=(int(rng.integers(4, 60)), 3)) * rng.uniform(0.05, 30.0, size=3)
+        by = float(rng.choice([0.01, 0.1, 1.0]))
+        new, old = shrink_hull(P, by), shrink_hull_by_linprog(P, by)
+        if len(old) == 0:
+            assert len(new) == 0
+            kinds["gone"] += 1
+            continue
+        d = np.linalg.norm(new[:, None] - old[None], axis=2)
+        assert max(d.min(axis=1).max(), d.min(axis=0).max()) < 1e-9 * np.ptp(P, axis=0).max()
+        assert ConvexHull(new).volume == pytest.approx(ConvexHull(old).volume, rel=1e-9)
+        hull = ConvexHull(P)
+        eq = hull.equations
+        depth = -(eq[:, :3] @ P[hull.vertices].mean(axis=0) + eq[:, 3] + by).max()
+        kinds["shallow" if depth <= INTERIOR_DEPTH * by else "thin" if np.ptp(P, axis=0).min() < 1.0 else "fat"] += 1
+    assert min(kinds.values()) > 0, kinds  # every path was taken
+
+
+def test_cross_equals_numpy_bitwise():
+    from nestcraft.tasks.stability.convex_parts import _cross
+
+    rng = np.random.default_rng(3)
+    for sa, sb in (((40, 3), (40, 3)), ((6, 3, 3), (6, 3, 3)), ((5, 1, 3), (1, 4, 3)), ((4, 3), (3,))):
+        a, b = rng.normal(size=sa), rng.normal(size=sb)
+        assert np.array_equal(_cross(a, b), np.cross(a, b))
+
+
+def test_cached_obj_text_is_the_shrunk_hulls_in_simulation_units(tmp_path):
+    from nestcraft.tasks.stability import assembly
+    from nestcraft.tasks.stability.physics import read_obj_parts, write_hulls_obj
+
+    bowl = hollow_box()[0]
+    s = shell_inertia(bowl.vertices, bowl.faces, bowl.density)
+    parts, local, text = assembly._hulls(bowl, s, slab_parts, "slab", {})
+    write_hulls_obj(tmp_path / "a.obj", local, 1.0 / assembly.UNIT_MM)
+    assert (tmp_path / "a.obj").read_text() == text
+    back = read_obj_parts(tmp_path / "a.obj")
+    assert len(back) == len(local) > 1
+    for p, q in zip(back, local, strict=True):
+        assert ConvexHull(p).volume == pytest.approx(ConvexHull(q / assembly.UNIT_MM).volume, rel=1e-6)
+
+
+def test_stop_early_skips_the_second_pose_of_a_failing_level_only():
+    """The floating inner box fails in both poses. With `stop_early` the first pose's result is that of the full
+    check and the other is marked not simulated; the level fails and names the simulated pose's failures. A
+    standing level is checked in full, whichever pose goes first."""
+    from nestcraft.tasks.stability.assembly import not_simulated
+
+    pieces, inner = hollow_box(), [inner_box(lift=5.0)]
+    full = check_assembly(pieces, inner, seconds=1.0)
+    assert not full.assembled.stable and not full.opened.stable
+    quick = check_assembly(pieces, inner, seconds=1.0, stop_early=True)
+    assert quick.assembled == full.assembled and quick.opened == not_simulated("opened")
+    assert not quick.opened.simulated and quick.opened.bodies == () and quick.opened.steps == 0
+    assert not quick.stable and quick.failures == full.assembled.failures and quick.removed == full.removed
+    other = check_assembly(pieces, inner, seconds=1.0, stop_early=True, first="opened")
+    assert other.opened == full.opened and not other.assembled.simulated
+    assert not other.stable and other.failures == full.opened.failures
+    standing = check_assembly(pieces, [inner_box()], seconds=1.0)
+    for first in ("assembled", "opened"):
+        again = check_assembly(pieces, [inner_box()], seconds=1.0, stop_early=True, first=first)
+        assert again == standing and again.stable and again.opened.simulated
+    with pytest.raises(InputError, match="first pose"):
+        check_assembly(pieces, inner, first="lid")

@@ -40,12 +40,12 @@ import numpy as np
 from nestcraft.errors import InputError, MeshError, NestingError
 from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
 from nestcraft.tasks.stability.physics import (
+    hulls_obj_text,
     mesh_digest,
     quiet_stdout,
     shell_inertia,
     shrink_hull,
     vertex_normals,
-    write_hulls_obj,
 )
 from nestcraft.tasks.stability.resting import resting_rotation
 
@@ -125,6 +125,7 @@ class StabilityResult:
     parts: int  # convex hulls simulated in total
     wall_s: float = field(compare=False)
     set_down_deg: float = 0.0  # how far the display pose was turned to rest on its hull facet before the run
+    simulated: bool = True  # False: the pose was skipped (`check_assembly(stop_early=True)`), nothing is known of it
 
     @property
     def failures(self) -> tuple[str, ...]:
@@ -139,7 +140,12 @@ class StabilityResult:
 
 @dataclass(frozen=True)
 class AssemblyResult:
-    """Both poses of one level: assembled on the table, and opened with the top piece(s) lifted off."""
+    """Both poses of one level: assembled on the table, and opened with the top piece(s) lifted off.
+
+    With `check_assembly(stop_early=True)` a failed first pose (by default the assembled one) leaves the other
+    unsimulated (`simulated` False, no bodies, not stable): the level fails either way, and `failures` names
+    the failures of the pose that was simulated.
+    """
 
     assembled: StabilityResult
     opened: StabilityResult
@@ -344,13 +350,15 @@ def _set_down(bodies: list[Body], shell, lowest: float, ground: float, max_tilt_
     return rotation, np.array([0.0, 0.0, lowest - float(z.min())]), tilt, centre
 
 
-_HULLS: OrderedDict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = OrderedDict()
+Hulls = tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], str]  # parts, shrunk hulls, their OBJ text
+_HULLS: OrderedDict[str, Hulls] = OrderedDict()
 _HULLS_LOCK = threading.Lock()  # threads of a worker may share it (pybullet itself runs in one at a time)
 HULL_CACHE_SIZE = 64  # bodies whose hulls the process keeps (a level's children across its plane attempts)
 
 
-def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-    """A dynamic body's convex parts and their hulls shrunk by the margin in its principal frame.
+def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> Hulls:
+    """A dynamic body's convex parts, their hulls shrunk by the margin in its principal frame, and the OBJ text of
+    those in simulation units (which pybullet loads).
 
     Cached by content (vertices, faces, density, decomposition, margin), in the caller's `cache` and in a
     process-wide LRU of HULL_CACHE_SIZE bodies, so a level's children, rebuilt as new Body objects for every
@@ -362,7 +370,8 @@ def _hulls(b: Body, s, split, decomposition: str, cache: dict) -> tuple[tuple[np
     if hit is None:
         parts = tuple(_frozen(p) for p in split(b.vertices, b.faces, source=b.name))
         local = tuple(shrink_hull((p - s.centre) @ s.axes, MARGIN_MM) for p in parts)  # principal frame at the COM
-        hit = (parts, tuple(_frozen(p) for p in local if len(p) >= 4))
+        local = tuple(_frozen(p) for p in local if len(p) >= 4)
+        hit = (parts, local, hulls_obj_text(local, 1.0 / UNIT_MM) if local else "")
     cache[key] = hit
     with _HULLS_LOCK:
         _HULLS[key] = hit
@@ -420,7 +429,7 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_r
             if not local:
                 raise MeshError(f"every convex part is thinner than twice the {MARGIN_MM} mm collision margin", b.name)
             path = tmp / f"body{i}.obj"
-            write_hulls_obj(path, local, 1.0 / UNIT_MM)
+            path.write_text(h[2])
             shape = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=client)
             body = pb.createMultiBody(
                 s.mass_g * 1e-3,
@@ -543,6 +552,8 @@ def check_assembly(
     removed: list[str] | None = None,
     on_table_mm: float = 0.5,
     support: list[Body] | None = None,
+    stop_early: bool = False,
+    first: Literal["assembled", "opened"] = "assembled",
     **options,
 ) -> AssemblyResult:
     """Check the two poses of one level: assembled (pieces + inner level) and opened (top pieces lifted off).
@@ -555,6 +566,10 @@ def check_assembly(
         point is more than `on_table_mm` above the table
     support : fixed bodies the level rests in, in both poses (for an inner level: the pieces of its opened
         parent that stay on the table); the table is then under them
+    stop_early : when the pose simulated first fails, do not simulate the other (the level fails anyway; a
+        plane search that only needs the verdict saves the second check): that pose is then `not_simulated`
+    first : which pose is simulated first. Each pose is its own world, so the order changes no result; with
+        `stop_early` it chooses which pose a failing level is judged by (the opened pose is the cheaper one)
     options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, ...)
     """
     held = [dataclasses.replace(b, fixed=True) for b in support or []]
@@ -578,6 +593,18 @@ def check_assembly(
             "stability",
         )
     options.setdefault("hull_cache", {})  # both poses share their bodies' hulls
-    assembled = check_stability(everything + held, seconds, ground_z=ground, pose="assembled", **options)
-    opened = check_stability(kept + inner + held, seconds, ground_z=ground, pose="opened", **options)
+    if first not in ("assembled", "opened"):
+        raise InputError(f"unknown first pose {first!r}; expected 'assembled' or 'opened'", "stability")
+    worlds = {"assembled": everything + held, "opened": kept + inner + held}
+    done: dict[str, StabilityResult] = {}
+    for pose in sorted(worlds, key=lambda p: p != first):
+        done[pose] = check_stability(worlds[pose], seconds, ground_z=ground, pose=pose, **options)
+        if stop_early and not done[pose].stable:
+            break
+    assembled, opened = (done[p] if p in done else not_simulated(p) for p in ("assembled", "opened"))
     return AssemblyResult(assembled, opened, tuple(removed))
+
+
+def not_simulated(pose: str) -> StabilityResult:
+    """The result of a pose that was skipped: no bodies, no steps, not stable (it was not shown to stand)."""
+    return StabilityResult(False, pose, (), 0.0, 0, 0, 0.0, simulated=False)

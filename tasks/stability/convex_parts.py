@@ -79,9 +79,17 @@ def _is_cap(V, F, normals, members, neighbours, member_mask, tol):
         return True
     fi, ci = np.broadcast_to(idx[:, None], (len(idx), 3))[boundary], corner[boundary]
     a, b = V[F[fi, ci]], V[F[fi, (ci + 1) % 3]]
-    side = np.cross(b - a, normals[fi])
+    side = _cross(b - a, normals[fi])
     side /= np.linalg.norm(side, axis=1, keepdims=True)
     return bool(np.einsum("epi,ei->ep", P[None] - a[:, None], side).max() <= tol)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of (..., 3) arrays by its own formula (bitwise equal results), without its per-call overhead,
+    which dominated the many small cross products of growing caps."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def face_neighbours(faces: np.ndarray, source: str = "mesh") -> np.ndarray:
@@ -224,7 +232,7 @@ def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
     nf = normals[idx][:, None].repeat(3, axis=1)
     convex = ~mask[g] & (np.einsum("mki,mki->mk", c - a, nf) < 0)
     sharp = convex & (np.einsum("mki,mki->mk", nf, normals[g]) < cos_sharp)
-    side = np.cross(b - a, nf)
+    side = _cross(b - a, nf)
     side /= np.maximum(np.linalg.norm(side, axis=2, keepdims=True), 1e-300)
     pull = np.zeros((len(V), 3))
     for k in range(3):
@@ -235,7 +243,7 @@ def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
     norm = np.linalg.norm(pull, axis=1, keepdims=True)
     pull = np.divide(pull, norm, out=np.zeros_like(pull), where=norm > 1e-12)
     across = np.unique(g[convex])
-    planes = np.c_[normals[across], -np.einsum("ki,ki->k", normals[across], V[F[across, 0]])]
+    planes = np.column_stack([normals[across], -np.einsum("ki,ki->k", normals[across], V[F[across, 0]])])
     return pull, planes
 
 

@@ -77,18 +77,34 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
 
 
+INTERIOR_DEPTH = 0.1  # the vertices' centroid serves as interior point if it lies this x `by` inside the shrunk hull
+
+
 def shrink_hull(points: np.ndarray, by: float) -> np.ndarray:
     """(Q, 3) vertices of the convex hull of `points` with every facet moved inward by `by`.
 
     Bullet rounds each hull by its collision margin; shrinking the hull by the margin first makes
     the rounded shape lie inside the true hull and coincide with its facets, so touching pieces
     start touching, not overlapping. A hull thinner than 2 `by` vanishes: (0, 3) is returned.
+
+    The intersection needs a point strictly inside the shrunk hull. The centroid of the hull's vertices
+    lies inside the hull; when it is deeper than INTERIOR_DEPTH x `by` inside the shrunk one (it is for
+    all but slivers), it is used, else the deepest point (Chebyshev centre) is found by a linear program,
+    which also tells whether anything is left. Both give the same vertices up to round-off (and order).
     """
     P = np.asarray(points, np.float64)
     hull = ConvexHull(P)
     eq = hull.equations.copy()  # n . x + d <= 0 inside
     eq[:, 3] += by
-    # the deepest interior point (Chebyshev centre) tells whether anything is left
+    centroid = hull.points[hull.vertices].mean(axis=0)
+    depth = -float((eq[:, :3] @ centroid + eq[:, 3]).max())  # distance to the nearest shrunk facet plane
+    if depth > max(INTERIOR_DEPTH * by, 1e-6 * max(by, 1e-12)):
+        return HalfspaceIntersection(eq, centroid).intersections
+    return _shrink_by_linprog(eq, by)
+
+
+def _shrink_by_linprog(eq: np.ndarray, by: float) -> np.ndarray:
+    """`shrink_hull` of the shrunk facet planes `eq` from their Chebyshev centre (empty if nothing is left)."""
     res = linprog(
         np.r_[np.zeros(3), -1.0],
         A_ub=np.c_[eq[:, :3], np.ones(len(eq))],
@@ -99,6 +115,13 @@ def shrink_hull(points: np.ndarray, by: float) -> np.ndarray:
     if res.status != 0 or res.x[3] <= 1e-6 * max(by, 1e-12):
         return np.zeros((0, 3))
     return HalfspaceIntersection(eq, res.x[:3]).intersections
+
+
+def shrink_hull_by_linprog(points: np.ndarray, by: float) -> np.ndarray:
+    """`shrink_hull` always from the Chebyshev centre (the former method; kept for tests and benchmarks)."""
+    eq = ConvexHull(np.asarray(points, np.float64)).equations.copy()
+    eq[:, 3] += by
+    return _shrink_by_linprog(eq, by)
 
 
 def mesh_digest(vertices: np.ndarray, faces: np.ndarray, *extra: object) -> str:
@@ -188,6 +211,11 @@ def quiet_stdout():
 
 def write_hulls_obj(path: Path, parts: tuple[np.ndarray, ...], scale: float = 1.0) -> None:
     """Write point sets as an OBJ with one object per convex hull (pybullet loads it as a compound)."""
+    path.write_text(hulls_obj_text(parts, scale))
+
+
+def hulls_obj_text(parts: tuple[np.ndarray, ...], scale: float = 1.0) -> str:
+    """The text `write_hulls_obj` writes (a cached body keeps it, so its hulls are not rebuilt for every check)."""
     lines, base = [], 1
     for i, points in enumerate(parts):
         hull = ConvexHull(np.asarray(points, np.float64) * scale)
@@ -198,7 +226,7 @@ def write_hulls_obj(path: Path, parts: tuple[np.ndarray, ...], scale: float = 1.
         lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in hull.points[used]]
         lines += [f"f {a} {b} {c}" for a, b, c in remap[hull.simplices]]
         base += len(used)
-    path.write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
 
 
 def read_obj_parts(path: Path) -> tuple[np.ndarray, ...]:
