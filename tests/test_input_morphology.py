@@ -59,6 +59,16 @@ def test_off_grid_spacing_falls_back_to_scipy():
                                   ndi.distance_transform_edt(~mask, sampling=spacing) <= 2.0)
 
 
+def test_radius_spanning_many_voxels_falls_back():
+    mask = np.zeros((9, 9, 9), bool)
+    mask[4, 4, 4] = True
+    spacing = (0.0625, 0.0625, 0.0625)  # 4 mm is 64 voxels: 3 x 64 passes of uint16 would be slower than scipy
+    assert morph.within_mm(mask, 4.0, spacing) is None
+    assert morph.within_mm(mask, 0.25, spacing) is not None
+    np.testing.assert_array_equal(morph.dilate_mm(mask, 4.0, spacing),
+                                  ndi.distance_transform_edt(~mask, sampling=spacing) <= 4.0)
+
+
 def test_radius_too_large_for_uint16_falls_back():
     mask = np.zeros((9, 9, 9), bool)
     mask[4, 4, 4] = True

@@ -24,6 +24,9 @@ FILL_MODES = ("none", "slices", "3d")
 
 
 GRID_UNITS = (1, 2, 4, 8, 16)  # voxel sizes that are whole multiples of 1/q mm get exact integer distances
+# `within_mm` passes over the array twice per voxel of reach and axis, ~1 ns per voxel and byte each; scipy's
+# transform costs ~200 ns per voxel whatever the radius. Past this many reach-bytes scipy is used.
+MAX_WINDOW_BYTES = 96
 
 
 def dilate_mm(mask: np.ndarray, radius_mm: float, spacing: tuple[float, float, float]) -> np.ndarray:
@@ -56,7 +59,8 @@ def within_mm(features: np.ndarray, radius_mm: float, spacing: tuple[float, floa
     scipy computes is exactly n / q^2 for a whole n, so the test is `n <= n_max` with n_max from the same float
     comparison; n is the separable min-plus of per-axis squared offsets (u_a * k)^2 over a window of the
     radius, in uint8 or uint16 saturated just above n_max. Returns None when no q fits, the radius needs
-    more than uint16, or there is no feature (the caller then uses scipy).
+    more than uint16 or spans too many voxels (`MAX_WINDOW_BYTES`), or there is no feature (the caller then
+    uses scipy).
     """
     units = _grid_units(spacing)
     if units is None or not features.any():
@@ -76,12 +80,14 @@ def within_mm(features: np.ndarray, radius_mm: float, spacing: tuple[float, floa
         dtype = np.uint16
     else:
         return None
+    reach = [math.isqrt(n_max) // unit for unit in u]  # largest k with (u k)^2 <= n_max, per axis
+    if sum(reach) * np.dtype(dtype).itemsize > MAX_WINDOW_BYTES:
+        return None
     squared = np.where(features, dtype(0), dtype(cap))
     spare = np.empty_like(squared)
     for axis in range(3):
-        reach = math.isqrt(n_max) // u[axis]  # largest k with (u k)^2 <= n_max
-        if reach:
-            _min_plus(squared, spare, axis, u[axis], reach, cap)
+        if reach[axis]:
+            _min_plus(squared, spare, axis, u[axis], reach[axis], cap)
             squared, spare = spare, squared
     return squared <= n_max
 
