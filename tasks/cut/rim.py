@@ -118,6 +118,11 @@ class Reference:
             fc = t.mean(axis=1)
             self._spheres.append((fc, np.linalg.norm(t - fc[:, None], axis=2).max(axis=1)))
             self._floors.append(keep_out_floors(self.V0, self.F0, V, G, dist))
+        # the same per face of all keep-out meshes together, for `clear`: (K, 3, 3) corners, centres, radii,
+        # keep-out distance and floor
+        k = [(V[G], fc, fr, np.full(len(G), float(dist)), floor) for (V, G, dist), (fc, fr), floor
+             in zip(limits.keep_out, self._spheres, self._floors, strict=True)]
+        self._keep_out = [np.concatenate(x) for x in zip(*k, strict=True)] if k else None
         self.segments = section_segments(V0, F0, normal, offset)
         self._closest = PointMeshQuery(self.V0, self.F0)  # the uncut surface, queried for every candidate
         self._memo: dict[tuple, object] = {}  # error and on_surface by their arguments' bytes: the repair asks
@@ -147,27 +152,23 @@ class Reference:
     def clear(self, tris: np.ndarray) -> bool:
         """The faces keep their distance to every keep-out mesh (exact triangle-pair distances to the mesh
         faces that can come that close)."""
+        if self._keep_out is None:
+            return True
+        kt, fc, fr, dist, floor = self._keep_out
         centre = tris.reshape(-1, 3).mean(axis=0)
         radius = float(np.linalg.norm(tris.reshape(-1, 3) - centre, axis=1).max())
-        tc = tr = None
-        ta, tb, floors = [], [], []  # the close pairs of every keep-out mesh, measured in one batch
-        for (V, G, dist), (fc, fr), floor in zip(self.limits.keep_out, self._spheres, self._floors, strict=True):
-            near = np.flatnonzero(np.linalg.norm(fc - centre, axis=1) <= radius + fr + dist)
-            if len(near) == 0:
-                continue
-            if tc is None:
-                tc = tris.mean(axis=1)
-                tr = np.linalg.norm(tris - tc[:, None], axis=2).max(axis=1)
-            a = np.repeat(np.arange(len(tris)), len(near))
-            b = np.tile(near, len(tris))
-            close = np.linalg.norm(tc[a] - fc[b], axis=1) - tr[a] - fr[b] < dist  # the others are clear
-            if close.any():
-                ta.append(tris[a[close]])
-                tb.append(V[G[b[close]]])
-                floors.append(floor[b[close]])
-        if not ta:
+        near = np.flatnonzero(np.linalg.norm(fc - centre, axis=1) <= radius + fr + dist)
+        if len(near) == 0:
             return True
-        return not (triangle_pair_distance(np.concatenate(ta), np.concatenate(tb)) < np.concatenate(floors)).any()
+        tc = tris.mean(axis=1)
+        tr = np.linalg.norm(tris - tc[:, None], axis=2).max(axis=1)
+        a = np.repeat(np.arange(len(tris)), len(near))
+        b = np.tile(near, len(tris))
+        close = np.linalg.norm(tc[a] - fc[b], axis=1) - tr[a] - fr[b] < dist[b]  # the others are clear
+        if not close.any():
+            return True
+        a, b = a[close], b[close]
+        return not (triangle_pair_distance(tris[a], kt[b]) < floor[b]).any()
 
     def on_surface(self, p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, np.float64)
