@@ -162,7 +162,7 @@ def topology(faces: np.ndarray, n_vertices: int) -> Topology:
     oriented = bool(np.all(np.diff(sorted_key) > 0))
     pos = np.clip(np.searchsorted(sorted_key, twin_key), 0, len(key) - 1)
     oriented = oriented and bool(np.all(sorted_key[pos] == twin_key))
-    n_used = len(np.unique(tail))
+    n_used = int(np.count_nonzero(np.bincount(tail, minlength=n_vertices)))  # np.unique is 20x slower here (numpy 2.4)
     components, _ = face_components(faces, n_vertices)
     manifold = False
     if closed and oriented:

@@ -27,10 +27,9 @@ from skimage import measure
 
 from nestcraft.errors import CatalogError, InputError, MeshError
 from nestcraft.geometry.measure import face_volumes, signed_volume
-from nestcraft.geometry.topology import face_components, weld
+from nestcraft.geometry.topology import face_components, topology, weld
 from nestcraft.resources import check_memory
 from nestcraft.tasks.input import morphology as morph
-from nestcraft.tasks.input.fast_topology import topology
 from nestcraft.tolerances import TOL
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
