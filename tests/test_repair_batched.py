@@ -34,3 +34,55 @@ def test_batched_scores_equal_one_ring_at_a_time():
     rings[7][0, 2] = (rings[7][0, 0] + rings[7][0, 1]) / 2  # a flat face
     assert _scores(rings, lim) == [_score(r, lim) for r in rings]
     assert _scores([], lim) == []
+
+
+def plain_ring_state(m, ring, old_normals, moved, old_sides, lim):
+    """`repair._ring_state` as it was: every face's side and unit normal tested one at a time."""
+    from nestcraft.tasks.cut.repair import MIN_DOT, SIDE_MARGIN
+    from nestcraft.tasks.cut.rim import unit_normal
+
+    for v in moved:
+        if not m.plane[v]:
+            d = float(m.V[v] @ m.n - m.c)
+            if np.sign(d) != old_sides[v] or abs(d) < SIDE_MARGIN * lim.min_edge:
+                return None
+        elif abs(float(m.V[v] @ m.n - m.c)) > 1e-9 * max(1.0, float(np.abs(m.V[v]).max())):
+            return None
+    tris = np.array([m.tri(i) for i in ring])
+    for i, t in zip(ring, tris, strict=True):
+        if m.face_side(i) not in (1, -1):
+            return None
+        nn = unit_normal(t)
+        if not np.any(nn) or nn @ old_normals[i] < MIN_DOT:
+            return None
+    return tris
+
+
+def test_ring_state_equals_plain():
+    import trimesh
+
+    from nestcraft.tasks.cut.repair import _ring_state
+    from nestcraft.tasks.cut.rim import Limits, RimMesh, unit_normal
+
+    ball = trimesh.creation.icosphere(subdivisions=1)
+    n = np.array([0.0, 0.0, 1.0])
+    m = RimMesh(ball.vertices, ball.faces, np.zeros(len(ball.vertices), bool), n, 0.05)
+    lim = Limits(min_angle_deg=20.0, min_edge=0.01, fidelity=1.0)
+    vf = m.vertex_faces()
+    rng = np.random.default_rng(6)
+    outcomes = set()
+    for _ in range(400):
+        v = int(rng.integers(len(m.V)))
+        ring = vf[v]
+        old = m.V[v].copy()
+        old_normals = {i: unit_normal(m.tri(i)) for i in ring}
+        sides = {v: m.side(v)}
+        m.V[v] = old + rng.normal(scale=rng.choice([0.05, 0.3, 1.0]), size=3)
+        got = _ring_state(m, ring, old_normals, {v}, sides, lim)
+        want = plain_ring_state(m, ring, old_normals, {v}, sides, lim)
+        assert (got is None) == (want is None)
+        if got is not None:
+            assert np.array_equal(got, want)
+        outcomes.add(got is None)
+        m.V[v] = old
+    assert outcomes == {True, False}

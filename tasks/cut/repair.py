@@ -29,6 +29,8 @@ from nestcraft.tasks.cut.rim import (
 
 SIDE_MARGIN = 0.01  # off-plane vertices keep at least this many min edges from the plane
 MIN_DOT = 0.3  # a changed face may turn its normal by at most ~73 degrees
+NORMAL_ROOM = 1e-12  # batched normals' dot products this close to MIN_DOT get the exact per-face test
+TINY_NORM2 = 1e-250  # ... as do faces whose squared normal may underflow
 MAX_ROUNDS = 30
 STALE_ROUNDS = 3  # the repair stops after this many rounds without fewer or less bad faces
 NEEDLE = 0.6  # a face's shortest edge is collapsed when shorter than this share of the others
@@ -145,12 +147,24 @@ def _ring_state(m: RimMesh, ring: list[int], old_normals: dict[int, np.ndarray],
             return None
     tris = np.array([[m.V[x] for x in m.F[i]] for i in ring])
     side = {x: m.side(x) for i in ring for x in m.F[i]}  # `m.face_side`, each vertex's side computed once
-    for i, t in zip(ring, tris, strict=True):
-        s = {side[x] for x in m.F[i]} - {0}
-        if len(s) != 1:  # a face across the plane or in it
+    for i in ring:
+        if len({side[x] for x in m.F[i]} - {0}) != 1:  # a face across the plane or in it
             return None
-        nn = unit_normal(t)
-        if not np.any(nn) or nn @ old_normals[i] < MIN_DOT:
+    # no flip: each face's `unit_normal` keeps MIN_DOT with its old one. The normals are batched; faces whose
+    # batched dot product is within NORMAL_ROOM of MIN_DOT (or whose normal may underflow) get the exact
+    # per-face test, so the outcome is that test's
+    a, b = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    n = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                  a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)  # unit_normal's arithmetic, before scaling
+    if (n == 0).all(axis=1).any():
+        return None  # a degenerate face (unit_normal gives the zero vector)
+    norm2 = (n * n).sum(axis=1)
+    dots = ((n / np.sqrt(norm2)[:, None]) * np.array([old_normals[i] for i in ring])).sum(axis=1)
+    if ((dots < MIN_DOT - NORMAL_ROOM) & (norm2 >= TINY_NORM2)).any():
+        return None
+    for k in np.flatnonzero((np.abs(dots - MIN_DOT) <= NORMAL_ROOM) | (norm2 < TINY_NORM2)).tolist():
+        nn = unit_normal(tris[k])
+        if not np.any(nn) or nn @ old_normals[ring[k]] < MIN_DOT:
             return None
     return tris
 
