@@ -1,25 +1,42 @@
 """Per-check figures of the stability step on a built store: steps simulated, CPU seconds and verdict of every
 `check_stability` call that `bench/profile_steps.py --steps cut` makes (both poses of every plane attempt).
 
-    .venv/bin/python bench/stability_checks.py STORE [--only head,brain] [--full]
+    .venv/bin/python bench/stability_checks.py STORE [--only head,brain] [--full] [--former REV] [--stop-early]
 
 `--full` turns the early rest stop off (every check runs all its steps), so a before/after pair can be taken in
-one run; the verdict lines must then match. Prints one row per check and the totals.
+one run; the verdict lines must then match. `--former REV` runs the stability modules as committed at REV
+(`git show`, loaded in their place), for a before/after pair of back-to-back runs. `--stop-early` has the
+plane search's checks skip the opened pose when the assembled one fails (`check_assembly(stop_early=True)`),
+`--opened-first` with the opened pose simulated first. Prints one row per check and the totals.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
+import types
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import profile_steps  # noqa: E402
-
-from nestcraft.tasks.stability import assembly  # noqa: E402
-
+ROOT = Path(__file__).resolve().parent.parent
 ROWS: list[tuple] = []
+
+
+def _load_former(rev: str) -> None:
+    """Put the stability modules as committed at `rev` in place of the current ones (before anything imports them)."""
+    import nestcraft.tasks.stability as package
+
+    for name in ("physics", "convex_parts", "resting", "assembly"):
+        text = subprocess.run(["git", "show", f"{rev}:tasks/stability/{name}.py"], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout
+        full = f"nestcraft.tasks.stability.{name}"
+        module = types.ModuleType(full)
+        module.__file__ = str(ROOT / "tasks" / "stability" / f"{name}.py")
+        sys.modules[full] = module
+        exec(compile(text, f"{rev}:tasks/stability/{name}.py", "exec"), module.__dict__)
+        setattr(package, name, module)
 
 
 def _cpu() -> float:
@@ -28,9 +45,28 @@ def _cpu() -> float:
 
 
 def main() -> None:
+    flags = {"--full", "--stop-early", "--opened-first"}
     full = "--full" in sys.argv
-    argv = [a for a in sys.argv[1:] if a != "--full"]
+    argv = [a for a in sys.argv[1:] if a not in flags]
+    if "--former" in argv:
+        at = argv.index("--former")
+        _load_former(argv[at + 1])
+        del argv[at : at + 2]
+    import profile_steps
+
+    from nestcraft.tasks.stability import assembly
+
     original = assembly.check_stability
+    if "--stop-early" in sys.argv:
+        whole = assembly.check_assembly
+        first = "opened" if "--opened-first" in sys.argv else "assembled"
+
+        def early(*args, **kwargs):
+            return whole(*args, stop_early=True, first=first, **kwargs)
+
+        import nestcraft.tasks.cut.level_cut as level_cut
+
+        level_cut.check_assembly = early
 
     def logged(*args, **kwargs):
         if full and "rest_s" in original.__code__.co_varnames:

@@ -66,10 +66,11 @@ def inward_thickness(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return best.reshape(-1, 4).min(axis=1)
 
 
-def _is_cap(V, F, normals, members, neighbours, member_mask, tol):
-    """Whether faces `members` form a convex cap: no vertex above a face plane or outside a boundary edge."""
+def _is_cap(V, F, normals, members, neighbours, member_mask, tol, P=None):
+    """Whether faces `members` form a convex cap: no vertex above a face plane or outside a boundary edge.
+    `P`: their vertices, V[np.unique(F[members])], if the caller has them."""
     idx = np.asarray(members)
-    P = V[np.unique(F[idx])]
+    P = V[np.unique(F[idx])] if P is None else P
     above = np.einsum("mpi,mi->mp", P[None] - V[F[idx, 0]][:, None], normals[idx])
     if above.max() > tol:
         return False
@@ -183,8 +184,11 @@ def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg
             if normals[g] @ normals[seed] < cos_cone:
                 continue
             mask[g] = True
-            depth_ok = _cap_depth(V, F, members + [g], normals[seed]) <= thick[members + [g]].min() / 3.0
-            if depth_ok and _is_cap(V, F, normals, members + [g], neighbours, mask, cap_tol_mm):
+            trial = np.asarray(members + [g])
+            P = V[np.unique(F[trial])]
+            h = P @ normals[seed]
+            depth_ok = h.max() - h.min() <= thick[trial].min() / 3.0
+            if depth_ok and _is_cap(V, F, normals, trial, neighbours, mask, cap_tol_mm, P):
                 members.append(g)
                 queue.extend(int(h) for h in neighbours[g])
             else:
@@ -207,11 +211,6 @@ def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg
     return tuple(parts)
 
 
-def _cap_depth(V, F, members, n):
-    h = V[np.unique(F[np.asarray(members)])] @ n
-    return h.max() - h.min()
-
-
 def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
     """Where a cap meets the rest of its surface.
 
@@ -223,25 +222,25 @@ def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
     planes : (K, 4) planes (n, d) with n . x + d = 0 of the faces across the convex border edges;
         the material near the cap lies on their negative side
     """
-    m = len(idx)
-    fi = np.broadcast_to(idx[:, None], (m, 3))
-    ci = np.broadcast_to(np.arange(3), (m, 3))
-    g = neighbours[idx]
-    a, b = V[F[fi, ci]], V[F[fi, (ci + 1) % 3]]
-    c = (V[F[g, 0]] + V[F[g, 1]] + V[F[g, 2]]) / 3.0  # centroid of the face across each edge
+    Fi, g = F[idx], neighbours[idx]  # (m, 3): corners, and the face across edge (f[k], f[k+1])
+    a, b = V[Fi], V[Fi[:, [1, 2, 0]]]
+    Fg = F[g]
+    c = (V[Fg[..., 0]] + V[Fg[..., 1]] + V[Fg[..., 2]]) / 3.0  # centroid of the face across each edge
     nf = normals[idx][:, None].repeat(3, axis=1)
     convex = ~mask[g] & (np.einsum("mki,mki->mk", c - a, nf) < 0)
     sharp = convex & (np.einsum("mki,mki->mk", nf, normals[g]) < cos_sharp)
-    side = _cross(b - a, nf)
-    side /= np.maximum(np.linalg.norm(side, axis=2, keepdims=True), 1e-300)
-    pull = np.zeros((len(V), 3))
-    for k in range(3):
-        rows = sharp[:, k]
-        np.add.at(pull, F[idx[rows], k], -side[rows, k])
-        np.add.at(pull, F[idx[rows], (k + 1) % 3], -side[rows, k])
-    pull = pull[used]
-    norm = np.linalg.norm(pull, axis=1, keepdims=True)
-    pull = np.divide(pull, norm, out=np.zeros_like(pull), where=norm > 1e-12)
+    pull = np.zeros((len(used), 3))
+    if sharp.any():  # only the sharp edges' sides are needed, summed per vertex in the order of the full pass
+        for k in range(3):
+            rows = sharp[:, k]
+            if not rows.any():
+                continue
+            side = _cross(b[rows, k] - a[rows, k], nf[rows, k])
+            side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-300)
+            np.add.at(pull, np.searchsorted(used, Fi[rows, k]), -side)
+            np.add.at(pull, np.searchsorted(used, Fi[rows, (k + 1) % 3]), -side)
+        norm = np.linalg.norm(pull, axis=1, keepdims=True)
+        pull = np.divide(pull, norm, out=np.zeros_like(pull), where=norm > 1e-12)
     across = np.unique(g[convex])
     planes = np.column_stack([normals[across], -np.einsum("ki,ki->k", normals[across], V[F[across, 0]])])
     return pull, planes
