@@ -39,16 +39,11 @@ from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, sample_surface, 
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
 
-DENSE_SAMPLES = 100_000  # closest-point sample of the structure (at most; see `_dense_samples`)
-DENSE_PER_FACE = 10  # a small structure's dense sample: this many points per input face, at least STATS_SAMPLES
-# (each closest-point query goes to its nearest sample, then that sample's face plane: with several samples per
-# face the nearest is on the closest face or a neighbour); the inputs of 10 k faces or more keep all 100 k
+DENSE_SAMPLES = 100_000  # closest-point sample of the structure
 ATTRACT_EVERY = 8  # every eighth dense sample attracts its nearest wrap vertex
 STATS_SAMPLES = 30_000  # per surface, for the reported mean and Hausdorff distances
 REFINE_ITERATIONS = 12  # least-squares fitting rounds of the decimated mesh against the structure
 REFINE_DAMPING = 0.3
-REFINE_SAMPLES_PER_FACE = 100  # structure samples per coarse face in each fitting round, at most 10 000 (a
-# 150-face papermesh keeps all 10 000; a 6-face one gets 2 000 for its 5 vertices, still 400 per vertex)
 POLISH_ITERATIONS = {"shrink-wrap": 4, "direct": 12}  # fitting rounds after the quality fix-up, guarded by
 # the papermesh limits: 4 for the wrap, as the shipped models' cuts were validated on; the direct candidate
 # starts far from its optimum where the structure is thin (4 left the chamber at 2.6 % Hausdorff, 12 at 1.9 %)
@@ -118,8 +113,8 @@ def approximate(
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
     When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
-    directly the same way (from its `_direct_sources`: pre-simplified when dense); of the valid candidates the one with
-    the lower `_score` is kept (a tie keeps the shrink-wrap's).
+    directly the same way (from its `_direct_sources`: pre-simplified when dense); of the valid candidates the
+    one with the lower `_score` is kept (a tie keeps the shrink-wrap's).
 
     Parameters
     ----------
@@ -163,9 +158,8 @@ def approximate(
             f"face budget {face_budget} cannot be met: the structure spans {diag * mm_per_unit:.2f} mm at "
             f"print scale, less than the {tol.min_edge_mm} mm minimum edge of even a tetrahedron"
         )
-    sample = sample_surface(V, F, _dense_samples(len(F)), seed)
+    sample = sample_surface(V, F, DENSE_SAMPLES, seed)
     notes: list[str] = []
-    target = face_budget - face_budget % 2
     sources = [("shrink-wrap", *shrink_wrap(sample, sample.points[::ATTRACT_EVERY]))]
     if len(F) > DIRECT_MAX_FACES:
         notes.append(f"direct decimation skipped: {len(F)} faces is over the {DIRECT_MAX_FACES} it is tried for "
@@ -177,6 +171,7 @@ def approximate(
     first = None  # the shrink-wrap's result, for the error message when no candidate is valid
     best = None
     near = _NearFaces(V, F)  # the structure's vertex tree and vertex faces, built once for both candidates
+    target = face_budget - face_budget % 2
     for label, S, SF in sources:
         P, PF, report, problems, log, tgt = _candidate(S, SF, sample, target, min_edge, diag, tol, seed, mm_per_unit,
                                                        POLISH_ITERATIONS[label])
@@ -259,11 +254,6 @@ def _fidelity(P, PF, sample, V, F, seed, near=None):
     return float((d_sp.mean() + d_ps.mean()) / 2), float(max(d_sp.max(), d_ps.max()))
 
 
-def _dense_samples(n_faces: int) -> int:
-    """Size of the structure's dense sample: `DENSE_PER_FACE` per face, within STATS_SAMPLES..DENSE_SAMPLES."""
-    return int(min(DENSE_SAMPLES, max(STATS_SAMPLES, DENSE_PER_FACE * n_faces)))
-
-
 def _score(mean: float, hausdorff: float, diag: float, tol) -> float:
     """Error of a candidate: mean and Hausdorff distance, each as a share of its tolerance, summed."""
     return mean / (tol.mean_error_frac * diag) + hausdorff / (tol.hausdorff_frac * diag)
@@ -338,8 +328,7 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, po
     """
     project = _projector(sample)
     P, PF = _decimate(W, WF, target, quality_thr)
-    n_fit = _fit_samples(len(PF))
-    P = refine_fit(P, PF, sample, iterations=REFINE_ITERATIONS, damping=REFINE_DAMPING, seed=seed, n_structure=n_fit)
+    P = refine_fit(P, PF, sample, iterations=REFINE_ITERATIONS, damping=REFINE_DAMPING, seed=seed)
     notes = []
     for _ in range(3):
         P, PF, log = enforce_quality(P, PF, project, target, tol.min_angle_deg, min_edge * 1.001, 0.005 * diag)
@@ -352,15 +341,10 @@ def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, po
         notes.append("untangled self-intersections")
     # polish: a last fit that may not break any limit (angles, edges, no new self-intersection)
     P = refine_fit(
-        P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed, n_structure=_fit_samples(len(PF)),
+        P, PF, sample, iterations=polish, damping=REFINE_DAMPING, seed=seed,
         min_angle_deg=tol.min_angle_deg * 1.001, min_edge=min_edge * 1.001, self_intersections=crossing,
     )
     return P, PF, notes
-
-
-def _fit_samples(n_faces: int) -> int:
-    """Structure samples per fitting round: `REFINE_SAMPLES_PER_FACE` per coarse face, within 2 000..10 000."""
-    return int(min(10_000, max(2_000, REFINE_SAMPLES_PER_FACE * n_faces)))
 
 
 def _face_cap(W, WF, min_edge):
