@@ -53,7 +53,9 @@ class LevelCut:
 @dataclass(frozen=True)
 class Stands:
     """The stability test of one cut of a level (paper step f), as `search_planes` calls it: plain data, so
-    that a worker process can run it. Returns None or why the cut does not stand, and the test's result."""
+    that a worker process can run it. Returns None or why the cut does not stand, and the test's result. The
+    opened pose is simulated first (it fails more often: children tilt in the bowl of the bottom piece), and a
+    cut that fails it is not simulated assembled: its reason names the opened pose's failures only."""
 
     inner: tuple[Body, ...]  # the children, print size
     held: tuple[Body, ...]  # the fixed support (an inner level's opened parent), print size
@@ -67,7 +69,8 @@ class Stands:
         pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
         lids = [p.name for p in result.pieces if p.name.startswith("top")]
         res = check_assembly(pieces, list(self.inner), self.seconds, removed=lids,
-                             ground_z=self.ground * self.mm_per_unit, support=list(self.held), hull_cache=self.hulls)
+                             ground_z=self.ground * self.mm_per_unit, support=list(self.held), hull_cache=self.hulls,
+                             stop_early=True, first="opened")  # a rejected cut needs no second pose
         return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
 
 
