@@ -86,3 +86,17 @@ def test_ring_state_equals_plain():
         outcomes.add(got is None)
         m.V[v] = old
     assert outcomes == {True, False}
+
+
+def test_point_face_distances_equal_one_point_at_a_time():
+    from nestcraft.geometry.distance import closest_on_triangles
+    from nestcraft.tasks.cut.envelope import _point_face_distances
+
+    rng = np.random.default_rng(7)
+    tris = rng.normal(size=(40, 3, 3))
+    points = rng.normal(size=(25, 3))
+    t = tris.transpose(1, 0, 2)
+    want = np.stack([np.linalg.norm(q - closest_on_triangles(np.repeat(q[None], len(tris), 0), *t), axis=1)
+                     for q in points])
+    assert np.array_equal(_point_face_distances(points, tris), want)
+    assert np.array_equal(_point_face_distances(points, tris, batch=100), want)  # several batches

@@ -206,9 +206,7 @@ def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float,
         return poke if len(poke) else V[[int(np.argmin(np.linalg.norm(X - V, axis=1)))]]  # touching only
 
     def lift_faces(X: np.ndarray, poke: np.ndarray) -> None:
-        tri = X[F].transpose(1, 0, 2)
-        d = np.stack([np.linalg.norm(q - closest_on_triangles(np.repeat(q[None], len(F), 0), *tri), axis=1)
-                      for q in poke])
+        d = _point_face_distances(poke, X[F])
         hit = np.unique(F[(d <= BULGE_TOUCH * gap).any(axis=0)])
         up = fn[closest_faces(poke, V, F, k=len(F))[1]].sum(axis=0)
         X[hit] += 0.5 * gap * up / max(float(np.linalg.norm(up)), 1e-300)
@@ -227,6 +225,19 @@ def bulge_where_crossed(V: np.ndarray, F: np.ndarray, G: np.ndarray, gap: float,
         if min_distance(out, F, V, F) > 0.0:
             return out
     return G
+
+
+def _point_face_distances(points: np.ndarray, tris: np.ndarray, batch: int = 200_000) -> np.ndarray:
+    """(P, T) float64: the distance of each point to each of (T, 3, 3) triangles (all pairs, in batches of at
+    most `batch` rows: one closest-point call per batch rather than per point)."""
+    per = max(1, batch // max(len(tris), 1))
+    out = []
+    for lo in range(0, len(points), per):
+        q = np.repeat(points[lo : lo + per], len(tris), axis=0)
+        t = np.tile(tris, (len(q) // max(len(tris), 1), 1, 1))
+        d = np.linalg.norm(q - closest_on_triangles(q, t[:, 0], t[:, 1], t[:, 2]), axis=1)
+        out.append(d.reshape(-1, len(tris)))
+    return np.concatenate(out) if out else np.zeros((0, len(tris)))
 
 
 def grow_cavities(outer_V, outer_F, kids, gaps: list[float], rounds: int = GAP_HALVINGS, floor: float | None = None
