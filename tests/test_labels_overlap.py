@@ -51,3 +51,8 @@ def test_sheet_plans_together_equal_each_page_alone():
         assert plan.numbers == alone.numbers and plan.names == alone.names
         assert np.array_equal(plan.cut, alone.cut) and plan.piece_names == alone.piece_names
     assert [p.page for p in sheet_plans(net, [1])] == [1]
+    for full, bare in zip(together, sheet_plans(net, labels=False), strict=True):  # the drawing without its text
+        assert bare.numbers == () and bare.names == () and bare.piece_names == full.piece_names
+        assert all(np.array_equal(getattr(bare, f), getattr(full, f)) for f in ("cut", "mountain", "valley", "flat"))
+        assert all(np.array_equal(a[1], b[1]) for a, b in zip(bare.faces, full.faces, strict=True))
+        assert all(np.array_equal(a, b) for a, b in zip(bare.tabs, full.tabs, strict=True))

@@ -51,7 +51,7 @@ def sheet_image(net: Net, page: int, images: Mapping[str, PieceImage] | None = N
 
     Pixel (row, col) covers x in [col, col + 1) * 25.4 / dpi mm (y likewise), the texture rasters' grid.
     """
-    plan = sheet_plan(net, page)
+    plan = sheet_plan(net, page, labels=False)  # no text is drawn here: the labels' placement is not needed
     k = dpi / 25.4
     W, H = int(round(plan.width * k)), int(round(plan.height * k))
 

@@ -342,31 +342,37 @@ def name_texts(pc: PieceCode) -> tuple[str, str]:
     return f"{pc.tag} {pc.piece}", pc.tag
 
 
-def sheet_plan(net: Net, page: int, tol: Tolerances = TOL) -> SheetPlan:
+def sheet_plan(net: Net, page: int, tol: Tolerances = TOL, labels: bool = True) -> SheetPlan:
     """The drawing of layout page `page` of `net`, planned from the net as saved (`Net.as_saved`): a label's
-    place is decided by exact comparisons, so a plan from the unrounded net could differ from the file's."""
-    return sheet_plans(net, [page], tol)[0]
+    place is decided by exact comparisons, so a plan from the unrounded net could differ from the file's.
+    `labels=False`: the lines, faces and tabs only (no numbers or names placed: the costly part), for
+    drawings that show no text."""
+    return sheet_plans(net, [page], tol, labels)[0]
 
 
-def sheet_plans(net: Net, pages: Sequence[int] | None = None, tol: Tolerances = TOL) -> list[SheetPlan]:
+def sheet_plans(net: Net, pages: Sequence[int] | None = None, tol: Tolerances = TOL,
+                labels: bool = True) -> list[SheetPlan]:
     """`sheet_plan` of each of `pages` (default: all), the net rounded as saved and its piece codes and
     split-group labels found once for all of them."""
     net = net.as_saved()
     codes = piece_codes(net.pieces)
     groups = _group_labels(net)
-    return [_plan(net, k, tol, codes, groups) for k in (range(len(net.pages)) if pages is None else pages)]
+    return [_plan(net, k, tol, codes, groups, labels)
+            for k in (range(len(net.pages)) if pages is None else pages)]
 
 
-def _plan(net: Net, page: int, tol: Tolerances, codes: dict, groups: dict) -> SheetPlan:
+def _plan(net: Net, page: int, tol: Tolerances, codes: dict, groups: dict, labels: bool = True) -> SheetPlan:
     """The plan of one page of a net already as saved."""
     w, h = net.pages[page]
     on_page = [(k, p) for k, p in enumerate(net.pieces) if int(p.page) == page]
     parts = [piece_drawing(p, tol, codes[p.name].code, groups.get(p.name)) for _, p in on_page]
-    rect = net.usable(page) or PageFrame("", float(w), float(h), float(net.margin_mm)).usable
-    space = SheetSpace([t for _, p in on_page for t in np.asarray(p.faces_2d, float)]
-                       + [np.asarray(t.polygon, float) for _, p in on_page for t in p.tabs], rect)
-    numbers, small, unfit = place([r for d in parts for r in d["requests"]], space=space)
-    names = [name_label(p, name_texts(codes[p.name])) for _, p in on_page]
+    numbers, small, unfit, names = [], 0, 0, []
+    if labels:
+        rect = net.usable(page) or PageFrame("", float(w), float(h), float(net.margin_mm)).usable
+        space = SheetSpace([t for _, p in on_page for t in np.asarray(p.faces_2d, float)]
+                           + [np.asarray(t.polygon, float) for _, p in on_page for t in p.tabs], rect)
+        numbers, small, unfit = place([r for d in parts for r in d["requests"]], space=space)
+        names = [name_label(p, name_texts(codes[p.name])) for _, p in on_page]
     return SheetPlan(
         page=page, width=float(w), height=float(h),
         piece_names=tuple(p.name for _, p in on_page),
