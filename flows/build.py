@@ -41,7 +41,7 @@ from nestcraft.tasks.print.filter_previews import export_filter_previews
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
 from nestcraft.tasks.projection.rays import Caster, back_mm, cast
-from nestcraft.tasks.projection.step import colour_textures, project_textures
+from nestcraft.tasks.projection.step import colour_textures, group_of, merge_projections, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 from nestcraft.tasks.viewpoint.entropy import rank_level_views
 from nestcraft.workers import step_workers
@@ -132,14 +132,17 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                           margin_mm=entry.options.margin_mm)
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
-        # Step g, per textured group: rays from every printed pixel of its pieces (hit, depth), then inks.
-        raw = journal.map(project_textures, {
-            g: dict(net_ref=net["ref"], mm_per_unit=mm_per_unit, store_url=store.url, dpi=entry.options.dpi,
+        # Step g, per piece of a textured group (a cut group's pieces in parallel workers): rays from every
+        # printed pixel (hit, depth); then inks per group.
+        projected = journal.map(project_textures, {
+            p: dict(net_ref=net["ref"], mm_per_unit=mm_per_unit, store_url=store.url, dpi=entry.options.dpi,
                     bleed_mm=entry.options.bleed_mm, frames={g: [papermeshes[g]["ref"], fitted["refs"][g]]},
                     textures={g: [{"name": s.name, "ref": surfaces[s.name]["ref"], "mode": s.projection_mode,
-                                   "near_mm": s.near_mm, "far_mm": s.far_mm} for s in ss]})
-            for g, ss in textured.items()
+                                   "near_mm": s.near_mm, "far_mm": s.far_mm} for s in ss]},
+                    pieces=[p])
+            for g, ss in textured.items() for p in piece_refs if group_of(p) == g
         })
+        raw = {g: merge_projections([projected[p] for p in piece_refs if group_of(p) == g]) for g in textured}
         tex = journal.map(colour_textures, {
             g: dict(projection_refs=raw[g]["refs"], inks={s.name: s.ink for s in ss}, store_url=store.url)
             for g, ss in textured.items()

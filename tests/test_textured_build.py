@@ -65,9 +65,11 @@ def model(tmp_path_factory, prefect_harness):
 def test_first_build_projects_and_colours_each_textured_group(model):
     root, entry, store_url, first = model
     ran = _ran(first)
-    assert {("project", "skin"), ("project", "core"), ("colour", "skin"), ("colour", "core")} <= set(ran)
+    assert {("project", "skin/top"), ("project", "skin/bottom"), ("project", "core"), ("colour", "skin"),
+            ("colour", "core")} <= set(ran)  # one projection per piece, so a cut group's pieces run side by side
     order = [(r.step, r.label) for r in first.records]
-    assert order.index(("layout", "textured")) < order.index(("project", "skin")) < order.index(("pdf", "textured"))
+    assert (order.index(("layout", "textured")) < order.index(("project", "skin/top"))
+            < order.index(("colour", "skin")) < order.index(("pdf", "textured")))
     assert set(first.textures) == {"skin", "core"}
     skin, core = first.textures["skin"], first.textures["core"]
     assert skin["textures"] == {"spot": {"ink": "C", "mode": "inflation"}}
@@ -123,7 +125,8 @@ def test_a_mode_or_depth_window_re_runs_the_projection_not_the_unfold(model, tmp
     root, entry, store_url, first = model
     result = build_model(str(write_entry(tmp_path / "catalog", lambda d: structure(d, "spot").update(change))),
                          str(tmp_path / "out"), store_url)
-    assert _ran(result) == [("colour", "skin"), ("pdf", "textured"), ("project", "skin")]
+    assert _ran(result) == [("colour", "skin"), ("pdf", "textured"), ("project", "skin/bottom"),
+                            ("project", "skin/top")]
 
 
 def test_a_deeper_window_re_runs_the_projection_and_shows_more(model, tmp_path):
@@ -132,16 +135,16 @@ def test_a_deeper_window_re_runs_the_projection_and_shows_more(model, tmp_path):
     for far in (4.0, 12.0):
         result = build_model(str(write_entry(tmp_path / f"c{far:g}", lambda d, far=far: structure(d, "spot").update(
             mode="clipping", far_mm=far))), str(tmp_path / f"out{far:g}"), store_url)
-        raw = next(r.result for r in result.records if r.step == "project" and r.label == "skin")
+        raws = [r.result for r in result.records if r.step == "project" and r.label.startswith("skin/")]
         store = Store(store_url)
-        hits.append(sum(int(store.get(ref)["hit"].values.sum()) for ref in raw["refs"].values()))
-    assert ("project", "skin") in _ran(result) and not any(s == "unfold" for s, _ in _ran(result))
+        hits.append(sum(int(store.get(ref)["hit"].values.sum()) for raw in raws for ref in raw["refs"].values()))
+    assert ("project", "skin/top") in _ran(result) and not any(s == "unfold" for s, _ in _ran(result))
     assert 0 < hits[0] < hits[1]
 
 
 def test_a_new_texture_re_runs_only_its_groups_projection(model, tmp_path):
-    """project_textures is one call per textured group (over that group's pieces): a texture added to the
-    core re-runs the core's projection and colouring, not the skin's."""
+    """project_textures is one call per piece of a textured group: a texture added to the core re-runs the
+    core's projection and colouring, not the skin's."""
     root, entry, store_url, first = model
 
     def add(doc):
