@@ -8,7 +8,6 @@ faces, where plain QEM has 2.4 %), so the direct candidate must win there.
 
 from __future__ import annotations
 
-import manifold3d as m3d
 import numpy as np
 import pymeshlab
 import pytest
@@ -143,47 +142,3 @@ def test_dense_chamber_presimplified_is_within_10_percent_of_plain_qem_of_the_wh
     assert a.stats.candidate == "direct"
     assert ours[0] <= SLACK * plain[0], (ours, plain, a.stats.notes)
     assert ours[1] <= SLACK * plain[1], (ours, plain, a.stats.notes)
-
-
-def thin_walled_cup(segments: int = 160, wall_mm: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
-    """A cup: a 30 mm ball minus a (30 - wall) mm ball raised by 12 mm (manifold3d), one closed genus-0
-    surface of 16 k faces whose 2 mm walls are thin against its 94 mm diagonal."""
-    outer = m3d.Manifold.sphere(30.0, segments)
-    inner = m3d.Manifold.sphere(30.0 - wall_mm, segments).translate((0.0, 0.0, 12.0))
-    mesh = (outer - inner).to_mesh()
-    return np.asarray(mesh.vert_properties, np.float64)[:, :3], np.asarray(mesh.tri_verts, np.int64)
-
-
-@pytest.mark.slow  # two approximations of 16 k faces with three candidates each: 15-150 s on a loaded machine
-def test_presimplification_keeps_a_thin_walled_papermesh_as_close_as_the_whole_inputs(monkeypatch):
-    """The pre-simplified direct source must not cost a thin-walled structure its fidelity: the cup's papermesh
-    with the limit moved under its faces is within 10 % of the one decimated from the whole input (the 0.2 %
-    source gave 1.93 % Hausdorff of the diagonal, the wrap's, where the whole input gives 1.14 %: the CT head's
-    skull lost 25 % so; its thin walls now keep the whole input). Measured against the whole input, independently
-    of the candidates' scores."""
-    V, F = thin_walled_cup()
-    assert approximate_module._is_sphere(F, len(V))
-    mpu = 200.0 / np.ptp(V, axis=0).max()
-    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
-    monkeypatch.setattr(approximate_module, "PRESIMPLIFY_FACES", len(F))
-    whole = approximate(V, F, BUDGET, mpu)
-    assert not any("manifold3d simplified" in n for n in whole.stats.notes)
-    monkeypatch.setattr(approximate_module, "PRESIMPLIFY_FACES", len(F) - 1)
-    simplified = approximate(V, F, BUDGET, mpu)
-    assert any("thin walls" in n for n in simplified.stats.notes), simplified.stats.notes
-    r = mesh_report(simplified.vertices, simplified.faces)
-    assert is_closed_genus0(r) and papermesh_problems(r, mpu) == ()
-    ours = np.array(surface_distance(V, F, simplified.vertices, simplified.faces, n_samples=60_000, seed=11)) / diag
-    plain = np.array(surface_distance(V, F, whole.vertices, whole.faces, n_samples=60_000, seed=11)) / diag
-    assert ours[0] <= SLACK * plain[0] and ours[1] <= SLACK * plain[1], (ours, plain, simplified.stats.notes)
-
-
-def test_wall_thickness_of_a_thin_walled_cup_and_a_ball():
-    """The thin walls that tighten the pre-simplification: the cup's walls (2 mm, tapering to its knife-edge rim),
-    none within a 30 mm ball's reach."""
-    V, F = thin_walled_cup()
-    sample = sample_surface(V, F, DENSE_SAMPLES, 0)
-    assert 0.0 < approximate_module._wall_thickness(sample, 4.0) < 2.2
-    U, UF = icosphere(5)
-    ball = sample_surface(30.0 * U, UF, DENSE_SAMPLES, 0)
-    assert approximate_module._wall_thickness(ball, 4.0) == 4.0  # capped: no wall behind within 4 mm

@@ -35,7 +35,7 @@ from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecti
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import refine_fit, untangle
-from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, sample_surface, shrink_wrap
+from nestcraft.tasks.papermesh.shrinkwrap import sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
 
@@ -61,15 +61,6 @@ PRESIMPLIFY_TOLERANCE = 2e-3  # edge collapses that move its surface by at most 
 # (2.07 % Hausdorff where its direct candidate had 1.66 %). Not under 200 k faces: at 40 k, fsaverage's 106 k-face
 # right pial took the direct candidate (3.61 % Hausdorff, 4.56 % before) and its inner-skull level no longer cut
 # ("cavity meets its child" on every plane); every shipped input over 200 k builds as before or keeps its mesh
-PRESIMPLIFY_MIN_WALL = 0.025  # a structure whose thin walls (`_wall_thickness`) are under this share of the
-# diagonal is also decimated whole, and the better of the two direct candidates kept: the decimation's outcome
-# moves by chance with its source, most where walls are thin, either way (the CT head's skull, thin walls 2.1 %
-# of its diagonal: 1.93 % Hausdorff from the 0.2 % source, so its wrap's 2.07 % was kept, where the whole input
-# gives 1.66 %; 1.85 % at 0.1 %; its skin, 1.3 %: 1.92 % from the source, 2.19 % (the wrap's) from the whole;
-# a cup with 2 mm walls: 1.93 % where the whole gives 1.14 %). Colin27's head (4.0 %) and brain (2.9 %) are
-# decimated from the pre-simplified source only
-WALL_POINTS = 1000  # dense samples (evenly strided) whose wall thickness is measured
-WALL_PERCENTILE = 1  # the structure's thin walls: this percentile of their thickness
 
 
 @dataclass(frozen=True)
@@ -113,8 +104,8 @@ def approximate(
     coarse vertices to the structure, flips/collapses/splits/relaxation until every angle and edge meets
     the limits, then a last fit that may not break them. Up to three decimation settings are tried.
     When the structure is one closed genus-0 surface of at most `DIRECT_MAX_FACES` faces it is also decimated
-    directly the same way (from its `_direct_sources`: pre-simplified when dense); of the valid candidates the
-    one with the lower `_score` is kept (a tie keeps the shrink-wrap's).
+    directly the same way (from its `_presimplified` copy when dense); of the valid candidates the one with
+    the lower `_score` is kept (a tie keeps the shrink-wrap's).
 
     Parameters
     ----------
@@ -165,7 +156,7 @@ def approximate(
         notes.append(f"direct decimation skipped: {len(F)} faces is over the {DIRECT_MAX_FACES} it is tried for "
                      "(time and memory); the shrink-wrap decimates its own fine wrap")
     elif _is_sphere(F, len(V)):
-        sources += [("direct", S, SF) for S, SF in _direct_sources(V, F, diag, notes, sample)]
+        sources.append(("direct", *_presimplified(V, F, diag, notes)))
     else:
         notes.append("direct decimation skipped: the input is not one closed genus-0 surface")
     first = None  # the shrink-wrap's result, for the error message when no candidate is valid
@@ -259,22 +250,6 @@ def _score(mean: float, hausdorff: float, diag: float, tol) -> float:
     return mean / (tol.mean_error_frac * diag) + hausdorff / (tol.hausdorff_frac * diag)
 
 
-def _direct_sources(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str], sample: SurfaceSample
-                    ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The direct candidate's decimation sources: `_presimplified`, and the structure itself as well when it was
-    pre-simplified and its thin walls (`_wall_thickness`, on its dense `sample`) are under `PRESIMPLIFY_MIN_WALL`
-    of the diagonal (each is decimated and measured; the better is kept)."""
-    first = _presimplified(V, F, diag, notes)
-    if first[1] is F:
-        return [first]
-    wall = _wall_thickness(sample, PRESIMPLIFY_MIN_WALL * diag)
-    if wall >= PRESIMPLIFY_MIN_WALL * diag:
-        return [first]
-    notes.append(f"direct: decimating all {len(F)} faces too: its thin walls ({wall / diag:.2%} of the diagonal) "
-                 f"are under {PRESIMPLIFY_MIN_WALL:.1%}")
-    return [first, (V, F)]
-
-
 def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
     """The direct candidate's decimation source: the structure itself, or, over `PRESIMPLIFY_FACES` faces,
     manifold3d's simplification of it within `PRESIMPLIFY_TOLERANCE` of the diagonal when that stays one
@@ -293,22 +268,6 @@ def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) 
     notes.append(f"direct: decimating from {len(SF)} faces (manifold3d simplified the {len(F)} within "
                  f"{PRESIMPLIFY_TOLERANCE:.1%} of the diagonal)")
     return S, SF
-
-
-def _wall_thickness(sample: SurfaceSample, cap: float) -> float:
-    """Thickness of the structure's thin walls, at most `cap`: the `WALL_PERCENTILE` percentile, over
-    `WALL_POINTS` strided samples, of the distance to the nearest sample behind it (facing away, normals
-    more than 120 degrees apart) within `cap`."""
-    idx = np.arange(0, len(sample.points), max(1, len(sample.points) // WALL_POINTS))
-    P, N = sample.points[idx], sample.normals[idx]
-    wall = np.full(len(idx), cap)
-    for i, near in enumerate(sample.tree.query_ball_point(P, cap, workers=1)):
-        near = np.asarray(near, np.int64)
-        d = sample.points[near] - P[i]
-        behind = (sample.normals[near] @ N[i] < -0.5) & (d @ N[i] < 0)
-        if behind.any():
-            wall[i] = np.linalg.norm(d[behind], axis=1).min()
-    return float(np.percentile(wall, WALL_PERCENTILE))
 
 
 def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
