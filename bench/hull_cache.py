@@ -7,25 +7,17 @@ content-keyed cache: the second pass rebuilds every Body (as each plane attempt 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from profile_steps import GROUPS, SIZE_MM, _by_name, say  # noqa: E402
+from profile_steps import GROUPS, _by_name, _cpu, print_scale, say  # noqa: E402
 
 from nestcraft.store import Store  # noqa: E402
 from nestcraft.tasks.stability import assembly  # noqa: E402
 from nestcraft.tasks.stability.convex_parts import slab_parts  # noqa: E402
 from nestcraft.tasks.stability.physics import shell_inertia  # noqa: E402
-
-
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 def main() -> None:
@@ -34,10 +26,7 @@ def main() -> None:
     ap.add_argument("--level", default="brain")
     args = ap.parse_args()
     store = Store(args.store)
-    surfaces = {n: store.get_mesh(r) for n, r in _by_name(store, "surface").items()}
-    lo = np.min([v.min(axis=0) for v, _ in surfaces.values()], axis=0)
-    hi = np.max([v.max(axis=0) for v, _ in surfaces.values()], axis=0)
-    mm = SIZE_MM / float(np.max(hi - lo))
+    mm = print_scale(store.get_mesh(r) for r in _by_name(store, "surface").values())
     fitted = _by_name(store, "fitted")
     kids = ["brain"] if args.level == "head" else [g for g in GROUPS if g not in ("head", "brain")]
     results = []

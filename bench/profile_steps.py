@@ -60,6 +60,14 @@ def _by_name(store: Store, step: str) -> dict[str, str]:
     return {store.get(r).attrs.get("name"): r for r in refs if not keep or r in keep}
 
 
+def print_scale(meshes) -> float:
+    """Millimetres per model unit of a build at SIZE_MM: its surfaces' largest bounding-box extent."""
+    meshes = list(meshes)
+    lo = np.min([v.min(axis=0) for v, _ in meshes], axis=0)
+    hi = np.max([v.max(axis=0) for v, _ in meshes], axis=0)
+    return SIZE_MM / float(np.max(hi - lo))
+
+
 def _timed(label: str, fn, profile_dir: Path | None):
     prof = cProfile.Profile(time.process_time) if profile_dir else None  # CPU, not wall
     c0, w0 = _cpu(), time.perf_counter()
@@ -146,9 +154,7 @@ def main() -> None:
         rows += _hierarchy_rows(args.entry, store, profile_dir)
     surfaces = _by_name(store, "surface")
     meshes = {n: store.get_mesh(r) for n, r in surfaces.items()}
-    lo = np.min([v.min(axis=0) for v, _ in meshes.values()], axis=0)
-    hi = np.max([v.max(axis=0) for v, _ in meshes.values()], axis=0)
-    mm_per_unit = SIZE_MM / float(np.max(hi - lo))
+    mm_per_unit = print_scale(meshes.values())
     if "approximate" in steps:
         import dataclasses
 

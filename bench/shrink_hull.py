@@ -8,7 +8,6 @@ the largest distance between their vertices (they must agree up to round-off).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from profile_steps import GROUPS, SIZE_MM, _by_name, say  # noqa: E402
+from profile_steps import GROUPS, _by_name, _cpu, print_scale, say  # noqa: E402
 
 from nestcraft.store import Store  # noqa: E402
 from nestcraft.tasks.stability.assembly import MARGIN_MM  # noqa: E402
@@ -24,20 +23,12 @@ from nestcraft.tasks.stability.convex_parts import slab_parts  # noqa: E402
 from nestcraft.tasks.stability.physics import shell_inertia, shrink_hull, shrink_hull_by_linprog  # noqa: E402
 
 
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("store")
     args = ap.parse_args()
     store = Store(args.store)
-    surfaces = {n: store.get_mesh(r) for n, r in _by_name(store, "surface").items()}
-    lo = np.min([v.min(axis=0) for v, _ in surfaces.values()], axis=0)
-    hi = np.max([v.max(axis=0) for v, _ in surfaces.values()], axis=0)
-    mm = SIZE_MM / float(np.max(hi - lo))
+    mm = print_scale(store.get_mesh(r) for r in _by_name(store, "surface").values())
     fitted = _by_name(store, "fitted")
     meshes = {g: store.get_mesh(fitted[g]) for g in GROUPS if g != "head"}
     meshes.update({n: store.get_mesh(r) for n, r in _by_name(store, "piece").items()})

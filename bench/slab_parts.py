@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import subprocess
 import sys
 import tempfile
@@ -19,17 +18,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from profile_steps import GROUPS, SIZE_MM, _by_name, say  # noqa: E402
+from profile_steps import GROUPS, _by_name, _cpu, print_scale, say  # noqa: E402
 
 from nestcraft.store import Store  # noqa: E402
 from nestcraft.tasks.stability import convex_parts  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
-
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 def _former(rev: str):
@@ -51,10 +46,7 @@ def main() -> None:
     args = ap.parse_args()
     former = _former(args.rev)
     store = Store(args.store)
-    surfaces = {n: store.get_mesh(r) for n, r in _by_name(store, "surface").items()}
-    lo = np.min([v.min(axis=0) for v, _ in surfaces.values()], axis=0)
-    hi = np.max([v.max(axis=0) for v, _ in surfaces.values()], axis=0)
-    mm = SIZE_MM / float(np.max(hi - lo))
+    mm = print_scale(store.get_mesh(r) for r in _by_name(store, "surface").values())
     fitted = _by_name(store, "fitted")
     meshes = {g: store.get_mesh(fitted[g]) for g in GROUPS if g != "head"}
     meshes.update({n: store.get_mesh(r) for n, r in _by_name(store, "piece").items()})
