@@ -18,7 +18,7 @@ import nestcraft.tasks.cut.envelope as envelope
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
-from nestcraft.tasks.cut.attempts import cut_with_fallback
+from nestcraft.tasks.cut.attempts import search_planes
 from nestcraft.tasks.cut.envelope import (
     CAVITY_GAP_FRAC,
     HULL_MOVE,
@@ -247,7 +247,8 @@ def test_cavity_gap_grows_with_the_room_around_the_child(outer, one_child):
 def test_fallback_skips_bad_and_duplicate_planes(outer, two_children):
     directions = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.001], [0.1, 0.3, 1.0], [0.0, 0.0, 1.0]])
     point = centroid_of(two_children)  # x ~ 0: the plane x = 0 runs between the children
-    result, attempts = cut_with_fallback(outer, two_children, directions, point, MM, BUDGET)
+    found = search_planes(outer, two_children, directions, point, MM, BUDGET)
+    result, attempts = found.result, found.attempts
     assert [a.rank for a in attempts] == [0, 1, 2]
     assert "misses child" in attempts[0].reason and attempts[1].reason.startswith("skipped") and attempts[2].ok
     assert result.plane.normal == pytest.approx(directions[2] / np.linalg.norm(directions[2]))
@@ -264,7 +265,7 @@ def test_outer_that_misses_the_limits_is_not_retried_with_convex_cavities(outer,
         cut_level(*outer, one_child, normal, point, MM, BUDGET, tol)
     assert info.value.outer_cut
     with pytest.raises(NestingError, match="no valid cut") as info:
-        cut_with_fallback(outer, one_child, normal[None], point, MM, BUDGET, tol=tol)
+        search_planes(outer, one_child, normal[None], point, MM, BUDGET, tol=tol)
     assert "of the outer" in str(info.value) and "with convex cavities" not in str(info.value)
 
 
@@ -278,8 +279,9 @@ def test_fallback_start_precheck_and_accept(outer, two_children):
         seen.append(result.plane.normal)
         return "unstable (test)" if len(seen) == 1 else None
 
-    result, attempts = cut_with_fallback(outer, two_children, directions, point, MM, BUDGET, start=1,
-                                         precheck=lambda n: "tilted" if n[1] > 0.25 else None, accept=accept)
+    found = search_planes(outer, two_children, directions, point, MM, BUDGET, start=1,
+                          precheck=lambda n: "tilted" if n[1] > 0.25 else None, accept=accept)
+    result, attempts = found.result, found.attempts
     reasons = [a.reason for a in attempts]
     assert reasons[0].startswith("skipped: start") and "same plane" in reasons[1]
     assert reasons[2] == "skipped: tilted" and reasons[3] == "unstable (test)" and attempts[4].ok
@@ -291,7 +293,7 @@ def test_fallback_start_precheck_and_accept(outer, two_children):
 def test_fallback_gives_up(outer, two_children):
     directions = np.array([[1.0, 0.0, 0.0], [1.0, 0.1, 0.0], [1.0, -0.1, 0.1]])
     with pytest.raises(NestingError, match="no valid cut in 3 attempts"):
-        cut_with_fallback(outer, two_children, directions, centroid_of(two_children), MM, BUDGET, max_attempts=3)
+        search_planes(outer, two_children, directions, centroid_of(two_children), MM, BUDGET, max_attempts=3)
 
 
 def test_deterministic(outer, one_child):

@@ -229,35 +229,3 @@ def search_planes(
     told = "; ".join(f"[{a.rank}] {a.reason}" for a in attempts if not a.reason.startswith("skipped: start"))
     raise NestingError(f"no valid cut in {len(cut_at)} attempts: {told}", "cut")
 
-
-def cut_with_fallback(
-    outer: tuple[np.ndarray, np.ndarray],
-    children: list[tuple[np.ndarray, np.ndarray]],
-    ranking_directions: np.ndarray,
-    point: np.ndarray | Callable[[np.ndarray], np.ndarray],
-    mm_per_unit: float,
-    face_budget: int,
-    max_attempts: int = 8,
-    tol=TOL,
-    *,
-    start: int = 0,
-    precheck: Callable[[np.ndarray], str | None] | None = None,
-    accept: Accept | None = None,
-    min_gap_mm: float | None = None,
-) -> tuple[CutResult, list[CutAttempt]]:
-    """Cut along the best-ranked view whose plane gives a valid (and accepted) cut, one plane after the
-    other (`search_planes` in this process).
-
-    Returns
-    -------
-    result : CutResult of the first valid, accepted cut
-    attempts : every passed-over, skipped, failed and finally the successful ("ok") direction
-
-    Raises
-    ------
-    NestingError
-        no attempted direction gives a valid cut (the message lists every reason).
-    """
-    found = search_planes(outer, children, ranking_directions, point, mm_per_unit, face_budget, max_attempts, tol,
-                          start=start, precheck=precheck, accept=accept, min_gap_mm=min_gap_mm)
-    return found.result, found.attempts
