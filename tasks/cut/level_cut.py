@@ -20,7 +20,7 @@ import dataclasses
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,13 +63,12 @@ class Stands:
     mm_per_unit: float
     grammage: float
     seconds: float
-    hulls: dict = field(default_factory=dict, compare=False, repr=False)  # the children's hulls, every attempt
 
     def __call__(self, result: CutResult) -> tuple[str | None, AssemblyResult]:
         pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
         lids = [p.name for p in result.pieces if p.name.startswith("top")]
         res = check_assembly(pieces, list(self.inner), self.seconds, removed=lids,
-                             ground_z=self.ground * self.mm_per_unit, support=list(self.held), hull_cache=self.hulls,
+                             ground_z=self.ground * self.mm_per_unit, support=list(self.held),
                              stop_early=True, first="opened")  # a rejected cut needs no second pose
         return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
 
