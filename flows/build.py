@@ -25,6 +25,7 @@ from nestcraft.caching import Journal, result_refs
 from nestcraft.catalog import Entry, load_entry
 from nestcraft.errors import NestingError
 from nestcraft.flows.reuse import output_dir, override_suffix, reuse_record, with_overrides
+from nestcraft.progress import mark
 from nestcraft.reports import publish_build, publish_failure, run_name
 from nestcraft.results import BuildResult
 from nestcraft.settings import default_store
@@ -66,6 +67,7 @@ def build_model(entry_path: str, out_dir: str | None = None, store_url: str | No
 def _build(entry_path: str, out_dir: str | None, store_url: str | None, overrides: dict | None = None
            ) -> BuildResult:
     t0 = time.perf_counter()
+    mark("pipeline")
     logger = get_run_logger()
     entry = with_overrides(load_entry(entry_path), overrides, entry_path)
     catalog_dir = Path(entry_path).resolve().parent
@@ -156,15 +158,19 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
     except BaseException:
         journal.rollback()
         raise
+    mark("export print")
     files = export_print(store, net["ref"], pdf["ref"], out, entry.name, out / "svg", out / f"{entry.name}.net.json",
                          texture_refs=tex_refs)
     files += export_papermeshes(store, {p.replace("/", "-"): r for p, r in piece_refs.items()}, mm_per_unit,
                                 out, folder="pieces")
     files += export_papermeshes(store, fitted["refs"], mm_per_unit, out)
+    mark("export previews")
     files += export_previews(store, fitted["refs"], {g: cuts[g]["refs"] for g in levels}, children, colours,
                              depths(tree["parents"]), mm_per_unit, out)
+    mark("export filter previews")
     files += export_filter_previews(store, net["ref"], tex_refs, out, colours=piece_colours,
                                     inks={s.name: s.ink for ss in textured.values() for s in ss})
+    mark("exported")
     groups_info = {g: {**papermeshes[g]["stats"], **fitted["moves"].get(g, {}), "parent": tree["parents"][g]}
                    for g in groups}
     pieces_info = {p: {"faces": u["stats"]["n_faces"], "cut_edges": u["stats"]["n_cut_edges"],

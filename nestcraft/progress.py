@@ -7,6 +7,7 @@ passed over), how many of the step's items started and ended, how many came from
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -28,6 +29,23 @@ def set_reporter(fn: Callable[[str, str, str], None] | None) -> None:
 def report(event: str, step: str, label: str) -> None:
     if _reporter is not None:
         _reporter(event, step, label)
+    if TRACE:
+        trace(event, step, label)
+
+
+TRACE = os.environ.get("NESTCRAFT_TRACE", "")  # a file: one tab-separated line per event (bench/timeline.py)
+
+
+def mark(label: str) -> None:
+    """A point of the build process's timeline (`$NESTCRAFT_TRACE`), e.g. where its exports start."""
+    if TRACE:
+        trace("mark", "build", label)
+
+
+def trace(event: str, step: str, label: str) -> None:
+    """Append `time pid event step label` to `$NESTCRAFT_TRACE` (when set), for a build's timeline."""
+    with open(TRACE, "a") as f:
+        f.write(f"{time.time():.4f}\t{os.getpid()}\t{event}\t{step}\t{label}\n")
 
 
 @dataclass

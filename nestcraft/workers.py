@@ -253,6 +253,13 @@ def _run(target: str, kwargs: dict) -> tuple[object, list[tuple[int, str]], floa
             loaded.get_run_logger = _worker_logger
     fn = inspect.unwrap(getattr(step, "fn", step))
     _LINES.clear()
+    from nestcraft.progress import TRACE, trace
+
+    label = str(kwargs.get("name") or kwargs.get("pieces") or "")
+    if TRACE:
+        trace("work:start", name, label)
     t0 = time.perf_counter()
     result = fn(**kwargs)
+    if TRACE:
+        trace("work:end", name, label)
     return result, list(_LINES), time.perf_counter() - t0
