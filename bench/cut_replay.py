@@ -2,9 +2,11 @@
 attempt, no stability check), printing CPU seconds and a digest of the pieces (or the error) per call.
 
     .venv/bin/python bench/cut_replay.py record STORE CALLS.pkl   # runs profile_steps' cut step once
-    .venv/bin/python bench/cut_replay.py replay CALLS.pkl [--profile DIR] [--only 0,3] [--warm]
+    .venv/bin/python bench/cut_replay.py replay CALLS.pkl [--profile DIR] [--only 0,3] [--warm] [--former REV]
 
 A faster `cut_level` must print the same digests. The store must be a copy (the cut step only reads it).
+`--former REV` replays with the cut modules as committed at REV (`git show`, loaded in their place), so that
+before/after pairs can be taken in alternating runs.
 """
 
 from __future__ import annotations
@@ -14,13 +16,33 @@ import cProfile
 import hashlib
 import os
 import pickle
+import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+ROOT = Path(__file__).resolve().parent.parent
+CUT_MODULES = ("cap", "rim", "repair", "section", "shared_cavity", "even_planes", "envelope")  # import order
+
+
+def load_former(rev: str) -> None:
+    """Put the cut modules as committed at `rev` in place of the current ones (before anything imports them)."""
+    import nestcraft.tasks.cut as package
+
+    for name in CUT_MODULES:
+        text = subprocess.run(["git", "show", f"{rev}:tasks/cut/{name}.py"], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout
+        full = f"nestcraft.tasks.cut.{name}"
+        module = types.ModuleType(full)
+        module.__file__ = str(ROOT / "tasks" / "cut" / f"{name}.py")
+        sys.modules[full] = module
+        exec(compile(text, f"{rev}:tasks/cut/{name}.py", "exec"), module.__dict__)
+        setattr(package, name, module)
 
 
 def _cpu() -> float:
@@ -116,7 +138,10 @@ def main() -> None:
     ap.add_argument("--profile", default="")
     ap.add_argument("--only", default="")
     ap.add_argument("--warm", action="store_true", help="run the first call once untimed first")
+    ap.add_argument("--former", default="", help="replay the cut modules as committed at this revision")
     a = ap.parse_args()
+    if a.former:
+        load_former(a.former)
     if a.mode == "record":
         record(*a.paths)
     else:

@@ -169,6 +169,60 @@ def _ring_state(m: RimMesh, ring: list[int], old_normals: dict[int, np.ndarray],
     return tris
 
 
+def _moved_ring_states(m: RimMesh, ring: list[int], v: int, points: list[np.ndarray],
+                       old_normals: dict[int, np.ndarray], old_side: int, lim: Limits) -> list[np.ndarray | None]:
+    """`_ring_state(m, ring, old_normals, {v}, {v: old_side}, lim)` with v moved to each of `points`, for all of
+    them in one batch (a vertex move tries tens of candidates on one ring; `m` is left as it is).
+
+    The same values and outcomes as one call per point: v's own test is the same scalar arithmetic per point;
+    the faces' sides do not depend on where v goes once it passed that test (it keeps its side, or stays on
+    the plane), so they are tested once; the normals are the same elementwise arithmetic and row sums of
+    three, and the faces near MIN_DOT get the same exact per-face test."""
+    out: list[np.ndarray | None] = [None] * len(points)
+    keep = []
+    for k, q in enumerate(points):
+        d = float(q @ m.n - m.c)
+        if not m.plane[v]:
+            if np.sign(d) != old_side or abs(d) < SIDE_MARGIN * lim.min_edge:
+                continue
+        elif abs(d) > 1e-9 * max(1.0, float(np.abs(q).max())):
+            continue
+        keep.append(k)
+    if not keep:
+        return out
+    side = {x: m.side(x) for i in ring for x in m.F[i] if x != v}
+    side[v] = 0 if m.plane[v] else old_side  # `m.side(v)` at any point that passed the test above
+    for i in ring:
+        if len({side[x] for x in m.F[i]} - {0}) != 1:  # a face across the plane or in it
+            return out
+    corners = [x for i in ring for x in m.F[i]]
+    template = np.array([m.V[x] for x in corners]).reshape(len(ring), 3, 3)
+    at_v = np.array(corners).reshape(len(ring), 3) == v
+    tris = np.repeat(template[None], len(keep), axis=0)
+    tris[:, at_v] = np.array([points[k] for k in keep], np.float64)[:, None]
+    a, b = tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0]
+    n = np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                  a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)  # (K, R, 3), as in `_ring_state`
+    shape = n.shape[:2]
+    norm2 = (n * n).reshape(-1, 3).sum(axis=1).reshape(shape)
+    with np.errstate(divide="ignore", invalid="ignore"):  # degenerate faces: their candidates are refused below
+        unit = n / np.sqrt(norm2)[..., None]
+    old = np.array([old_normals[i] for i in ring])
+    dots = (unit * old[None]).reshape(-1, 3).sum(axis=1).reshape(shape)
+    degenerate = (n == 0).all(axis=2).any(axis=1)
+    flipped = ((dots < MIN_DOT - NORMAL_ROOM) & (norm2 >= TINY_NORM2)).any(axis=1)
+    exact = (np.abs(dots - MIN_DOT) <= NORMAL_ROOM) | (norm2 < TINY_NORM2)
+    for j, k in enumerate(keep):
+        if degenerate[j] or flipped[j]:
+            continue
+        t = tris[j]
+        if any(not np.any(nn := unit_normal(t[r])) or nn @ old_normals[ring[r]] < MIN_DOT
+               for r in np.flatnonzero(exact[j]).tolist()):
+            continue
+        out[k] = t
+    return out
+
+
 def _accept(m: RimMesh, ref: Reference, tris: np.ndarray, anchors: np.ndarray, plane_vertices) -> bool:
     return not rim_problems(m, plane_vertices) and ref.error(tris, anchors) <= ref.limits.fidelity and ref.clear(tris)
 
@@ -360,14 +414,11 @@ def _try_move(m: RimMesh, ref: Reference, v: int, by_score: bool) -> bool:
     project = ref.on_section if m.plane[v] else ref.on_surface
     shifts = (0.0, *ref.shifts)
     projected = [project(p) for p in base]  # once per base point, for every shift
-    valid = []  # (k, q, tris) of the candidates whose ring is valid; their scores in one batch
-    for k, (at, s) in enumerate(itertools.product(projected, shifts)):
-        q = _plane_point(m, at + s * nu) if m.plane[v] else at + s * nu
-        m.V[v] = q
-        tris = _ring_state(m, ring, old_normals, {v}, sides, lim)
-        if tris is not None:
-            valid.append((k, q, tris))
-        m.V[v] = old
+    points = [_plane_point(m, at + s * nu) if m.plane[v] else at + s * nu
+              for at, s in itertools.product(projected, shifts)]
+    states = _moved_ring_states(m, ring, v, points, old_normals, sides[v], lim)
+    # (k, q, tris) of the candidates whose ring is valid; their scores in one batch
+    valid = [(k, q, tris) for k, (q, tris) in enumerate(zip(points, states, strict=True)) if tris is not None]
     for (k, q, tris), score in zip(valid, _scores([t for _, _, t in valid], lim), strict=True):
         if score > old_score:
             scored.append(((-score[0], -score[1], k), q, tris))
