@@ -50,16 +50,27 @@ def rim_problems(m: RimMesh, vertices=None) -> list[int]:
     a rim through a vertex needs exactly two rim edges, each between faces of opposite sides."""
     if vertices is not None and not len(vertices):
         return []  # nothing to check (a vertex move away from the rim)
-    ef = m.edge_faces()
+    if vertices is None:
+        ef, used = m.edge_faces(), {v for i in m.faces() for v in m.F[i]}
+    else:  # only the faces at these vertices: every edge at one of them has all its faces there
+        want, plane = set(vertices), m.plane
+        ef, used = {}, set()
+        for i in m.faces():
+            f = m.F[i]
+            if f[0] in want or f[1] in want or f[2] in want:
+                used.update(f)
+                for k in range(3):
+                    u, v = f[k], f[(k + 1) % 3]
+                    if plane[u] and plane[v]:
+                        ef.setdefault((min(u, v), max(u, v)), []).append(i)
     rim: dict[int, int] = {}
     bad = set()
-    for (u, v), fs in ef.items():
+    for (u, v), fs in ef.items():  # edges at none of `vertices` may see only some of their faces: unused below
         if m.plane[u] and m.plane[v]:
             if len(fs) != 2 or m.face_side(fs[0]) * m.face_side(fs[1]) != -1:
                 bad.update((u, v))
             rim[u] = rim.get(u, 0) + 1
             rim[v] = rim.get(v, 0) + 1
-    used = {v for i in m.faces() for v in m.F[i]}
     cand = used if vertices is None else set(vertices) & used
     bad.update(v for v in cand if m.plane[v] and rim.get(v, 0) != 2)
     return sorted(bad & cand)
@@ -344,14 +355,20 @@ def _try_collapse(m: RimMesh, ref: Reference, u: int, v: int) -> bool:
     sides = {v: m.side(v) if not plane else 0}
     anchors = np.array([ref.on_surface(pu), ref.on_surface(pv)])
     snap = m.snapshot()
-    scored = []  # the cheap tests for every candidate first, then the distances in order of quality
-    for k, p in enumerate(cands):
-        _collapse_apply(m, u, v, p, plane, ring, shared)
-        tris = _ring_state(m, ring, old_normals, {v}, sides, lim)
-        if tris is not None and min_edge(tris) >= floor_edge and min_angle(tris) >= COLLAPSE_FLOOR * np.radians(
-                lim.min_angle_deg):
-            scored.append((-min_angle(tris), k, tris))
-        m.restore(snap)
+    # the cheap tests for every candidate first (in one batch: the collapsed faces, v at each candidate), then
+    # the distances in order of quality
+    _collapse_apply(m, u, v, m.V[v], plane, ring, shared)
+    states = _moved_ring_states(m, ring, v, [np.asarray(p, float) for p in cands], old_normals, sides[v], lim)
+    m.restore(snap)
+    valid = [(k, tris) for k, tris in enumerate(states) if tris is not None]
+    scored = []
+    if valid:
+        both = np.concatenate([tris for _, tris in valid])  # `min_angle` and `min_edge` of each ring, batched
+        angles = face_min_angles(both).reshape(len(valid), -1).min(axis=1).tolist()
+        edges = face_min_edges(both).reshape(len(valid), -1).min(axis=1).tolist()
+        floor_angle = COLLAPSE_FLOOR * np.radians(lim.min_angle_deg)
+        scored = [(-a, k, tris) for (k, tris), a, e in zip(valid, angles, edges, strict=True)
+                  if e >= floor_edge and a >= floor_angle]
     for _, k, tris in sorted(scored, key=lambda x: x[:2])[:MAX_TRIALS]:
         _collapse_apply(m, u, v, cands[k], plane, ring, shared)
         if _accept(m, ref, tris, anchors, [x for x in {v} | opp if m.plane[x]]):
