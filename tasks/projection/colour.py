@@ -26,7 +26,7 @@ def depth_range(depths: Iterable[np.ndarray]) -> tuple[float, float]:
     """(nearest, farthest) finite depth over several arrays; (0, 1) when nothing was hit."""
     lo, hi = np.inf, -np.inf
     for d in depths:
-        d = np.asarray(d, float)
+        d = np.asarray(d)  # in its own dtype: the extremes of float32 depths are exact as floats
         d = d[np.isfinite(d)]
         if d.size:
             lo, hi = min(lo, float(d.min())), max(hi, float(d.max()))
@@ -41,6 +41,25 @@ def ink_strength(hit: np.ndarray, depth: np.ndarray, near: float, far: float) ->
         raise ValueError(f"the ramp needs far > near, got {near:g}..{far:g}")
     s = np.clip((far - np.nan_to_num(np.asarray(depth, float), nan=far)) / (far - near), 0.0, 1.0)
     return (MAX_INK * np.where(np.asarray(hit, bool), s, 0.0)).astype(np.float32)
+
+
+def mix_inks(hits: np.ndarray, depths: np.ndarray, inks: Sequence[str], ranges: Sequence[tuple[float, float]],
+             base=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """(P, 3) float32 `mix` of the ink layers of textures hit (T, P) at depths (T, P), each on its (near, far)
+    ramp: the same products, bit for bit, computed per channel on the pixels each texture hits, since a layer is
+    exactly 1 where its texture is missed (strength 0) and in a channel its ink does not absorb."""
+    hits, depths = np.asarray(hits, bool), np.asarray(depths)
+    rgb = np.empty((3, hits.shape[-1]), np.float32)
+    rgb[:] = np.asarray(base, np.float32)[:, None]
+    for hit, depth, ink, (near, far) in zip(hits, depths, inks, ranges, strict=True):
+        on = np.flatnonzero(hit)
+        strength = ink_strength(np.ones(len(on), bool), depth[on], near, far)
+        if ink not in INKS:
+            raise ValueError(f"unknown ink {ink!r}; expected one of {', '.join(INKS)}")
+        for c, absorb in enumerate(1.0 - np.asarray(INKS[ink], np.float32)):
+            if absorb != 0:
+                rgb[c, on] *= 1.0 - strength * absorb
+    return rgb.T
 
 
 def ink_layer(strength: np.ndarray, ink: str) -> np.ndarray:

@@ -18,6 +18,7 @@ from nestcraft.tasks.projection.rays import per_face
 
 MM_PER_INCH = 25.4
 INSIDE_EPS = 1e-9  # barycentric slack of the inside test (pixel centres on an edge count as inside)
+TILE = 16  # side (pixels) of the tiles in which `_near_free` looks for free pixels
 
 
 @dataclass(frozen=True)
@@ -104,28 +105,28 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
         near = _near_free(tris[good], lo, px, H, W, bleed_mm, grid < 0)
         bf, blin = _pixels(tris[good][near], lo, px, H, W, bleed_mm)
         free = grid[blin] < 0
-        bf, blin = good[near][bf[free]], blin[free]
+        bf, blin = good[near][bf[free]].astype(np.int32), blin[free]
         rows, cols = np.divmod(blin, W)
-        q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
-        d = _distance_outside(q, tris[bf])
-        order = np.lexsort((d, blin))
-        blin, bf, d = blin[order], bf[order], d[order]
-        first = np.flatnonzero(np.r_[len(blin) > 0, blin[1:] != blin[:-1]])  # sorted: each pixel's nearest face
-        blin = blin[first]
-        keep = d[first] <= bleed_mm
+        d = _distance_outside(lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px, tris, bf)
+        nearest = _nearest(blin, d, bf, H * W)  # per pixel the nearest face, the lowest of equals (-1: none)
+        take = np.flatnonzero(nearest[1] <= bleed_mm)
         inside = np.zeros(H * W, bool)
         inside[lin] = True
-        grid[blin[keep]] = bf[first][keep]
+        grid[take] = nearest[0][take]
         lin = np.flatnonzero(grid >= 0)
         face, inside = grid[lin], inside[lin]
     rows, cols = np.divmod(lin, W)
-    q = np.stack([lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px], axis=1)
+    q = np.empty((2, len(lin)))  # pixel centres (x, y), each coordinate contiguous (per_face reads columns)
+    np.multiply(cols + 0.5, px, out=q[0])
+    q[0] += lo[0]
+    np.multiply(rows + 0.5, px, out=q[1])
+    q[1] += lo[1]
     corners = np.zeros((len(tris), 3, 3))  # per face: (x, y, 1) -> barycentric coordinates
     corners[:, :2, 1:] = np.transpose(inv, (0, 2, 1))
     corners[:, 2, 1:] = -np.einsum("fij,fj->fi", inv, tris[:, 0])
     corners[:, :, 0] = -corners[:, :, 1:].sum(axis=2)
     corners[:, 2, 0] += 1.0
-    bary = per_face(face, q, corners)  # the third column of (x, y, 1): corners[:, 2] added as they are
+    bary = per_face(face, q.T, corners)  # the third column of (x, y, 1): corners[:, 2] added as they are
     return Raster(float(lo[0]), float(lo[1]), px, (int(H), int(W)), rows.astype(np.int32), cols.astype(np.int32),
                   face.astype(np.int32), bary, inside)
 
@@ -173,28 +174,56 @@ def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: f
 
 def _near_free(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float, free: np.ndarray
                ) -> np.ndarray:
-    """(T,) bool: the triangles whose box grown by `grow` (as `_pixels` bounds it, plus a pixel) holds a free
-    pixel: only those can give a bleed pixel, so the others are not scanned again (same result, in order)."""
-    count = np.zeros((H + 1, W + 1), np.int64)  # summed-area table of the free pixels
-    count[1:, 1:] = np.cumsum(np.cumsum(free.reshape(H, W), axis=0), axis=1)
+    """(T,) bool: the triangles whose box grown by `grow` (as `_pixels` bounds it, plus a pixel) may hold a free
+    pixel: only those can give a bleed pixel, so the others are not scanned again (same result, in order).
+
+    Counted per tile of TILE x TILE pixels (a box holds a free pixel only if a tile it touches does), so some
+    triangles with no free pixel near them are scanned too: their pixels are dropped as taken, as before.
+    """
+    Ht, Wt = -(-H // TILE), -(-W // TILE)
+    padded = np.zeros((Ht * TILE, Wt * TILE), bool)
+    padded[:H, :W] = free.reshape(H, W)
+    tiles = padded.reshape(Ht, TILE, Wt * TILE).any(axis=1).reshape(Ht, Wt, TILE).any(axis=2)
+    count = np.zeros((Ht + 1, Wt + 1), np.int64)  # summed-area table of the tiles holding a free pixel
+    count[1:, 1:] = np.cumsum(np.cumsum(tiles, axis=0), axis=1)
     xy_lo, xy_hi = tris.min(axis=1), tris.max(axis=1)
-    c0 = np.clip(np.floor((xy_lo[:, 0] - grow - lo[0]) / px - 0.5).astype(np.int64) - 1, 0, W - 1)
-    c1 = np.clip(np.ceil((xy_hi[:, 0] + grow - lo[0]) / px - 0.5).astype(np.int64) + 1, 0, W - 1)
-    r0 = np.clip(np.floor((xy_lo[:, 1] - grow - lo[1]) / px - 0.5).astype(np.int64) - 1, 0, H - 1)
-    r1 = np.clip(np.ceil((xy_hi[:, 1] + grow - lo[1]) / px - 0.5).astype(np.int64) + 1, 0, H - 1)
+    c0 = np.clip(np.floor((xy_lo[:, 0] - grow - lo[0]) / px - 0.5).astype(np.int64) - 1, 0, W - 1) // TILE
+    c1 = np.clip(np.ceil((xy_hi[:, 0] + grow - lo[0]) / px - 0.5).astype(np.int64) + 1, 0, W - 1) // TILE
+    r0 = np.clip(np.floor((xy_lo[:, 1] - grow - lo[1]) / px - 0.5).astype(np.int64) - 1, 0, H - 1) // TILE
+    r1 = np.clip(np.ceil((xy_hi[:, 1] + grow - lo[1]) / px - 0.5).astype(np.int64) + 1, 0, H - 1) // TILE
     inside = count[r1 + 1, c1 + 1] - count[r0, c1 + 1] - count[r1 + 1, c0] + count[r0, c0]
     return inside > 0
 
 
-def _distance_outside(q: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """(N,) distance from points (N, 2) outside triangles (N, 3, 2) to them: the nearest of their three edges."""
-    out = np.full(len(q), np.inf)
+def _distance_outside(qx: np.ndarray, qy: np.ndarray, tris: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """(N,) distance from points (qx, qy) outside triangles `tris[which]` (tris: (T, 3, 2)) to them: the nearest
+    of their three edges. Per coordinate, with each triangle's edge vectors formed once: the same sums as on
+    (N, 2) rows (a row sum of two terms is their one rounded addition)."""
+    out = np.full(len(qx), np.inf)
+    x, y = tris[:, :, 0], tris[:, :, 1]
     for i in range(3):
-        a, b = tris[:, i], tris[:, (i + 1) % 3]
-        ab = b - a
-        t = np.clip(((q - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), np.finfo(float).tiny), 0.0, 1.0)
-        out = np.minimum(out, np.linalg.norm(q - (a + t[:, None] * ab), axis=1))
+        k = (i + 1) % 3
+        ex, ey = x[:, k] - x[:, i], y[:, k] - y[:, i]  # (T,) edge i -> k
+        length2 = np.maximum(ex * ex + ey * ey, np.finfo(float).tiny)
+        ax, ay, ex, ey = x[which, i], y[which, i], ex[which], ey[which]
+        dx, dy = qx - ax, qy - ay
+        t = np.clip((dx * ex + dy * ey) / length2[which], 0.0, 1.0)
+        dx, dy = qx - (ax + t * ex), qy - (ay + t * ey)
+        np.minimum(out, np.sqrt(dx * dx + dy * dy), out=out)
     return out
+
+
+def _nearest(pixel: np.ndarray, d: np.ndarray, face: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel of a flat grid of `n`, from candidates (pixel, distance d, face): (n,) int32 the nearest
+    candidate's face, the lowest face of equals (-1: no candidate), and (n,) float64 its distance (inf: none;
+    NaN distances lose, as in a sort)."""
+    best = np.full(n, np.inf)
+    np.fmin.at(best, pixel, d)
+    win = d == best[pixel]
+    owner = np.full(n, np.iinfo(np.int32).max, np.int32)
+    np.minimum.at(owner, pixel[win], face[win])
+    owner[owner == np.iinfo(np.int32).max] = -1
+    return owner, best
 
 
 def points_3d(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:

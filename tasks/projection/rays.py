@@ -52,13 +52,21 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def per_face(face: np.ndarray, bary: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """(P, m) sum_k bary[p, k] * corners[face[p], k]: streamed per output column from the small (F, k, m) table,
     with no (P, k, m) gather. `bary` may leave out its last column when that is all ones (k = bary's columns
-    + 1): that corner is then added as it is (the same sums: x * 1.0 is x)."""
-    out = np.zeros((len(face), corners.shape[2]))
+    + 1): that corner is then added as it is (the same sums: x * 1.0 is x).
+
+    The result is column-major (each output column contiguous, as each is summed) and its sums are those of
+    a row-major one, term by term; a column-major `bary` (as `rasterize` gives) is read fastest.
+    """
+    P = len(face)
+    out = np.zeros((corners.shape[2], P)).T
+    term = np.empty(P)
     for j in range(corners.shape[2]):
         col = out[:, j]
         for k in range(corners.shape[1]):
-            c = corners[:, k, j][face]
-            col += bary[:, k] * c if k < bary.shape[1] else c
+            np.take(np.ascontiguousarray(corners[:, k, j]), face, out=term)
+            if k < bary.shape[1]:
+                np.multiply(bary[:, k], term, out=term)
+            col += term
     return out
 
 
@@ -139,32 +147,67 @@ class Caster:
             TriangleMesh(scene=self.scene, vertices=(V - self.shift).astype(np.float32),
                          indices=F.astype(np.int32))
 
-    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P,) int64 first face hit (-1: none) and (P,) float64 ray parameter of the hit (inf: none)."""
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray, directions32: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) int64 first face hit (-1: none) and (P,) float64 ray parameter of the hit (inf: none).
+
+        directions32 : (P, 3) float32, C order: `directions` as Embree takes them, when the caller has them
+            already (one conversion for every structure cast from the same rays).
+        """
         n = len(origins)
-        face, t = np.full(n, -1, np.int64), np.full(n, np.inf)
+        face, t = np.empty(n, np.int64), np.empty(n)
+        if directions32 is None:
+            directions32 = np.ascontiguousarray(directions, np.float32)
+        o = np.empty((min(n, CHUNK), 3), np.float32)
         for s in range(0, n, CHUNK):
-            o = (origins[s:s + CHUNK] - self.shift).astype(np.float32)
-            d = directions[s:s + CHUNK].astype(np.float32)
+            e = min(s + CHUNK, n)
+            np.subtract(origins[s:e], self.shift, out=o[:e - s])  # in float64, rounded once to float32
             with _EMBREE:
-                out = self.scene.run(o, d, output=1)
+                out = self.scene.run(o[:e - s], directions32[s:e], output=1)
             hit = out["geomID"] >= 0
-            face[s:s + CHUNK][hit] = out["primID"][hit]
-            t[s:s + CHUNK][hit] = out["tfar"][hit]
+            np.copyto(face[s:e], np.where(hit, out["primID"], -1))
+            np.copyto(t[s:e], np.where(hit, out["tfar"], np.inf))
         return face, t
 
 
-def cast(caster: Caster, origins: np.ndarray, directions: np.ndarray, start: float, stop: float
+class RayField:
+    """One piece's rays: depth-0 origins and unit directions (P, 3), with what every cast from them shares (the
+    origins moved to each start depth, the directions in float32), so several structures cast from one field
+    repeat none of it."""
+
+    def __init__(self, origins: np.ndarray, directions: np.ndarray):
+        self.origins = np.asarray(origins, float)
+        self.directions = np.asarray(directions, float)
+        self._starts: dict[float, np.ndarray] = {}
+        self._directions32: np.ndarray | None = None
+
+    def start(self, start: float) -> np.ndarray:
+        """(P, 3) float64 origins moved `start` mm along their rays: o + start * d."""
+        if start not in self._starts:
+            self._starts[start] = self.origins + start * self.directions
+        return self._starts[start]
+
+    def directions32(self) -> np.ndarray:
+        """(P, 3) float32 directions, C order (as Embree takes them)."""
+        if self._directions32 is None:
+            self._directions32 = np.ascontiguousarray(self.directions, np.float32)
+        return self._directions32
+
+
+def cast(caster: Caster, origins: np.ndarray | RayField, directions: np.ndarray | None, start: float, stop: float
          ) -> tuple[np.ndarray, np.ndarray]:
     """Cast rays o + t d for t in [start, stop]; (P,) bool hit and (P,) float32 depth t (NaN on a miss).
 
-    A ray whose first hit leaves the solid started inside it: its depth is `start` (the cut face).
+    `origins` may be a `RayField` (then `directions` is None or its directions): the same result, with the
+    field's shared arrays reused. A ray whose first hit leaves the solid started inside it: its depth is
+    `start` (the cut face).
     """
-    o = np.asarray(origins, float) + start * np.asarray(directions, float)
-    face, t = caster.first_hits(o, np.asarray(directions, float))
+    field = origins if isinstance(origins, RayField) else RayField(origins, directions)
+    d = field.directions
+    face, t = caster.first_hits(field.start(start), d, field.directions32())
     hit = face >= 0
     leaving = np.zeros(len(face), bool)
-    leaving[hit] = np.einsum("pj,pj->p", caster.normals[face[hit]], directions[hit]) > 0
+    leaving[hit] = np.einsum("pj,pj->p", caster.normals[face[hit]], d[hit]) > 0
     depth = np.where(leaving, start, start + t)
     hit &= depth <= stop
     return hit, np.where(hit, depth, np.nan).astype(np.float32)

@@ -25,9 +25,9 @@ from nestcraft.caching import step_task
 from nestcraft.errors import InputError
 from nestcraft.net import Piece, net_from_dataset
 from nestcraft.store import Store
-from nestcraft.tasks.projection.colour import depth_range, ink_layer, ink_strength, mix, to_uint8
+from nestcraft.tasks.projection.colour import depth_range, mix_inks, to_uint8
 from nestcraft.tasks.projection.raster import Raster, rasterize
-from nestcraft.tasks.projection.rays import BACK_MM, MODES, Caster, back_mm, cast, depth_window, mode_rays
+from nestcraft.tasks.projection.rays import BACK_MM, MODES, Caster, RayField, back_mm, cast, depth_window, mode_rays
 from nestcraft.workers import run_logger
 
 DEFAULT_DPI = 300
@@ -84,11 +84,10 @@ def project_piece(piece: Piece, textures: Sequence[Texture], dpi: float = DEFAUL
     hits, depths, fields = [], [], {}
     for tex in textures:
         kind = "cube" if tex.mode == "cube" else "inflation"  # clipping casts the inflation rays
-        if kind not in fields:
-            fields[kind] = mode_rays(kind, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary)
-        origins, dirs = fields[kind]
+        if kind not in fields:  # one field per kind, shared by its textures (and their start depths)
+            fields[kind] = RayField(*mode_rays(kind, piece.vertices_3d, piece.faces_3d, raster.face, raster.bary))
         start, stop = depth_window(tex.mode, tex.near_mm, tex.far_mm, back)
-        hit, depth = cast(tex.caster, origins, dirs, start, stop)
+        hit, depth = cast(tex.caster, fields[kind], None, start, stop)
         hits.append(hit)
         depths.append(depth)
     P = len(raster.rows)
@@ -110,21 +109,11 @@ def ramp_ranges(specs: Sequence[Mapping], depths: Mapping[str, list[np.ndarray]]
 def colour_piece(hit: np.ndarray, depth: np.ndarray, inks: Sequence[str], ranges: Sequence[tuple[float, float]],
                  base=(1.0, 1.0, 1.0)) -> np.ndarray:
     """(P, 3) uint8 RGB of one piece's pixels: each texture's ink ramp, multiplied (subtractive)."""
-    layers = [ink_layer(ink_strength(h, d, lo, hi), ink)
-              for h, d, ink, (lo, hi) in zip(hit, depth, inks, ranges, strict=True)]
-    return to_uint8(mix(layers, base) * np.ones((hit.shape[1], 1), np.float32))
+    return to_uint8(mix_inks(hit, depth, inks, ranges, base))
 
 
 def _raster_attrs(r: Raster) -> dict:
     return {"x0": r.x0, "y0": r.y0, "px": r.px, "shape": list(r.shape)}
-
-
-def _grid(ds: xr.Dataset, values: np.ndarray, fill) -> np.ndarray:
-    """(..., P) per-pixel values back on the covered pixels of an artifact's grid: (..., H, W)."""
-    covered = ds["covered"].values.astype(bool)
-    out = np.full(values.shape[:-1] + covered.shape, fill, values.dtype)
-    out[..., covered] = values
-    return out
 
 
 # -- Prefect tasks --------------------------------------------------------------------------------------------
@@ -224,7 +213,9 @@ def colour_textures(projection_refs: dict[str, str], inks: dict[str, str], store
     for piece, ds in raws.items():
         names = [s["name"] for s in ds.attrs["textures"]]
         rgb = colour_piece(ds["hit"].values, ds["depth"].values, [inks[n] for n in names], [ranges[n] for n in names])
-        out = xr.Dataset({"rgb": (("y", "x", "rgb"), np.moveaxis(_grid(ds, rgb.T, np.uint8(255)), 0, -1)),
+        image = np.full(ds["covered"].shape + (3,), 255, np.uint8)  # white where nothing is covered
+        image[ds["covered"].values.astype(bool)] = rgb
+        out = xr.Dataset({"rgb": (("y", "x", "rgb"), image),
                           "covered": ds["covered"]},
                          attrs={"piece": piece, "projection": projection_refs[piece],
                                 **{k: ds.attrs[k] for k in ("page", "x0", "y0", "px", "bleed_mm")},
