@@ -363,11 +363,13 @@ def surface_distance(
 
 class _NearFaces:
     """The faces around the nearest vertex of a mesh (V, F), for many points; the tree of its used vertices
-    is built at the first query and reused (both candidates measure against the same structure)."""
+    is built at the first query and reused (both candidates measure against the same structure), and so are
+    its faces' bounding spheres (`spheres`)."""
 
     def __init__(self, V: np.ndarray, F: np.ndarray):
         self.V, self.F = V, F
         self._tree = None
+        self._spheres = None
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """(P, 12) int64 faces around each point's nearest used vertex, ascending, padded with -1."""
@@ -380,30 +382,60 @@ class _NearFaces:
         _, near = tree.query(points, workers=1)
         return _vertex_faces(self.F, used[near])
 
+    def spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """`_face_spheres` of (V, F), computed once."""
+        if self._spheres is None:
+            self._spheres = _face_spheres(self.V, self.F)
+        return self._spheres
+
+
+def _face_spheres(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3) centroids and (F,) radii of spheres about them that hold each face (corners farthest)."""
+    tri = V[F]
+    centre = tri.mean(axis=1)
+    return centre, np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+
 
 def _one_sided(points, sample, V, F, k, near=None):
     """Distance of each point to the mesh (V, F): exact point-triangle distance to the faces of its
     `k` nearest samples of that mesh or, when the mesh has many more faces than samples, to the faces
     of its 2 nearest samples and those around its nearest vertex (`near`: a `_NearFaces` of (V, F) to
-    reuse)."""
+    reuse).
+
+    The face of the nearest sample is measured first; a candidate face whose bounding sphere lies
+    farther than the best distance so far (with `TOL.geometric_eps` of the coordinates' scale to spare)
+    cannot lower the minimum and is not measured, so the distances are those of measuring every candidate."""
     dense = len(F) > len(sample.points) // 4  # samples too sparse to find every face
+    near = near or _NearFaces(V, F)
     _, idx = sample.tree.query(points, k=2 if dense else k, workers=1)
     cand = [sample.face_index[idx]]
     if dense:
-        cand.append((near or _NearFaces(V, F))(points))
+        cand.append(near(points))
+    first = cand[0][:, 0]
     cand = np.sort(np.concatenate(cand, axis=1), axis=1)
-    best = np.full(len(points), np.inf)
+    centre, radius = near.spheres()
+    slack = TOL.geometric_eps * (float(np.abs(points).max(initial=0.0)) + float(np.abs(V).max(initial=0.0)) + 1.0)
+    tri = V[F[first]]
+    q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])  # row by row: a subset's values are the
+    best = np.linalg.norm(points - q, axis=1)  # whole batch's
     for j in range(cand.shape[1]):
         col = cand[:, j]
-        new = col >= 0
+        new = (col >= 0) & (col != first)
         if j:  # a face measured for a point already (sorted: its repeats are adjacent) gives the same distance
             new &= col != cand[:, j - 1]
         rows = np.flatnonzero(new)
         if not len(rows):
             continue
-        tri = V[F[col[rows]]]
-        q = closest_on_triangles(points[rows], tri[:, 0], tri[:, 1], tri[:, 2])  # row by row: a subset's values
-        best[rows] = np.minimum(best[rows], np.linalg.norm(points[rows] - q, axis=1))  # are the whole batch's
+        f = col[rows]
+        p = points[rows]
+        lower = np.linalg.norm(p - centre[f], axis=1) - radius[f] - slack  # <= the distance to face f
+        keep = lower <= best[rows]
+        rows, f, p = rows[keep], f[keep], p[keep]
+        if not len(rows):
+            continue
+        tri = V[F[f]]
+        q = closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
+        best[rows] = np.minimum(best[rows], np.linalg.norm(p - q, axis=1))
     return best
 
 

@@ -20,6 +20,7 @@ from nestcraft.geometry.distance import barycentric, closest_on_triangles
 from nestcraft.geometry.measure import edge_lengths, face_normals, triangle_angles
 from nestcraft.meshcheck import self_intersecting_faces
 from nestcraft.tasks.papermesh.shrinkwrap import SurfaceSample, sample_surface
+from nestcraft.tolerances import TOL
 
 EMPHASIS = 3.0  # residual weight 1 + (d / mean d) ** EMPHASIS: larger values chase the Hausdorff distance
 
@@ -28,6 +29,10 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
     """Closest point on a coarse mesh for many points, among the `k` faces with the nearest centroids.
 
     Exact for faces of similar size (the coarse meshes refined here); otherwise a close upper bound.
+    The candidates are measured nearest centroid first; a candidate whose bounding sphere (about its
+    centroid) lies farther than the best distance so far, with `TOL.geometric_eps` of the coordinates'
+    scale to spare, cannot be strictly closer and is not measured: the result is the same as measuring
+    all `k` (hippocampus, 6 faces: 0.97 -> ~0.45 CPU s over 40 calls).
 
     Returns
     -------
@@ -35,17 +40,28 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
     face : (P,) int64
     """
     k = min(k, len(F))
-    _, cand = cKDTree(V[F].mean(axis=1)).query(points, k=k, workers=1)
-    cand = cand.reshape(len(points), k)
+    tris = V[F]
+    centroid = tris.mean(axis=1)
+    radius = np.sqrt(((tris - centroid[:, None]) ** 2).sum(axis=2).max(axis=1))
+    gap, cand = cKDTree(centroid).query(points, k=k, workers=1)
+    cand, gap = cand.reshape(len(points), k), gap.reshape(len(points), k)
+    slack = TOL.geometric_eps * (float(np.abs(points).max(initial=0.0)) + float(np.abs(V).max(initial=0.0)) + 1.0)
     best = np.full(len(points), np.inf)
     out = np.zeros_like(points)
     face = np.zeros(len(points), np.int64)
     for j in range(k):
-        tri = V[F[cand[:, j]]]
-        q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])
-        d = np.einsum("ij,ij->i", points - q, points - q)
-        better = d < best
-        best[better], out[better], face[better] = d[better], q[better], cand[better, j]
+        lower = gap[:, j] - radius[cand[:, j]] - slack  # <= the distance to candidate j, despite rounding
+        rows = np.flatnonzero(~((lower > 0) & (lower * lower > best)))
+        if not len(rows):
+            continue
+        c = cand[rows, j]
+        tri = tris[c]
+        p = points[rows]
+        q = closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
+        d = np.einsum("ij,ij->i", p - q, p - q)
+        better = d < best[rows]
+        r = rows[better]
+        best[r], out[r], face[r] = d[better], q[better], c[better]
     return out, face
 
 

@@ -24,9 +24,12 @@ from nestcraft.tolerances import TOL
 
 HULL_POINTS = 1000  # the wrap starts on the hull of this many sample points (hull cost grows with it)
 TANGENTIAL_PULL = 0.2  # share of the tangential part of the closest-point pull (more bunches vertices)
-SAMPLE_LEAF = 32  # k-d tree leaf size of a surface sample: queries from off the surface (a coarse papermesh's
-# points) visit fewer nodes than with scipy's 16 (hippocampus: 0.073 -> 0.044 CPU s per 2000 queries); the
-# nearest neighbours, and so every result, are the same
+SAMPLE_TREE = {"leafsize": 32, "balanced_tree": False, "compact_nodes": False}  # k-d tree of a surface
+# sample: the queries from off the surface (a coarse papermesh's points) visit fewer nodes with leaves of 32 than
+# with scipy's 16, and the sliding-midpoint splits without shrunk boxes halve their cost again (hippocampus,
+# recorded queries: refine_fit's 1.32 -> 0.49 CPU s, the fidelity's 0.86 -> 0.49; the CPU s of queries near
+# the surface within 10 %: Colin27's head); nearest neighbours are exact whatever the options, so every
+# result is the same
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     t = tri[fi]
     pts = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
     normals = cross[fi] / np.maximum(dbl[fi], np.finfo(float).tiny)[:, None]
-    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, leafsize=SAMPLE_LEAF) if tree else None)
+    return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, **SAMPLE_TREE) if tree else None)
 
 
 def hull_wrap(points: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
