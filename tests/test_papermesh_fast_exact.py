@@ -4,7 +4,9 @@
 beyond the best distance so far, and the dense sample's k-d tree is built with other options; the
 papermesh (vertices, faces, stats) must not move by a single bit. The versions before the change are kept
 here (`_closest_faces_before`, `_one_sided_before`) and compared with `np.array_equal` on random coarse and
-dense meshes, on points far off, near and exactly on their faces.
+dense meshes, on points far off, near and exactly on their faces. `closest_on_triangles` (also used by the
+fit, the cut and the rim repair) evaluates each row's region formula only: `_closest_on_triangles_before`,
+every formula on every row, is compared with it on random, degenerate and non-finite triangles.
 """
 
 from __future__ import annotations
@@ -18,6 +20,37 @@ from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.tasks.papermesh.approximate import _NearFaces, _one_sided
 from nestcraft.tasks.papermesh.refine import closest_faces
 from nestcraft.tasks.papermesh.shrinkwrap import SAMPLE_TREE, sample_surface
+
+
+def _closest_on_triangles_before(p, a, b, c):
+    """nestcraft.geometry.distance.closest_on_triangles as it was: every formula on every row, overwritten."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    tiny = np.finfo(float).tiny
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = np.maximum(va + vb + vc, tiny)
+        out = a + (vb / denom)[:, None] * ab + (vc / denom)[:, None] * ac
+        w_ab = d1 / np.maximum(d1 - d3, tiny)
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out[m] = a[m] + w_ab[m, None] * ab[m]
+        w_ac = d2 / np.maximum(d2 - d6, tiny)
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out[m] = a[m] + w_ac[m, None] * ac[m]
+        w_bc = (d4 - d3) / np.maximum((d4 - d3) + (d5 - d6), tiny)
+        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        out[m] = b[m] + w_bc[m, None] * (c[m] - b[m])
+    m = (d1 <= 0) & (d2 <= 0)
+    out[m] = a[m]
+    m = (d3 >= 0) & (d4 <= d3)
+    out[m] = b[m]
+    m = (d6 >= 0) & (d5 <= d6)
+    out[m] = c[m]
+    return out
 
 
 def _closest_faces_before(points, V, F, k=6):
@@ -78,6 +111,48 @@ def _probe_points(V, F, seed: int, n: int = 4000):
     near = on + 0.02 * (hi - lo).max() * rng.standard_normal((n, 3))
     exact = np.concatenate([V, tri.mean(axis=1), (tri[:, 0] + tri[:, 1]) / 2])
     return np.concatenate([far, on, near, exact])
+
+
+def _triangle_batch(seed: int, n: int = 30_000):
+    """Random triangles and points, with degenerate rows: repeated corners, collinear corners, points on
+    corners, edges and in the plane, integer-valued coordinates (exact ties in the region tests)."""
+    rng = np.random.default_rng(seed)
+    a, b, c = (100 + 30 * rng.standard_normal((n, 3)) for _ in range(3))
+    p = 100 + 60 * rng.standard_normal((n, 3))
+    k = n // 10
+    b[:k] = a[:k]  # a corner repeated
+    c[k:2 * k] = a[k:2 * k] + 0.5 * (b[k:2 * k] - a[k:2 * k])  # collinear corners
+    a[2 * k:3 * k], b[2 * k:3 * k], c[2 * k:3 * k] = a[2 * k:3 * k], a[2 * k:3 * k], a[2 * k:3 * k]  # a point
+    p[3 * k:4 * k] = c[3 * k:4 * k]  # on a corner
+    p[4 * k:5 * k] = (b[4 * k:5 * k] + c[4 * k:5 * k]) / 2  # on an edge
+    s, t = rng.random((2, k, 1)) / 2
+    p[5 * k:6 * k] = a[5 * k:6 * k] + s * (b - a)[5 * k:6 * k] + t * (c - a)[5 * k:6 * k]  # in the plane
+    for x in (a, b, c, p):
+        x[6 * k:7 * k] = np.round(x[6 * k:7 * k] / 10)  # small integers: region tests exactly at 0
+    return p, a, b, c
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closest_on_triangles_is_bitwise_the_version_it_replaced(seed):
+    p, a, b, c = _triangle_batch(seed)
+    assert np.array_equal(closest_on_triangles(p, a, b, c), _closest_on_triangles_before(p, a, b, c))
+
+
+def test_closest_on_triangles_keeps_non_finite_rows_and_empty_batches_as_before():
+    p, a, b, c = _triangle_batch(3, n=2000)
+    a[:50] = np.nan
+    p[50:100] = np.inf
+    c[100:150, 1] = -np.inf
+    with np.errstate(all="ignore"):
+        got, want = closest_on_triangles(p, a, b, c), _closest_on_triangles_before(p, a, b, c)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.isnan(got[:50]).any()
+    empty = np.zeros((0, 3))
+    assert closest_on_triangles(empty, empty, empty, empty).shape == (0, 3)
+    f32 = [x.astype(np.float32) for x in _triangle_batch(4, n=3000)]
+    got = closest_on_triangles(*f32)
+    want = _closest_on_triangles_before(*f32)
+    assert got.dtype == want.dtype and np.array_equal(got, want)
 
 
 @pytest.mark.parametrize("level, k", [(0, 6), (0, 1), (1, 6), (2, 6), (2, 3)])
