@@ -79,7 +79,7 @@ def main() -> None:
                 if store.exists(ref):
                     store.delete(ref)
     net_ref = _records(store.url, "layout")[0]["ref"]
-    pieces = [p.name for p in net_from_dataset(store.get(net_ref)).pieces]
+    pieces = list(dict.fromkeys(p.base for p in net_from_dataset(store.get(net_ref)).pieces))  # as the flow
     items = [(g, name) for g in kw["project"] for name in pieces if name.split("/")[0].split(".")[0] == g]
     cpu: dict[tuple[str, str], list[float]] = {}
     refs: dict[tuple[str, str], set[str]] = {}

@@ -55,19 +55,39 @@ def per_face(face: np.ndarray, bary: np.ndarray, corners: np.ndarray) -> np.ndar
     + 1): that corner is then added as it is (the same sums: x * 1.0 is x).
 
     The result is column-major (each output column contiguous, as each is summed) and its sums are those of
-    a row-major one, term by term; a column-major `bary` (as `rasterize` gives) is read fastest.
+    a row-major one, term by term; a column-major `bary` (as `rasterize` gives) is read fastest. A table
+    column is spread over the pixels by runs of equal `face` (a raster's rows cross few faces), copying the
+    same values as a gather.
     """
     P = len(face)
     out = np.zeros((corners.shape[2], P)).T
     term = np.empty(P)
+    spread = _runs(face)
     for j in range(corners.shape[2]):
         col = out[:, j]
         for k in range(corners.shape[1]):
-            np.take(np.ascontiguousarray(corners[:, k, j]), face, out=term)
+            spread(corners[:, k, j], term)
             if k < bary.shape[1]:
                 np.multiply(bary[:, k], term, out=term)
             col += term
     return out
+
+
+def _runs(face: np.ndarray):
+    """A function filling `out` (P,) with `values[face]` for per-face `values` (F,): by runs of equal face ids
+    (np.repeat) when they are long, else by a gather."""
+    face = np.asarray(face)
+    if len(face) == 0:
+        return lambda values, out: None
+    starts = np.flatnonzero(np.r_[True, face[1:] != face[:-1]])
+    if len(starts) > len(face) // 4:
+        return lambda values, out: np.take(np.ascontiguousarray(values), face, out=out)
+    which, lengths = face[starts], np.diff(np.r_[starts, len(face)])
+
+    def spread(values: np.ndarray, out: np.ndarray) -> None:
+        out[:] = np.repeat(np.asarray(values)[which], lengths)
+
+    return spread
 
 
 def inflation_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
