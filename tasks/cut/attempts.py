@@ -27,6 +27,7 @@ import numpy as np
 from nestcraft.errors import BudgetError, MeshError, NestingError
 from nestcraft.tasks.cut.envelope import CutResult, cut_level
 from nestcraft.tasks.cut.even_planes import even_first
+from nestcraft.tasks.stability.assembly import Stopped
 from nestcraft.tolerances import TOL
 from nestcraft.workers import Job
 
@@ -108,7 +109,9 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
     if that fails too), then `accept` the cut: it returns None or why not, or (that, something to keep).
     A module-level function of plain arguments, so a worker process can run it. With a `token` (a file's
     path), each phase starts only while that file exists: the search removes it when the plane is no longer
-    needed, and the attempt ends as DROPPED."""
+    needed, and the attempt ends as DROPPED. An `accept` marked `stoppable` is also given `stop` (whether the
+    token is gone), which it asks while it runs, and ends with `Stopped`: a dropped plane's stability test
+    stops within a motion sample instead of keeping a worker busy for seconds after the search returned."""
     t0 = time.perf_counter()
     if token is not None and not os.path.exists(token):
         return Outcome(None, CutAttempt(rank, DROPPED))
@@ -126,6 +129,8 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
             why = f"{exc}; with convex cavities: {hull_exc}"
             result = None
             if min_gap_mm is not None and len(children) > 1:  # cavities at the paper's gap, close ones shared
+                if token is not None and not os.path.exists(token):
+                    return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
                 try:
                     result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol,
                                        hull_cavities=True, min_gap_mm=min_gap_mm, shared_cavities=True)
@@ -136,7 +141,15 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
     t1 = time.perf_counter()
     if token is not None and not os.path.exists(token):
         return Outcome(None, CutAttempt(rank, DROPPED, t1 - t0))
-    verdict = accept(result) if accept is not None else None
+    if accept is None:
+        verdict = None
+    elif token is not None and getattr(accept, "stoppable", False):  # it stops as soon as the token is gone
+        try:
+            verdict = accept(result, stop=lambda: not os.path.exists(token))
+        except Stopped:
+            return Outcome(None, CutAttempt(rank, DROPPED, t1 - t0, time.perf_counter() - t1))
+    else:
+        verdict = accept(result)
     why, kept = verdict if isinstance(verdict, tuple) else (verdict, None)
     return Outcome(result, CutAttempt(rank, why or "ok", t1 - t0, time.perf_counter() - t1), kept)
 

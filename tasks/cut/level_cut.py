@@ -21,6 +21,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -64,12 +65,15 @@ class Stands:
     grammage: float
     seconds: float
 
-    def __call__(self, result: CutResult) -> tuple[str | None, AssemblyResult]:
+    stoppable: ClassVar[bool] = True  # `search_planes` may pass `stop` (see `try_plane`)
+
+    def __call__(self, result: CutResult, stop: Callable[[], bool] | None = None) -> tuple[str | None, AssemblyResult]:
+        """`stop` (asked during the simulation) ends the test with `assembly.Stopped` once it says True."""
         pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
         lids = [p.name for p in result.pieces if p.name.startswith("top")]
         res = check_assembly(pieces, list(self.inner), self.seconds, removed=lids,
                              ground_z=self.ground * self.mm_per_unit, support=list(self.held),
-                             stop_early=True, first="opened")  # a rejected cut needs no second pose
+                             stop_early=True, first="opened", stop=stop)  # a rejected cut needs no second pose
         return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
 
 

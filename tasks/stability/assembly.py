@@ -31,6 +31,7 @@ import tempfile
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -160,6 +161,10 @@ class AssemblyResult:
         return self.assembled.failures + self.opened.failures
 
 
+class Stopped(Exception):  # noqa: N818 - control flow, not an error of the input
+    """A check ended by its `stop` callback: its result is no longer wanted (nothing about the bodies)."""
+
+
 def _validate(bodies: list[Body]) -> None:
     if not bodies:
         raise NestingError("no bodies to simulate", "stability")
@@ -243,6 +248,7 @@ def check_stability(
     hull_cache: dict | None = None,
     rest_tilt_deg: float = REST_TILT_DEG,
     rest_s: float | None = REST_S,
+    stop: Callable[[], bool] | None = None,
 ) -> StabilityResult:
     """Simulate bodies standing on a table and report which of them moved or turned too far.
 
@@ -269,6 +275,9 @@ def check_stability(
     rest_s : length of a rest window; once REST_WINDOWS windows in a row after settling see no body stray
         more than REST_MOVE_MM / REST_TURN_DEG, the rest of the run is extrapolated from the last window's
         drift instead of simulated (`steps` says how many were). None: every step is simulated
+    stop : asked at every motion sample whether the caller still wants the result; once it says True the
+        check ends with `Stopped` (a plane search drops the attempts past its chosen plane). It never changes
+        a result: a check either runs as without it or gives none
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -295,7 +304,8 @@ def check_stability(
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
             rest_steps = 0 if rest_s is None else SAMPLE_EVERY * max(1, int(round(rest_s * STEP_HZ / SAMPLE_EVERY)))
             pos, quat, support, simulated = _run(pb, client, ids, steps, gravity,
-                                                 rest_from=int(round(settle_s * STEP_HZ)), rest_steps=rest_steps)
+                                                 rest_from=int(round(settle_s * STEP_HZ)), rest_steps=rest_steps,
+                                                 stop=stop)
         finally:
             pb.disconnect(client)
     motions = []
@@ -464,7 +474,8 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_r
     return ids
 
 
-def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_steps: int = 0):
+def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_steps: int = 0,
+         stop: Callable[[], bool] | None = None):
     """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support and the
     steps simulated.
 
@@ -473,6 +484,7 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
     run is cut into windows of `rest_steps` steps; once REST_WINDOWS consecutive windows are quiet
     (`_quiet`), the world is at rest and the remaining samples are extrapolated from the last window's
     drift (`_extrapolate`) instead of simulated. `rest_from` None (or `rest_steps` 0) simulates every step.
+    `stop()` is asked at every sample; True ends the run with `Stopped`.
     """
     ramp = max(1, int(round(RAMP_S * STEP_HZ)))
     n = len(ids) - 1
@@ -484,6 +496,8 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
     quiet, simulated = 0, steps
     for step in range(steps + 1):
         if step % SAMPLE_EVERY == 0 or step == steps:
+            if stop is not None and stop():
+                raise Stopped("the caller no longer needs this check")
             states = [pb.getBasePositionAndOrientation(b, physicsClientId=client) for b in ids[:-1]]
             pos.append([s[0] for s in states])
             quat.append([s[1] for s in states])
@@ -570,7 +584,7 @@ def check_assembly(
         plane search that only needs the verdict saves the second check): that pose is then `not_simulated`
     first : which pose is simulated first. Each pose is its own world, so the order changes no result; with
         `stop_early` it chooses which pose a failing level is judged by (the opened pose is the cheaper one)
-    options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, ...)
+    options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, stop, ...)
     """
     held = [dataclasses.replace(b, fixed=True) for b in support or []]
     _validate(pieces + inner + held)
