@@ -3,9 +3,11 @@
 Runs `approximate` on each group of the entry (its shell structures joined, the entry's face budget and
 minimum edge, the build's print scale) in a fresh process per (side, group), alternating the sides per group
 so that both see the same machine load. The "after" side is this checkout; the "before" side is the
-papermesh modules of a git revision (`--base REV`, default HEAD), exported read-only to a folder and loaded
-in their place. Surfaces come from a built store (`--store`, read-only) or are loaded from the entry's
-sources and cached as .npz in `--cache`.
+papermesh modules and `nestcraft/geometry/distance.py` of a git revision (`--base REV`, default HEAD), exported
+read-only to a folder and loaded in their place. Besides the rounded digest of the papermesh, `exact` is a
+digest of its raw bytes and its stats but the seconds: a change meant to keep the output must keep both.
+Surfaces come from a built store (`--store`, read-only) or are loaded from the entry's sources and cached as
+.npz in `--cache`.
 
     .venv/bin/python bench/approximate_small.py --entry catalog/colin27.yaml --store /tmp/c27/store.zarr
     .venv/bin/python bench/approximate_small.py --entry catalog/ct-head.yaml --only skin,skull --cache /tmp/ct
@@ -27,6 +29,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ("shrinkwrap", "quality", "refine", "approximate")  # in import order
+BASE_PATHS = ("tasks/papermesh", "nestcraft/geometry/distance.py")  # what the "before" side takes from --base
 
 
 def say(line: str) -> None:
@@ -42,13 +45,26 @@ def _digest(*arrays: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def _use_base(folder: Path) -> None:
-    """Load the papermesh modules of `folder` (an exported revision) under their package names."""
-    import nestcraft.tasks.papermesh  # noqa: F401  (the package itself is unchanged)
+def _exact(vertices: np.ndarray, faces: np.ndarray, stats: dict) -> str:
+    """Digest of the raw bytes of a papermesh and its stats (but the seconds): bit-identical or not."""
+    h = hashlib.sha256()
+    for a in (vertices, faces):
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr(sorted((k, v) for k, v in stats.items() if k != "seconds")).encode())
+    return h.hexdigest()[:16]
 
-    for mod in MODULES:
-        name = f"nestcraft.tasks.papermesh.{mod}"
-        spec = importlib.util.spec_from_file_location(name, folder / "tasks" / "papermesh" / f"{mod}.py")
+
+def _use_base(folder: Path) -> None:
+    """Load the papermesh modules and the distance kernels of `folder` (an exported revision) under their
+    package names (the kernels first: the papermesh modules import them)."""
+    import nestcraft.geometry  # noqa: F401  (the packages themselves are unchanged)
+    import nestcraft.tasks.papermesh  # noqa: F401
+
+    paths = [("nestcraft.geometry.distance", folder / "nestcraft" / "geometry" / "distance.py")]
+    paths += [(f"nestcraft.tasks.papermesh.{mod}", folder / "tasks" / "papermesh" / f"{mod}.py") for mod in MODULES]
+    for name, path in paths:
+        spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
@@ -121,7 +137,8 @@ def _run_one(args: argparse.Namespace) -> None:
         "min_angle": s.min_angle_deg,
         "mean50k": 100 * mean / s.bbox_diag, "haus50k": 100 * haus / s.bbox_diag, "faces": s.faces,
         "candidate": s.candidate,
-        "digest": _digest(res.vertices, res.faces), "notes": list(s.notes)}) + "\n")
+        "digest": _digest(res.vertices, res.faces), "exact": _exact(res.vertices, res.faces, dataclasses.asdict(s)),
+        "notes": list(s.notes)}) + "\n")
 
 
 def main() -> None:
@@ -144,7 +161,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         sides = [("after", "")]
         if args.base:
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.base, "tasks/papermesh"],
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.base, *BASE_PATHS],
                                      check=True, capture_output=True).stdout
             subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
             sides.insert(0, ("before", tmp))
@@ -158,11 +175,16 @@ def main() -> None:
                 rows.append((side, r))
                 say(f"{side:6s} {g:18s} {r['input_faces']:7d}f in  cpu {r['cpu']:6.2f}  mean {r['mean']:6.3f} %  "
                     f"haus {r['haus']:6.3f} %  (50k: {r['mean50k']:6.3f} {r['haus50k']:6.3f})  "
-                    f"min angle {r['min_angle']:5.2f}  {r['faces']:4d}f  {r['candidate']:11s} {r['digest']}")
+                    f"min angle {r['min_angle']:5.2f}  {r['faces']:4d}f  {r['candidate']:11s} {r['digest']} "
+                    f"exact {r['exact']}")
                 if args.notes:
                     say("       " + "\n       ".join(r["notes"]))
     for side in dict(sides):
         say(f"{side:6s} total cpu {sum(r['cpu'] for s, r in rows if s == side):.2f} s")
+    if len(sides) == 2:
+        exact = {side: [r["exact"] for s, r in rows if s == side] for side, _ in sides}
+        same = sum(a == b for a, b in zip(exact["before"], exact["after"], strict=True))
+        say(f"bit-identical groups: {same} of {len(groups)}")
 
 
 if __name__ == "__main__":
