@@ -227,7 +227,9 @@ def cast(caster: Caster, origins: np.ndarray | RayField, directions: np.ndarray 
     face, t = caster.first_hits(field.start(start), d, field.directions32())
     hit = face >= 0
     leaving = np.zeros(len(face), bool)
-    leaving[hit] = np.einsum("pj,pj->p", caster.normals[face[hit]], d[hit]) > 0
+    # row-major operands, as ever: einsum's sums (and so the sign of a grazing hit) depend on the layout
+    leaving[hit] = np.einsum("pj,pj->p", np.ascontiguousarray(caster.normals[face[hit]]),
+                             np.ascontiguousarray(d[hit])) > 0
     depth = np.where(leaving, start, start + t)
     hit &= depth <= stop
     return hit, np.where(hit, depth, np.nan).astype(np.float32)
