@@ -89,13 +89,17 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--trace", default="", help="read this trace instead of building")
     ap.add_argument("--save", default="", help="keep the build's trace in this file")
+    ap.add_argument("--keep", default="", help="build in this folder (kept: store, outputs, trace)")
     args = ap.parse_args()
     if args.trace:
         report(read(Path(args.trace)))
         return
     with tempfile.TemporaryDirectory(prefix="nestcraft-timeline-") as tmp:
-        trace = Path(tmp) / "trace.tsv"
-        rc = build(args.entry, args.workers, Path(tmp), trace)
+        folder = Path(args.keep or tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        trace = folder / "trace.tsv"
+        trace.unlink(missing_ok=True)
+        rc = build(args.entry, args.workers, folder, trace)
         if rc:
             raise SystemExit(f"build failed with exit {rc}")
         if args.save:

@@ -25,7 +25,7 @@ from nestcraft.caching import Journal, result_refs
 from nestcraft.catalog import Entry, load_entry
 from nestcraft.errors import NestingError
 from nestcraft.flows.reuse import output_dir, override_suffix, reuse_record, with_overrides
-from nestcraft.progress import mark
+from nestcraft.progress import BUILD_STEPS, mark
 from nestcraft.reports import publish_build, publish_failure, run_name
 from nestcraft.results import BuildResult
 from nestcraft.settings import default_store
@@ -34,18 +34,18 @@ from nestcraft.store import Store
 from nestcraft.tasks.cut.level_cut import cut_level_step
 from nestcraft.tasks.input.load import load_structure
 from nestcraft.tasks.nesting.fit import fit_nesting
-from nestcraft.tasks.nesting.hierarchy import depths, detect_hierarchy
+from nestcraft.tasks.nesting.hierarchy import depths, detect_hierarchy, model_extent
 from nestcraft.tasks.nesting.proximity import point_mesh_distance, winding_number
 from nestcraft.tasks.papermesh.approximate import approximate_group
-from nestcraft.tasks.print.export import export_papermeshes, export_previews, export_print
-from nestcraft.tasks.print.filter_previews import export_filter_previews
+from nestcraft.tasks.print.export import export_papermeshes, export_previews, export_print, preview_job, sheets_job
+from nestcraft.tasks.print.filter_previews import export_filter_previews, filter_previews_job
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
 from nestcraft.tasks.projection.rays import Caster, back_mm, cast
 from nestcraft.tasks.projection.step import colour_textures, group_of, merge_projections, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
 from nestcraft.tasks.viewpoint.entropy import rank_level_views
-from nestcraft.workers import step_workers
+from nestcraft.workers import step_workers, submit
 
 
 @flow(name="build-model", log_prints=False, flow_run_name=run_name, on_failure=[publish_failure])
@@ -83,15 +83,23 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         groups = entry.group_names()
         shells = {g: [surfaces[s.name]["ref"] for s in entry.structures
                       if s.role == "shell" and s.group_name == g] for g in groups}
-        tree = journal.run(detect_hierarchy, "all groups", group_refs=shells, store_url=store.url)
-        mm_per_unit = entry.options.size_mm / tree["extent"]
-        papermeshes = journal.map(approximate_group, {
+        bounds = [surfaces[s.name]["bounds"] for s in entry.structures if s.role == "shell"]
+        extent = model_extent([lo for lo, _ in bounds], [hi for _, hi in bounds])
+        mm_per_unit = entry.options.size_mm / extent
+        # The hierarchy and the approximations need only the loads: they run side by side.
+        tree_job = journal.submit(detect_hierarchy, "all groups", group_refs=shells, store_url=store.url)
+        approximations = journal.submit_all(approximate_group, {
             g: dict(name=g, surface_refs=shells[g], face_budget=entry.face_budget(g), mm_per_unit=mm_per_unit,
                     seed=entry.options.seed, store_url=store.url, min_edge_mm=entry.min_edge_mm(g))
             for g in groups
         })
+        tree = journal.collect(tree_job)
+        papermeshes = journal.collect_all(approximations)
+        if tree["extent"] != extent:
+            raise RuntimeError(f"model extent {tree['extent']!r} where the loads' bounds give {extent!r}")
         textured = {g: entry.textures(g) for g in groups if entry.textures(g)}
-        check_textures_inside(entry, entry_path, store, textured, surfaces, papermeshes, mm_per_unit)
+        texture_check = submit(check_textures_inside, texture_checks(entry, entry_path, store, textured, surfaces,
+                                                                     papermeshes, mm_per_unit))
         fitted = journal.run(fit_nesting, "all groups",
                              papermesh_refs={g: papermeshes[g]["ref"] for g in groups},
                              parents=tree["parents"], order=tree["order"],
@@ -100,13 +108,16 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                              paper_mm=entry.options.paper_thickness_mm)
         children = {g: [c for c in tree["order"] if tree["parents"][c] == g] for g in groups}
         levels = [g for g in tree["order"] if children[g]]
-        views = journal.map(rank_level_views, {
+        view_jobs = journal.submit_all(rank_level_views, {
             g: dict(name=g, child_refs=[fitted["refs"][c] for c in children[g]], n_views=entry.options.views,
                     store_url=store.url)
             for g in levels
         })
+        texture_check.result()
+        views: dict[str, dict] = {}
         cuts: dict[str, dict] = {}
-        for g in levels:  # parents first: an inner level is tested standing in its opened parent
+        for g in levels:  # parents first: an inner level is tested standing in its opened parent; a level's cut
+            views[g] = journal.collect(view_jobs[g])  # starts once its views are ranked, the others' still running
             parent = tree["parents"][g]
             support = ({f"{parent}/{p}": r for p, r in cuts[parent]["refs"].items() if not p.startswith("top")}
                        if parent in cuts else None)
@@ -118,6 +129,11 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                                   grammage_gsm=entry.options.grammage_gsm,
                                   paper_mm=entry.options.paper_thickness_mm, mm_per_unit=mm_per_unit,
                                   face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
+        colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
+                   for g in groups}
+        previews = submit(preview_job, dict(store_url=store.url, fitted=fitted["refs"],
+                                            cuts={g: cuts[g]["refs"] for g in levels}, children=children,
+                                            colours=colours, depth=depths(tree["parents"]), mm_per_unit=mm_per_unit))
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole
         for g in tree["order"]:
             if g in cuts:
@@ -132,8 +148,6 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                           paper=entry.options.paper, size_mm=entry.options.size_mm,
                           model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url,
                           margin_mm=entry.options.margin_mm)
-        colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
-                   for g in groups}
         # Step g, per piece of a textured group (a cut group's pieces in parallel workers): rays from every
         # printed pixel (hit, depth); then inks per group.
         projected = journal.map(project_textures, {
@@ -151,25 +165,31 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         })
         tex_refs = {p: r for g in textured for p, r in tex[g]["refs"].items()} or None
         piece_colours = {p: colours[p.split("/")[0]] for p in piece_refs}
-        pdf = journal.run(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
-                          colours=piece_colours, texture_refs=tex_refs,
-                          ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
-                          parents=tree["parents"], guide=entry.options.guide)
+        inks = {s.name: s.ink for ss in textured.values() for s in ss}
+        pdf_job = journal.submit(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
+                                 colours=piece_colours, texture_refs=tex_refs,
+                                 ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
+                                 parents=tree["parents"], guide=entry.options.guide)
+        # The SVG sheets and the filter previews need the net and the textures only: drawn beside the PDF.
+        sheets = submit(sheets_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs))
+        filters = submit(filter_previews_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs,
+                                                   inks=inks, colours=piece_colours))
+        pdf = journal.collect(pdf_job)
+        drawn = {"previews": previews.result(), "sheets": sheets.result(), "filters": filters.result()}
     except BaseException:
         journal.rollback()
         raise
-    mark("export print")
+    # Written only now, the pipeline done: a failed build leaves the last outputs as they were.
+    mark("export")
     files = export_print(store, net["ref"], pdf["ref"], out, entry.name, out / "svg", out / f"{entry.name}.net.json",
-                         texture_refs=tex_refs)
+                         texture_refs=tex_refs, svgs=drawn["sheets"])
     files += export_papermeshes(store, {p.replace("/", "-"): r for p, r in piece_refs.items()}, mm_per_unit,
                                 out, folder="pieces")
     files += export_papermeshes(store, fitted["refs"], mm_per_unit, out)
-    mark("export previews")
     files += export_previews(store, fitted["refs"], {g: cuts[g]["refs"] for g in levels}, children, colours,
-                             depths(tree["parents"]), mm_per_unit, out)
-    mark("export filter previews")
-    files += export_filter_previews(store, net["ref"], tex_refs, out, colours=piece_colours,
-                                    inks={s.name: s.ink for ss in textured.values() for s in ss})
+                             depths(tree["parents"]), mm_per_unit, out, pngs=drawn["previews"])
+    files += export_filter_previews(store, net["ref"], tex_refs, out, colours=piece_colours, inks=inks,
+                                    pngs=drawn["filters"])
     mark("exported")
     groups_info = {g: {**papermeshes[g]["stats"], **fitted["moves"].get(g, {}), "parent": tree["parents"][g]}
                    for g in groups}
@@ -186,7 +206,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                          "project_s": raw[g]["stats"]["seconds"], "ranges_mm": tex[g]["ranges_mm"]}
                      for g, ss in textured.items()}
     logger.info("built %s: %d papermeshes in %s", entry.name, len(groups), out)
-    return BuildResult(entry.name, out, store.url, journal.records, files, groups_info, tree["parents"],
+    records = sorted(journal.records, key=lambda r: BUILD_STEPS.index(r.step) if r.step in BUILD_STEPS else 99)
+    return BuildResult(entry.name, out, store.url, records, files, groups_info, tree["parents"],
                        time.perf_counter() - t0, pages=pdf["pages"], size_mm=net["size_mm"], pieces=pieces_info,
                        sheets=net["sheets"], patches=net["patches"], area_used=net["area_used"],
                        levels=levels_info, textures=textures_info, started=t0)
@@ -214,30 +235,38 @@ def _subtree(level: str, children: dict[str, list[str]]) -> list[str]:
 
 
 
-def check_textures_inside(entry: Entry, entry_path: str, store: Store, textured: Mapping[str, list],
-                          surfaces: Mapping[str, dict], papermeshes: Mapping[str, dict], mm_per_unit: float) -> None:
+def texture_checks(entry: Entry, entry_path: str, store: Store, textured: Mapping[str, list],
+                   surfaces: Mapping[str, dict], papermeshes: Mapping[str, dict], mm_per_unit: float) -> dict:
+    """The arguments of `check_textures_inside` for a build (plain data: it runs in a worker)."""
+    return dict(store_url=store.url, back=back_mm(entry.options.size_mm), mm_per_unit=mm_per_unit,
+                checks=[(g, s.name, surfaces[s.name]["ref"], papermeshes[g]["ref"]) for g, specs in textured.items()
+                        for s in specs if s.role == "texture"],  # a detail shell is what its papermesh approximates
+                entry_label=f"{entry_path} ({entry.name}")
+
+
+def check_textures_inside(store_url: str, checks: list, back: float, mm_per_unit: float, entry_label: str) -> None:
     """Every `role: texture` structure lies inside its group's papermesh, or pokes out of it by less than the
-    inflation rays' start (`back_mm` of the print size; what lies farther out is never printed), but for at most
+    inflation rays' start (`back` mm of the print size; what lies farther out is never printed), but for at most
     `OUTSIDE_SHARE` of its vertices. Checked before the fit, on up to `CHECK_POINTS` vertices (a fixed stride);
-    raises NestingError naming the entry and the structure."""
-    back = back_mm(entry.options.size_mm)
-    for g, specs in textured.items():
-        pm = store.get(papermeshes[g]["ref"])
-        V, F = pm["vertices"].values.astype(float), pm["faces"].values.astype(np.int64)
-        caster = Caster(V, F)
-        for s in specs:
-            if s.role != "texture":  # a detail shell is the surface its papermesh approximates
-                continue
-            points = store.get(surfaces[s.name]["ref"])["vertices"].values.astype(float)
-            points = points[::max(1, len(points) // CHECK_POINTS)]
-            outside = _outside_mm(caster, V, F, points) * mm_per_unit
-            share = float(np.mean(outside > back))
-            if share > OUTSIDE_SHARE:
-                raise NestingError(
-                    f"texture {s.name!r} lies outside the papermesh of its group {g!r}: {100 * share:.0f} % of "
-                    f"its surface more than {back:.1f} mm (print scale; up to {outside.max():.1f} mm), where "
-                    "nothing is printed; give it the group whose papermesh holds it",
-                    f"{entry_path} ({entry.name}, structure {s.name})")
+    `checks` are (group, structure, surface ref, papermesh ref); raises NestingError naming the entry and the
+    structure."""
+    store = Store(store_url)
+    casters: dict[str, tuple] = {}
+    for g, name, surface_ref, papermesh_ref in checks:
+        if g not in casters:
+            pm = store.get(papermesh_ref)
+            V, F = pm["vertices"].values.astype(float), pm["faces"].values.astype(np.int64)
+            casters[g] = (Caster(V, F), V, F)
+        caster, V, F = casters[g]
+        points = store.get(surface_ref)["vertices"].values.astype(float)
+        points = points[::max(1, len(points) // CHECK_POINTS)]
+        outside = _outside_mm(caster, V, F, points) * mm_per_unit
+        share = float(np.mean(outside > back))
+        if share > OUTSIDE_SHARE:
+            raise NestingError(
+                f"texture {name!r} lies outside the papermesh of its group {g!r}: {100 * share:.0f} % of "
+                f"its surface more than {back:.1f} mm (print scale; up to {outside.max():.1f} mm), where "
+                "nothing is printed; give it the group whose papermesh holds it", f"{entry_label}, structure {name})")
 
 
 CHECK_POINTS = 20_000

@@ -397,6 +397,7 @@ class Journal:
     created: list[str] = field(default_factory=list)
     direct: bool = False  # steps through `call_cached` (no Prefect run, no server, no Prefect import), in order
     _storage: list = field(default_factory=list, repr=False)
+    _pending: list = field(default_factory=list, repr=False)  # submitted calls not collected yet
 
     @property
     def storage(self):
@@ -435,17 +436,44 @@ class Journal:
         """
         if self.direct or not parallel() or len(calls) < 2:
             return {label: self.run(step_fn, label, **kwargs) for label, kwargs in calls.items()}
-        t0 = time.perf_counter()
-        futures = {}
-        for label, kwargs in calls.items():
-            report("start", step_fn.name, label)
-            futures[label] = self._task(step_fn, label).submit(**kwargs)
-        for future in futures.values():
-            future.wait()
+        return self.collect_all(self.submit_all(step_fn, calls))
+
+    def submit(self, step_fn, label: str, **kwargs) -> Pending:
+        """Start a step call without waiting for it (with several workers; else it runs now, and its error is
+        raised now): `collect` gives its result later, so the flow can start what does not depend on it
+        meanwhile."""
+        if self.direct or not parallel():
+            return self._now(step_fn, label, kwargs)
+        report("start", step_fn.name, label)
+        pending = Pending(step_fn, label, kwargs, future=self._task(step_fn, label).submit(**kwargs),
+                          t0=time.perf_counter())
+        self._pending.append(pending)
+        return pending
+
+    def submit_all(self, step_fn, calls: dict[str, dict]) -> dict[str, Pending]:
+        """`submit` for each `label: kwargs` of independent items."""
+        if self.direct or not parallel():
+            return {label: self._now(step_fn, label, kwargs) for label, kwargs in calls.items()}
+        return {label: self.submit(step_fn, label, **kwargs) for label, kwargs in calls.items()}
+
+    def _now(self, step_fn, label: str, kwargs: dict) -> Pending:
+        """The call run here and now (its error raised at once: nothing else was started)."""
+        return Pending(step_fn, label, kwargs, value=self.run(step_fn, label, **kwargs))
+
+    def collect(self, pending: Pending) -> dict:
+        """The result of a submitted call (its record noted now), or its error raised."""
+        if pending.future is None:
+            return pending.value
+        pending.future.wait()
+        self._pending.remove(pending)
+        return self._finish(pending.step_fn, pending.label, pending.kwargs, pending.future.state, pending.t0)
+
+    def collect_all(self, pendings: dict[str, Pending]) -> dict[str, dict]:
+        """`collect` each, in order; the first failure is raised once every call has ended and been noted."""
         out, error = {}, None
-        for label, future in futures.items():
+        for label, pending in pendings.items():
             try:
-                out[label] = self._finish(step_fn, label, calls[label], future.state, t0)
+                out[label] = self.collect(pending)
             except BaseException as exc:  # noqa: PERF203 - every call's refs are kept before raising
                 error = error or exc
         if error is not None:
@@ -472,9 +500,27 @@ class Journal:
         return _named(step_fn, label).with_options(result_storage=self.storage)
 
     def rollback(self) -> None:
+        """Delete what this build's calls created, once the calls still running have ended."""
+        for pending in list(self._pending):
+            try:
+                self.collect(pending)
+            except BaseException:  # noqa: BLE001, S110 - failed calls wrote nothing to keep
+                pass
         for ref in self.created:
             self.store.delete(ref)
         self.created.clear()
+
+
+@dataclass(eq=False)
+class Pending:
+    """A step call started by `Journal.submit`: a Prefect future, or the value of a call that ran at once."""
+
+    step_fn: object
+    label: str
+    kwargs: dict
+    future: object = None
+    value: dict | None = None
+    t0: float = 0.0
 
 
 def _named(step_fn, label: str):

@@ -70,25 +70,29 @@ class StepState:
 
 
 class StepCounter:
-    """The reporter that counts steps: `on_update(state)` after each event, `on_step_done(state)` once per step
-    (when the next step starts, or at `close`)."""
+    """The reporter that counts steps: `on_update(state)` after each event, `on_step_done(state)` once per step,
+    when all its items have ended and a later step has started (steps may overlap: the flow starts a step's
+    items as soon as their inputs are there), or at `close`."""
 
     def __init__(self, steps: Sequence[str] = BUILD_STEPS, on_update: Callable[[StepState], None] | None = None,
                  on_step_done: Callable[[StepState], None] | None = None):
         self.steps = list(steps)
         self.on_update, self.on_step_done = on_update, on_step_done
-        self.current: StepState | None = None
+        self.current: StepState | None = None  # the latest step in pipeline order that has started
+        self.running: dict[str, StepState] = {}  # started steps whose line is not due yet
         self.finished: list[StepState] = []
         self._lock = threading.Lock()
 
     def __call__(self, event: str, step: str, label: str) -> None:
         with self._lock:
-            if self.current is None or self.current.name != step:
-                self._end()
+            st = self.running.get(step)
+            if st is None:
                 if step not in self.steps:
                     self.steps.append(step)
-                self.current = StepState(step, self.steps.index(step) + 1, len(self.steps), t0=time.perf_counter())
-            st = self.current
+                st = self.running[step] = StepState(step, self.steps.index(step) + 1, len(self.steps),
+                                                    t0=time.perf_counter())
+            if self.current is None or self.current.name not in self.running or st.index >= self.current.index:
+                self.current = st
             if event == "start":
                 st.started += 1
                 st.label = label
@@ -98,15 +102,19 @@ class StepCounter:
             st.seconds = time.perf_counter() - st.t0
             if self.on_update is not None:
                 self.on_update(st)
+            self._end(lambda s: s is not self.current and s.done >= s.started)
 
-    def _end(self) -> None:
-        if self.current is not None:
-            self.finished.append(self.current)
-            if self.on_step_done is not None:
-                self.on_step_done(self.current)
-            self.current = None
+    def _end(self, due: Callable[[StepState], bool]) -> None:
+        for st in sorted(self.running.values(), key=lambda s: s.index):
+            if due(st):
+                del self.running[st.name]
+                self.finished.append(st)
+                if self.on_step_done is not None:
+                    self.on_step_done(st)
 
     def close(self) -> None:
-        """End the running step (its line is due)."""
+        """End the steps still open (their lines are due); none if `current` was cleared (a failed build)."""
         with self._lock:
-            self._end()
+            if self.current is None:
+                self.running.clear()
+            self._end(lambda s: True)

@@ -109,6 +109,34 @@ def test_step_counter_says_which_step_of_how_many():
     assert seen[:4] == [(1, 1, 0), (1, 2, 0), (1, 2, 1), (1, 2, 2)]
 
 
+def test_step_counter_ends_overlapping_steps_once_all_their_items_have():
+    """The flow starts a step's items as soon as their inputs are there: the hierarchy beside the
+    approximations, a level's cut while the next level's views are still ranked."""
+    from nestcraft.progress import BUILD_STEPS, StepCounter
+
+    lines: list[str] = []
+    counter = StepCounter(BUILD_STEPS, on_step_done=lambda st: lines.append(st.line()))
+    counter("start", "hierarchy", "all groups")
+    for g in ("skin", "core"):
+        counter("start", "approximate", g)
+    counter("done:ran", "hierarchy", "all groups")
+    assert [ln.split(":")[0] for ln in lines] == ["[2/11] hierarchy"]
+    counter("done:ran", "approximate", "skin")
+    counter("done:ran", "approximate", "core")
+    for g in ("skin", "core"):
+        counter("start", "viewpoint", g)
+    counter("done:ran", "viewpoint", "skin")
+    counter("start", "cut", "skin")  # the core's views still running
+    counter("done:ran", "cut", "skin")
+    assert [ln.split(":")[0] for ln in lines] == ["[2/11] hierarchy", "[3/11] approximate"]
+    counter("done:cached", "viewpoint", "core")
+    counter("start", "cut", "core")
+    counter("done:ran", "cut", "core")
+    assert lines[-1].startswith("[5/11] viewpoint: 2 items, 1 ran, 1 cached, ")
+    counter.close()
+    assert lines[-1].startswith("[6/11] cut: 2 items, 2 ran, 0 cached, ") and len(lines) == 4
+
+
 @pytest.mark.slow
 def test_cli_build_prints_one_line_per_step_and_writes_build_log(tmp_path, prefect_harness):
     entry = write_model(tmp_path / "catalog")

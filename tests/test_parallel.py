@@ -51,7 +51,8 @@ def test_parallel_and_serial_builds_give_byte_identical_files(builds):
     pdf = next(r.result for r in serial.records if r.step == "pdf")
     assert pdf["guide_pages"] >= 2  # the assembly guide's renders are in the compared PDF
     for name in ("nested.pdf", "nested.net.json", "pieces/skin-top.ply", "pieces/skin-bottom.ply",
-                 "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply"):
+                 "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply", "svg/sheet-1.svg",
+                 "preview.png", "open-skin.png"):  # the last three drawn in workers beside the pipeline
         assert (root / "serial" / name).read_bytes() == (root / "parallel" / name).read_bytes(), name
     assert [(r.step, r.label) for r in serial.records] == [(r.step, r.label) for r in parallel.records]
     assert [r.result.get("ref") for r in serial.records] == [r.result.get("ref") for r in parallel.records]

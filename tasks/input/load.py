@@ -429,4 +429,6 @@ def load_structure(name: str, path: str | None, source: dict, store_url: str, al
                 name, r.n_faces, r.components, r.genus, r.volume, r.self_intersections,
                 "; " + "; ".join(surface.repairs + tuple(notes)) if surface.repairs or notes else "")
     return {"ref": ref, "created": [ref] if created else [], "report": dataclasses.asdict(r),
-            "extent": float(np.ptp(surface.vertices, axis=0).max()), "repairs": list(surface.repairs) + notes}
+            "extent": float(np.ptp(surface.vertices, axis=0).max()),
+            "bounds": [surface.vertices.min(axis=0).tolist(), surface.vertices.max(axis=0).tolist()],
+            "repairs": list(surface.repairs) + notes}

@@ -141,6 +141,13 @@ def depth_order(parent: dict[str, str | None]) -> list[str]:
     return sorted(parent, key=lambda n: (d[n], list(parent).index(n)))
 
 
+def model_extent(lo: list, hi: list) -> float:
+    """The model's largest dimension from its parts' lowest and highest corners (one (3,) each): the
+    print scale is the size asked over this. The flow computes it from the loads' bounds too, so that the
+    approximations can start beside the hierarchy."""
+    return float(np.max(np.max(np.asarray(hi, float), axis=0) - np.min(np.asarray(lo, float), axis=0)))
+
+
 # -- Prefect task ---------------------------------------------------------------------------------------------
 
 
@@ -168,7 +175,7 @@ def detect_hierarchy(group_refs: dict[str, list[str]], store_url: str) -> dict:
     if failure is not None:  # raised afresh, outside the handler: no traceback keeps a Manifold alive past the
         del solids, parts  # build (nanobind reports each such instance as leaked at exit)
         raise NestingError(*failure)
-    extent = float(np.max(np.max(hi, axis=0) - np.min(lo, axis=0)))
+    extent = model_extent(lo, hi)
     for g in depth_order(parent):
         logger.info("%s inside %s%s", g, parent[g] or "(root)",
                     f" (touching: {touching[g]:.1%} of its volume outside)" if g in touching else "")

@@ -127,19 +127,31 @@ def _remove_stale(folder: Path, pattern: str, keep: list[Path]) -> None:
 
 def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[str, str]],
                     children: dict[str, list[str]], colours: dict[str, str], depth: dict[str, int],
-                    mm_per_unit: float, out_dir: Path) -> list[Path]:
-    """PNG previews beside the PDF.
+                    mm_per_unit: float, out_dir: Path, pngs: Mapping[str, bytes] | None = None) -> list[Path]:
+    """PNG previews beside the PDF (`preview_pngs`; or `pngs`, what it gave in a worker).
+
+    Stale previews that earlier builds wrote are removed (never a file nestcraft did not write).
+    """
+    if pngs is None:
+        pngs = preview_pngs(store, fitted, cuts, children, colours, depth, mm_per_unit)
+    files = [write_bytes(Path(out_dir) / name, data) for name, data in pngs.items()]
+    record_outputs(files[:2])
+    replace_outputs(Path(out_dir), "open-*.png", files[2:])
+    return files
+
+
+def preview_pngs(store: Store, fitted: dict[str, str], cuts: dict[str, dict[str, str]],
+                 children: dict[str, list[str]], colours: dict[str, str], depth: dict[str, int],
+                 mm_per_unit: float) -> dict[str, bytes]:
+    """The previews' PNG bytes by file name, in this order:
 
     - `preview.png`: the assembled model as it stands, every cut level drawn as its pieces;
     - `preview-cutaway.png`: the assembled papermeshes with each enclosing level cut away, so every
       inner level shows inside its parent;
     - `open-<level>.png` for each cut level: its bottom piece(s) with the children in place, and the
       lid lifted above them (cap faces shaded darker).
-    Stale previews that earlier builds wrote are removed (never a file nestcraft did not write).
     """
-    from nestcraft.tasks.print.preview import PreviewMesh, cutaway, hex_rgb, render, save_png
-
-    out_dir = Path(out_dir)
+    from nestcraft.tasks.print.preview import PreviewMesh, cutaway, hex_rgb, png, render
 
     def mesh(ref, colour, lift=0.0, open_shell=False):
         ds = store.get(ref)
@@ -155,31 +167,61 @@ def export_previews(store: Store, fitted: dict[str, str], cuts: dict[str, dict[s
     roots = [g for g in fitted if depth[g] == 0]
     assembled = [m for g in roots for ref in (cuts[g].values() if g in cuts else [fitted[g]])
                  for m in mesh(ref, colours[g])]
-    files = [save_png(render(assembled), out_dir / "preview.png")]
+    out = {"preview.png": png(render(assembled))}
     enclosing = {g for g in fitted if any(depth[h] > depth[g] for h in fitted)}
     whole = [m for g, ref in fitted.items() for m in mesh(ref, colours[g], open_shell=g in enclosing)]
-    files.append(save_png(render(cutaway(whole)), out_dir / "preview-cutaway.png"))
+    out["preview-cutaway.png"] = png(render(cutaway(whole)))
     for g, pieces in cuts.items():
         bottom = [p for p in pieces if not p.startswith("top")]
         height = float(np.ptp(store.get_mesh(fitted[g])[0][:, 2])) * mm_per_unit
         scene = [m for p in bottom for m in mesh(pieces[p], colours[g])]
         scene += [m for c in children[g] for m in mesh(fitted[c], colours[c])]
         scene += [m for p in pieces if p.startswith("top") for m in mesh(pieces[p], colours[g], lift=0.5 * height)]
-        files.append(save_png(render(scene, elevation_deg=25.0, fill=0.95), out_dir / f"open-{g}.png"))
-    record_outputs(files[:2])
-    replace_outputs(out_dir, "open-*.png", files[2:])
-    return files
+        out[f"open-{g}.png"] = png(render(scene, elevation_deg=25.0, fill=0.95))
+    return out
+
+
+def preview_job(store_url: str, **kwargs) -> dict[str, bytes]:
+    """`preview_pngs` on the store at `store_url`: what a worker renders while the build goes on."""
+    return preview_pngs(Store(store_url), **kwargs)
+
+
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write a file atomically (aside, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+    return path
+
+
+def sheet_svgs(store: Store, net_ref: str, texture_refs: Mapping[str, str] | None = None,
+               stem: str = "sheet") -> dict[str, bytes]:
+    """The SVG sheets' bytes by file name (`<stem>-<n>.svg`), textures layer included when given."""
+    from nestcraft.net import net_from_dataset
+    from nestcraft.tasks.print.svg import sheet_svg
+    from nestcraft.tasks.print.textures import load_images
+
+    net = net_from_dataset(store.get(net_ref))
+    images = load_images(store, texture_refs) if texture_refs else None
+    return {f"{stem}-{page + 1}.svg": sheet_svg(net, page, None, images).encode("utf-8")
+            for page in range(len(net.pages))}
+
+
+def sheets_job(store_url: str, **kwargs) -> dict[str, bytes]:
+    """`sheet_svgs` on the store at `store_url`, in a worker."""
+    return sheet_svgs(Store(store_url), **kwargs)
 
 
 def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: str,
                  svg_dir: Path | None = None, net_path: Path | None = None,
-                 texture_refs: Mapping[str, str] | None = None) -> list[Path]:
+                 texture_refs: Mapping[str, str] | None = None, svgs: Mapping[str, bytes] | None = None
+                 ) -> list[Path]:
     """The print outputs: `<stem>.pdf`, and when asked the `nestcraft-net/2` export and one SVG per sheet
     (stale sheets that an earlier export wrote in `svg_dir` go; other files there stay). `texture_refs`
-    (piece name -> `colour_textures` image ref) adds the SVG sheets' textures layer."""
+    (piece name -> `colour_textures` image ref) adds the SVG sheets' textures layer; `svgs` are the sheets
+    as `sheet_svgs` gave them (in a worker), else they are drawn here."""
     from nestcraft.net import net_from_dataset
-    from nestcraft.tasks.print.svg import write_svgs
-    from nestcraft.tasks.print.textures import load_images
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -198,8 +240,9 @@ def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: 
         files.append(net_path)
     record_outputs(files)
     if svg_dir is not None:
-        svgs = write_svgs(net, Path(svg_dir), stem="sheet",
-                          images=load_images(store, texture_refs) if texture_refs else None)
-        replace_outputs(Path(svg_dir), "sheet-*.svg", svgs)
-        files += svgs
+        if svgs is None:
+            svgs = sheet_svgs(store, net_ref, texture_refs)
+        sheets = [write_bytes(Path(svg_dir) / name, data) for name, data in svgs.items()]
+        replace_outputs(Path(svg_dir), "sheet-*.svg", sheets)
+        files += sheets
     return files

@@ -195,22 +195,48 @@ def _save(data: bytes, path: Path) -> Path:
     return path
 
 
-def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Path, filters: Sequence[str],
-                          colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI) -> list[Path]:
-    """`sheet-<n>.png` per layout page and `model.png`, each with `<stem>-<filter>.png` per filter."""
-    files = []
+def filter_preview_pngs(net: Net, images: Mapping[str, PieceImage], filters: Sequence[str],
+                        colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI) -> dict[str, bytes]:
+    """PNG bytes by file name: `sheet-<n>.png` per layout page and `model.png`, each followed by
+    `<stem>-<filter>.png` per filter."""
+    out = {}
     views = [(f"sheet-{page + 1}", lambda page=page: sheet_image(net, page, images, dpi, colours))
              for page in range(len(net.pages))] + [("model", lambda: model_image(net, images, colours))]
     for stem, make in views:
         rgb = make()
-        files.append(_save(png_bytes(rgb), folder / f"{stem}.png"))
-        files += [_save(png_bytes(filter_view(rgb, f)), folder / f"{stem}-{f}.png") for f in filters]
-    return files
+        out[f"{stem}.png"] = png_bytes(rgb)
+        out.update({f"{stem}-{f}.png": png_bytes(filter_view(rgb, f)) for f in filters})
+    return out
+
+
+def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Path, filters: Sequence[str],
+                          colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI) -> list[Path]:
+    """`sheet-<n>.png` per layout page and `model.png`, each with `<stem>-<filter>.png` per filter."""
+    return [_save(data, folder / name)
+            for name, data in filter_preview_pngs(net, images, filters, colours, dpi).items()]
+
+
+def filter_pngs(store, net_ref: str, texture_refs: Mapping[str, str] | None, *,
+                inks: Mapping[str, str] | None = None, colours: Mapping[str, str] | None = None,
+                dpi: float = PREVIEW_DPI) -> dict[str, bytes]:
+    """`filter_preview_pngs` of a build's net and textures (none without textures)."""
+    if not texture_refs:
+        return {}
+    net = net_from_dataset(store.get(net_ref))
+    return filter_preview_pngs(net, load_images(store, texture_refs), filters_for(inks), colours, dpi)
+
+
+def filter_previews_job(store_url: str, net_ref: str, texture_refs: Mapping[str, str] | None, **kwargs
+                        ) -> dict[str, bytes]:
+    """`filter_pngs` on the store at `store_url`: what a worker renders while the PDF is printed."""
+    from nestcraft.store import Store
+
+    return filter_pngs(Store(store_url), net_ref, texture_refs, **kwargs)
 
 
 def export_filter_previews(store, net_ref: str, texture_refs: Mapping[str, str] | None, out_dir: Path, *,
                            inks: Mapping[str, str] | None = None, colours: Mapping[str, str] | None = None,
-                           dpi: float = PREVIEW_DPI) -> list[Path]:
+                           dpi: float = PREVIEW_DPI, pngs: Mapping[str, bytes] | None = None) -> list[Path]:
     """The filter previews of a build in `out_dir/filters/` (stale ones that an earlier export wrote go).
 
     texture_refs : piece name -> `texture` artifact ref, i.e. `colour_textures(...)["refs"]`; none: no
@@ -218,13 +244,12 @@ def export_filter_previews(store, net_ref: str, texture_refs: Mapping[str, str] 
     inks : texture name -> ink ("C", "M", "Y"), e.g. the `inks` given to `colour_textures`: only the filters
         revealing those inks are written (None: red, green and blue).
     colours : piece name -> '#rrggbb', the face tints of `print_pdf`, for untextured faces.
+    pngs : what `filter_pngs` gave for these arguments (in a worker); else drawn here.
     """
     folder = Path(out_dir) / FOLDER
-    files = []
-    if texture_refs:
-        net = net_from_dataset(store.get(net_ref))
-        files = write_filter_previews(net, load_images(store, texture_refs), folder, filters_for(inks), colours,
-                                      dpi)
+    if pngs is None:
+        pngs = filter_pngs(store, net_ref, texture_refs, inks=inks, colours=colours, dpi=dpi)
+    files = [_save(data, folder / name) for name, data in pngs.items()]
     if folder.is_dir():  # only previews an earlier export wrote (and nobody edited) go; a user's own PNG stays
         replace_outputs(folder, "*.png", files)
     return files

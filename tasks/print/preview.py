@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -111,12 +110,12 @@ def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimut
     return np.asarray(colour[..., :3], dtype=np.uint8)
 
 
-def save_png(image: np.ndarray, path: Path) -> Path:
-    """Write an image atomically (aside, then rename); PNG without timestamps, so reruns are identical."""
+def png(image: np.ndarray) -> bytes:
+    """PNG bytes of an image, without timestamps (same pixels, same bytes)."""
+    import io
+
     from PIL import Image
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    Image.fromarray(image).save(tmp, format="PNG", optimize=False)
-    os.replace(tmp, path)
-    return path
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
