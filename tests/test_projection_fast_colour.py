@@ -71,7 +71,8 @@ def test_the_colour_step_image_puts_each_pixel_where_it_was_covered(tmp_path):
     hit, depth = textures(2, P, 5)
     spec = [{"name": "a", "mode": "inflation"}, {"name": "b", "mode": "inflation"}]
     ds = xr.Dataset({"covered": (("y", "x"), covered.astype(np.uint8)),
-                     "hit": (("texture", "pixel"), hit.astype(np.uint8)), "depth": (("texture", "pixel"), depth), "inside": (("pixel",), np.ones(P, np.uint8))},
+                     "hit": (("texture", "pixel"), hit.astype(np.uint8)), "depth": (("texture", "pixel"), depth),
+                     "inside": (("pixel",), np.ones(P, np.uint8))},
                     attrs={"piece": "g/top", "group": "g", "page": 0, "dpi": 300.0, "bleed_mm": 1.0, "net": "net/x",
                            "x0": 0.0, "y0": 0.0, "px": 0.1, "shape": [23, 31], "textures": spec})
     ref, _ = store.put("projection", ds)
