@@ -19,7 +19,13 @@ from nestcraft.geometry.creation import icosphere
 from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.tasks.papermesh.approximate import _NearFaces, _one_sided
 from nestcraft.tasks.papermesh.refine import closest_faces
-from nestcraft.tasks.papermesh.shrinkwrap import SAMPLE_TREE, sample_surface
+from nestcraft.tasks.papermesh.shrinkwrap import (
+    ORDER_MIN,
+    SAMPLE_TREE,
+    ordered_query,
+    sample_surface,
+    spatial_order,
+)
 
 
 def _closest_on_triangles_before(p, a, b, c):
@@ -219,3 +225,34 @@ def test_the_sample_tree_options_find_the_same_neighbours(far):
         assert np.array_equal(got_i, want_i)
         assert np.array_equal(got_d, want_d)
     assert sample.tree.leafsize == SAMPLE_TREE["leafsize"]
+
+
+@pytest.mark.parametrize("k", [1, 2, 6])
+def test_queries_in_spatial_order_give_the_arrays_of_queries_as_they_come(k):
+    V, F = _blob(4, 5)
+    sample = sample_surface(V, F, 50_000, seed=2)
+    rng = np.random.default_rng(k)
+    q = np.concatenate([_probe_points(V, F, 30 + k, n=3000), 200 * rng.standard_normal((500, 3))])
+    rng.shuffle(q)
+    want = sample.tree.query(q, k=k, workers=1)
+    for got in (ordered_query(sample.tree, q, k), sample.nearest(q, k)):
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    small = q[: ORDER_MIN - 1]  # asked as they come
+    assert all(np.array_equal(a, b) for a, b in zip(ordered_query(sample.tree, small, k),
+                                                    sample.tree.query(small, k=k, workers=1), strict=True))
+    bad = q.copy()
+    bad[::97] = np.nan  # not orderable: asked as they come, and refused as the tree refuses them
+    with pytest.raises(ValueError, match="must be finite"):
+        sample.tree.query(bad, k=k, workers=1)
+    with pytest.raises(ValueError, match="must be finite"):
+        ordered_query(sample.tree, bad, k)
+
+
+def test_spatial_order_is_a_permutation_that_keeps_neighbours_together():
+    rng = np.random.default_rng(0)
+    q = rng.random((20_000, 3)) * [300.0, 50.0, 1.0] + 1e4
+    order = spatial_order(q)
+    assert np.array_equal(np.sort(order), np.arange(len(q)))
+    step = np.linalg.norm(np.diff(q[order], axis=0), axis=1).mean()
+    assert step < 0.1 * np.linalg.norm(np.diff(q, axis=0), axis=1).mean()  # far shorter than a random walk's
+    assert np.array_equal(spatial_order(np.ones((5, 3))), np.arange(5))  # a zero-size box: stable, no NaN

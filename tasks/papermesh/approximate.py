@@ -35,7 +35,7 @@ from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecti
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
 from nestcraft.tasks.papermesh.refine import refine_fit, untangle
-from nestcraft.tasks.papermesh.shrinkwrap import sample_surface, shrink_wrap
+from nestcraft.tasks.papermesh.shrinkwrap import ordered_query, sample_surface, shrink_wrap
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
 
@@ -379,7 +379,7 @@ class _NearFaces:
             used = np.flatnonzero(used)
             self._tree = (used, cKDTree(self.V[used]))
         used, tree = self._tree
-        _, near = tree.query(points, workers=1)
+        _, near = ordered_query(tree, points)
         return _vertex_faces(self.F, used[near])
 
     def spheres(self) -> tuple[np.ndarray, np.ndarray]:
@@ -407,7 +407,7 @@ def _one_sided(points, sample, V, F, k, near=None):
     cannot lower the minimum and is not measured, so the distances are those of measuring every candidate."""
     dense = len(F) > len(sample.points) // 4  # samples too sparse to find every face
     near = near or _NearFaces(V, F)
-    _, idx = sample.tree.query(points, k=2 if dense else k, workers=1)
+    _, idx = sample.nearest(points, k=2 if dense else k)
     cand = [sample.face_index[idx]]
     if dense:
         cand.append(near(points))

@@ -23,6 +23,7 @@ from nestcraft.geometry.topology import vertex_adjacency
 from nestcraft.tolerances import TOL
 
 HULL_POINTS = 1000  # the wrap starts on the hull of this many sample points (hull cost grows with it)
+ORDER_MIN = 256  # fewer queries are asked as they come (sorting them would cost more than it saves)
 TANGENTIAL_PULL = 0.2  # share of the tangential part of the closest-point pull (more bunches vertices)
 SAMPLE_TREE = {"leafsize": 32, "balanced_tree": False, "compact_nodes": False}  # k-d tree of a surface
 # sample: the queries from off the surface (a coarse papermesh's points) visit fewer nodes with leaves of 32 than
@@ -41,6 +42,11 @@ class SurfaceSample:
     face_index: np.ndarray  # (P,) int64
     tree: cKDTree | None  # None when drawn without one (`sample_surface(..., tree=False)`): no `closest`
 
+    def nearest(self, query: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """`self.tree.query(query, k)`, the queries asked in `spatial_order` (each query's answer is its own,
+        whatever the order: the same arrays, for less CPU on scattered queries)."""
+        return ordered_query(self.tree, query, k)
+
     def closest(self, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Approximate closest surface points: nearest sample, then projection onto its face plane.
 
@@ -49,10 +55,41 @@ class SurfaceSample:
         points : (Q, 3) float64
         sample_index : (Q,) int64
         """
-        _, idx = self.tree.query(query, workers=1)
+        _, idx = self.nearest(query)
         n = self.normals[idx]
         d = np.einsum("ij,ij->i", query - self.points[idx], n)
         return query - d[:, None] * n, idx
+
+
+def spatial_order(points: np.ndarray) -> np.ndarray:
+    """(P,) int64 order of the points along a Morton (Z-order) curve over their bounding box, 10 bits a
+    coordinate: neighbours in the order are near in space, so consecutive k-d tree queries share nodes."""
+    lo = points.min(axis=0)
+    span = np.maximum(points.max(axis=0) - lo, np.finfo(float).tiny)
+    cell = np.clip((points - lo) / span * 1023, 0, 1023).astype(np.uint64)
+    code = np.zeros(len(points), np.uint64)
+    for axis in range(3):
+        x = cell[:, axis]
+        x = (x | (x << np.uint64(16))) & np.uint64(0x030000FF)
+        x = (x | (x << np.uint64(8))) & np.uint64(0x0300F00F)
+        x = (x | (x << np.uint64(4))) & np.uint64(0x030C30C3)
+        x = (x | (x << np.uint64(2))) & np.uint64(0x09249249)
+        code |= x << np.uint64(axis)
+    return np.argsort(code, kind="stable")
+
+
+def ordered_query(tree: cKDTree, query: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """`tree.query(query, k, workers=1)` with the queries asked in `spatial_order` and the answers put back:
+    every query's answer is computed on its own, so the arrays are the same; scattered queries (a random
+    surface sample's) cost a third to a half less CPU (hippocampus: 30 k queries, k=6, 0.65 -> 0.35 s)."""
+    query = np.asarray(query, dtype=np.float64)
+    if len(query) < ORDER_MIN or not np.isfinite(query).all():
+        return tree.query(query, k=k, workers=1)
+    order = spatial_order(query)
+    d, i = tree.query(query[order], k=k, workers=1)
+    dist, index = np.empty_like(d), np.empty_like(i)
+    dist[order], index[order] = d, i
+    return dist, index
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0, tree: bool = True
