@@ -7,8 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nestcraft.tasks.projection import raster
-from nestcraft.tasks.projection.raster import MM_PER_INCH, Raster, _pixels, _ranges, affine_inverse, rasterize
+from nestcraft.tasks.projection.raster import (
+    MM_PER_INCH,
+    Raster,
+    _free_pixels,
+    _pixels,
+    _ranges,
+    affine_inverse,
+    rasterize,
+)
 from nestcraft.tasks.projection.rays import per_face
 
 
@@ -134,13 +141,24 @@ def test_rasterize_gives_the_former_raster_bit_for_bit(name):
         assert (~got.inside).sum() > 50  # the bleed (nearest-face) path ran on many pixels
 
 
-def test_rasterize_with_a_degenerate_face_and_small_tiles(monkeypatch):
+def test_rasterize_with_a_degenerate_face():
     tris = grid_patch(5, 3.0, 0.4, 0.1, 6)
     tris = np.concatenate([tris, tris[:1, [0, 0, 1]]])  # a face with a repeated corner: never rasterised
-    want = ref_rasterize(tris, 150.0, 1.5)
-    for tile in (1, 3, 16, 1000):  # any tile size only widens the faces rescanned for the bleed
-        monkeypatch.setattr(raster, "TILE", tile)
-        assert_same_raster(rasterize(tris, 150.0, 1.5), want)
+    assert_same_raster(rasterize(tris, 150.0, 1.5), ref_rasterize(tris, 150.0, 1.5))
+
+
+@pytest.mark.parametrize("share", [0.0, 0.03, 0.5, 0.97, 1.0])
+def test_free_pixels_are_the_scanned_pixels_left_free_in_order(share):
+    rng = np.random.default_rng(8)
+    tris = grid_patch(4, 3.0, 0.5, 0.0, 9)
+    H, W, px, grow = 90, 80, 0.2, 0.7
+    lo = np.array([4.0, 4.5])
+    free = rng.random(H * W) < share
+    free[:W] = True  # a run across the first rows
+    free[W:2 * W + 3] = False
+    f, lin = _pixels(tris, lo, px, H, W, grow)
+    got = _free_pixels(tris, lo, px, H, W, grow, free)
+    assert np.array_equal(got[0], f[free[lin]]) and np.array_equal(got[1], lin[free[lin]])
 
 
 def test_a_bleed_pixel_equally_near_two_faces_takes_the_lower_one():

@@ -18,7 +18,6 @@ from nestcraft.tasks.projection.rays import per_face
 
 MM_PER_INCH = 25.4
 INSIDE_EPS = 1e-9  # barycentric slack of the inside test (pixel centres on an edge count as inside)
-TILE = 16  # side (pixels) of the tiles in which `_near_free` looks for free pixels
 
 
 @dataclass(frozen=True)
@@ -102,10 +101,8 @@ def rasterize(faces_2d: np.ndarray, dpi: float, bleed_mm: float = 1.0) -> Raster
     lin = np.flatnonzero(grid >= 0)
     face, inside = grid[lin], np.ones(len(lin), bool)
     if bleed_mm > 0:  # each free pixel within the bleed of some face takes the nearest face
-        near = _near_free(tris[good], lo, px, H, W, bleed_mm, grid < 0)
-        bf, blin = _pixels(tris[good][near], lo, px, H, W, bleed_mm)
-        free = grid[blin] < 0
-        bf, blin = good[near][bf[free]].astype(np.int32), blin[free]
+        bf, blin = _free_pixels(tris[good], lo, px, H, W, bleed_mm, grid < 0)
+        bf = good[bf].astype(np.int32)
         rows, cols = np.divmod(blin, W)
         d = _distance_outside(lo[0] + (cols + 0.5) * px, lo[1] + (rows + 0.5) * px, tris, bf)
         nearest = _nearest(blin, d, bf, H * W)  # per pixel the nearest face, the lowest of equals (-1: none)
@@ -139,11 +136,10 @@ def _ranges(start: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return which, start[which] + np.arange(int(n.sum())) - offsets[which]
 
 
-def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) triangle index and row-major pixel index of every pixel centre on a triangle (grow = 0) or possibly
-    within `grow` of it (a superset: the triangle's x-span over the rows within `grow`, widened by `grow`),
-    by scanlines, in triangle order."""
+def _spans(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(N,) triangle index, row, first and last column (c0 > c1: empty) of the scanline spans of `_pixels`, in
+    triangle order, then row."""
     y = tris[:, :, 1]
     r0 = np.maximum(np.ceil((y.min(axis=1) - grow - lo[1]) / px - 0.5), 0).astype(np.int64)
     r1 = np.minimum(np.floor((y.max(axis=1) + grow - lo[1]) / px - 0.5), H - 1).astype(np.int64)
@@ -168,31 +164,32 @@ def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: f
     f, row, xl, xr = f[ok], row[ok], xl[ok] - slack, xr[ok] + slack
     c0 = np.maximum(np.ceil((xl - lo[0]) / px - 0.5), 0).astype(np.int64)
     c1 = np.minimum(np.floor((xr - lo[0]) / px - 0.5), W - 1).astype(np.int64)
+    return f, row, c0, c1
+
+
+def _pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) triangle index and row-major pixel index of every pixel centre on a triangle (grow = 0) or possibly
+    within `grow` of it (a superset: the triangle's x-span over the rows within `grow`, widened by `grow`),
+    by scanlines, in triangle order."""
+    f, row, c0, c1 = _spans(tris, lo, px, H, W, grow)
     span, col = _ranges(c0, c1)
     return f[span], row[span] * W + col
 
 
-def _near_free(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float, free: np.ndarray
-               ) -> np.ndarray:
-    """(T,) bool: the triangles whose box grown by `grow` (as `_pixels` bounds it, plus a pixel) may hold a free
-    pixel: only those can give a bleed pixel, so the others are not scanned again (same result, in order).
-
-    Counted per tile of TILE x TILE pixels (a box holds a free pixel only if a tile it touches does), so some
-    triangles with no free pixel near them are scanned too: their pixels are dropped as taken, as before.
-    """
-    Ht, Wt = -(-H // TILE), -(-W // TILE)
-    padded = np.zeros((Ht * TILE, Wt * TILE), bool)
-    padded[:H, :W] = free.reshape(H, W)
-    tiles = padded.reshape(Ht, TILE, Wt * TILE).any(axis=1).reshape(Ht, Wt, TILE).any(axis=2)
-    count = np.zeros((Ht + 1, Wt + 1), np.int64)  # summed-area table of the tiles holding a free pixel
-    count[1:, 1:] = np.cumsum(np.cumsum(tiles, axis=0), axis=1)
-    xy_lo, xy_hi = tris.min(axis=1), tris.max(axis=1)
-    c0 = np.clip(np.floor((xy_lo[:, 0] - grow - lo[0]) / px - 0.5).astype(np.int64) - 1, 0, W - 1) // TILE
-    c1 = np.clip(np.ceil((xy_hi[:, 0] + grow - lo[0]) / px - 0.5).astype(np.int64) + 1, 0, W - 1) // TILE
-    r0 = np.clip(np.floor((xy_lo[:, 1] - grow - lo[1]) / px - 0.5).astype(np.int64) - 1, 0, H - 1) // TILE
-    r1 = np.clip(np.ceil((xy_hi[:, 1] + grow - lo[1]) / px - 0.5).astype(np.int64) + 1, 0, H - 1) // TILE
-    inside = count[r1 + 1, c1 + 1] - count[r0, c1 + 1] - count[r1 + 1, c0] + count[r0, c0]
-    return inside > 0
+def _free_pixels(tris: np.ndarray, lo: np.ndarray, px: float, H: int, W: int, grow: float, free: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of `_pixels(tris, ..., grow)` whose pixel is `free` ((H * W,) bool), in the same order: each
+    span is cut to the runs of free pixels it crosses, so the pixels already taken are never listed."""
+    f, row, c0, c1 = _spans(tris, lo, px, H, W, grow)
+    first, last = row * W + c0, row * W + c1  # flat, inclusive
+    edge = np.flatnonzero(np.diff(np.concatenate([[False], free, [False]]).view(np.int8)))
+    run0, run1 = edge[0::2], edge[1::2] - 1  # the free runs (flat, inclusive), in order
+    lo_run = np.searchsorted(run1, first)  # the first run ending at or after the span's start
+    hi_run = np.searchsorted(run0, last, side="right") - 1  # the last run starting at or before its end
+    span, run = _ranges(lo_run, hi_run)
+    cut, lin = _ranges(np.maximum(first[span], run0[run]), np.minimum(last[span], run1[run]))
+    return f[span[cut]], lin
 
 
 def _distance_outside(qx: np.ndarray, qy: np.ndarray, tris: np.ndarray, which: np.ndarray) -> np.ndarray:
