@@ -28,13 +28,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 ROOT = Path(__file__).resolve().parent.parent
 CUT_MODULES = ("cap", "rim", "repair", "section", "shared_cavity", "even_planes", "envelope")  # import order
+STEP_MODULES = ("attempts", "level_cut")  # the plane search and the step (they import the stability step)
 
 
-def load_former(rev: str) -> None:
-    """Put the cut modules as committed at `rev` in place of the current ones (before anything imports them)."""
+def load_former(rev: str, names: tuple[str, ...] = CUT_MODULES) -> None:
+    """Put the cut modules `names` as committed at `rev` in place of the current ones (before anything imports
+    them), in that order."""
     import nestcraft.tasks.cut as package
 
-    for name in CUT_MODULES:
+    for name in names:
         text = subprocess.run(["git", "show", f"{rev}:tasks/cut/{name}.py"], cwd=ROOT, check=True,
                               capture_output=True, text=True).stdout
         full = f"nestcraft.tasks.cut.{name}"

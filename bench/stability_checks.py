@@ -5,7 +5,8 @@
 
 `--full` turns the early rest stop off (every check runs all its steps), so a before/after pair can be taken in
 one run; the verdict lines must then match. `--former REV` runs the stability modules as committed at REV
-(`git show`, loaded in their place), for a before/after pair of back-to-back runs. `--stop-early` has the
+(`git show`, loaded in their place), for a before/after pair of back-to-back runs; `--former-cut REV` the cut
+modules too (geometry, plane search and step), so the whole cut step's CPU can be compared. `--stop-early` has the
 plane search's checks skip the opened pose when the assembled one fails (`check_assembly(stop_early=True)`),
 `--opened-first` with the opened pose simulated first. Prints one row per check and the totals.
 """
@@ -51,6 +52,13 @@ def main() -> None:
     if "--former" in argv:
         at = argv.index("--former")
         _load_former(argv[at + 1])
+        del argv[at : at + 2]
+    if "--former-cut" in argv:
+        import cut_replay
+
+        at = argv.index("--former-cut")
+        _load_former(argv[at + 1])
+        cut_replay.load_former(argv[at + 1], cut_replay.CUT_MODULES + cut_replay.STEP_MODULES)
         del argv[at : at + 2]
     import profile_steps
 
