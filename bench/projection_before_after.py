@@ -9,7 +9,10 @@ of this process (zarr's threads included). Each artifact a side writes is remove
 again, so both do the same store work; refs are content hashes, so equal refs mean byte-identical artifacts.
 
     .venv/bin/python bench/projection_before_after.py STORE --orig ORIG [--entry catalog/colin27.yaml]
-        [--base REV] [--rounds 3]
+        [--base REV] [--rounds 3] [--fresh]
+
+`--fresh` runs each projection item alone in a new process instead (imports and a first xarray Dataset
+done before the clock starts), as a build's worker meets it: its first large arrays in that process.
 
 STORE is written to (run it on a copy, `cp -a`); ORIG is the store the build ran on (print_stage's --orig).
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -66,21 +70,27 @@ def main() -> None:
     ap.add_argument("--entry", default="catalog/colin27.yaml")
     ap.add_argument("--base", default="HEAD", help="git revision of the 'before' side")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--fresh", action="store_true", help="each projection item in a new process")
+    ap.add_argument("--child", nargs=2, metavar=("SIDE", "PIECE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from nestcraft.tasks.projection import step as after
-
-    before = base_steps(args.base, Path(tempfile.mkdtemp(prefix="projection-base-")))
-    sides = {"before": before, "after": after}
     store = Store(args.store)
     kw = inputs(store, args.entry, args.orig)
+    net_ref = _records(store.url, "layout")[0]["ref"]
+    if args.child:
+        return child(args, store, kw, net_ref)
     for step in ("project", "colour"):  # the build's artifacts away: every run writes its own
         for rec in _records(store.url, step):
             for ref in rec.get("created", []):
                 if store.exists(ref):
                     store.delete(ref)
-    net_ref = _records(store.url, "layout")[0]["ref"]
     pieces = list(dict.fromkeys(p.base for p in net_from_dataset(store.get(net_ref)).pieces))  # as the flow
     items = [(g, name) for g in kw["project"] for name in pieces if name.split("/")[0].split(".")[0] == g]
+    if args.fresh:
+        return fresh(args, items)
+    from nestcraft.tasks.projection import step as after
+
+    before = base_steps(args.base, Path(tempfile.mkdtemp(prefix="projection-base-")))
+    sides = {"before": before, "after": after}
     cpu: dict[tuple[str, str], list[float]] = {}
     refs: dict[tuple[str, str], set[str]] = {}
 
@@ -127,6 +137,51 @@ def main() -> None:
     say(f"{'total':32s} {total['before']:14.2f} {total['after']:14.2f}")
     for label in labels:
         say(f"refs {label:28s} {' '.join(sorted(refs[(label, 'after')]))}")
+
+
+def child(args, store: Store, kw: dict, net_ref: str) -> None:
+    """One projection item in this new process: one JSON line (CPU s, refs); its artifacts removed again."""
+    import numpy as np
+    import xarray as xr
+    from embreex import rtcore_scene  # noqa: F401  (imported, as in a worker that cast before)
+
+    xr.Dataset({"a": (("x",), np.zeros(3))})  # xarray's first Dataset imports dask: not the step's
+    side, piece = args.child
+    if side == "after":
+        from nestcraft.tasks.projection import step as module
+    else:
+        module = base_steps(args.base, Path(tempfile.mkdtemp(prefix="projection-base-")))
+    group = piece.split("/")[0].split(".")[0]
+    c0 = _cpu()
+    out = module.project_textures.fn(net_ref=net_ref, **{**kw["project"][group], "store_url": store.url},
+                                     pieces=[piece])
+    seconds = _cpu() - c0
+    for ref in out["created"]:
+        store.delete(ref)
+    say(json.dumps({"cpu": seconds, "refs": sorted(out["refs"].values())}))
+
+
+def fresh(args, items: list[tuple[str, str]]) -> None:
+    """Each projection item in new processes, the sides alternating; the mean CPU s and whether refs agree."""
+    rows: dict[tuple[str, str], list[dict]] = {}
+    for rnd in range(args.rounds):
+        for _, piece in items:
+            for side in (("before", "after") if rnd % 2 else ("after", "before")):
+                cmd = [sys.executable, __file__, args.store, "--orig", args.orig, "--entry", args.entry,
+                       "--base", args.base, "--child", side, piece]
+                line = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT).stdout
+                rows.setdefault((piece, side), []).append(json.loads(line.strip().splitlines()[-1]))
+    say(f"{'item (fresh process)':32s} {'before cpu_s':>14s} {'after cpu_s':>14s}  same refs")
+    total = {"before": 0.0, "after": 0.0}
+    for _, piece in items:
+        b, a = rows[(piece, "before")], rows[(piece, "after")]
+        mean = {side: sum(r["cpu"] for r in rs) / len(rs) for side, rs in (("before", b), ("after", a))}
+        total = {side: total[side] + mean[side] for side in total}
+        seen = {tuple(r["refs"]) for r in b + a}  # one set of refs: every run of both sides wrote the same
+        per_run = " | ".join(" ".join(f"{r['cpu']:.2f}" for r in rs) for rs in (b, a))
+        say(f"project {piece:24s} {mean['before']:14.2f} {mean['after']:14.2f}  "
+            f"{'yes' if len(seen) == 1 else 'NO':9s}  {per_run}")
+    say(f"{'total':32s} {total['before']:14.2f} {total['after']:14.2f}")
 
 
 if __name__ == "__main__":
