@@ -6,7 +6,8 @@ compare the pieces with the ones its build stored: a faster cut must give the sa
 Reads the build's hierarchy and fit records, its ranked views and its pieces (the entry's latest build in the
 store), runs `open_level` per cut level as `cut_level_step` does (parents first, an inner level standing in
 its parent's re-computed bottom pieces) and prints CPU seconds, the chosen view and whether every piece equals
-the stored one. `--former REV` runs the cut and stability modules as committed at REV. The store is only read.
+the stored one, then per attempt its CPU seconds in the cut geometry and in the stability test and its
+outcome. `--former REV` runs the cut and stability modules as committed at REV. The store is only read.
 """
 
 from __future__ import annotations
@@ -37,6 +38,39 @@ def _record(store_url: str, refs: set[str], step: str, want: str) -> dict:
     raise SystemExit(f"{store_url}: no {step} record of this build")
 
 
+ROWS: list[tuple[int, float, float, str]] = []  # per attempt: rank, cut CPU s, stability CPU s, reason
+
+
+class _TimedAccept:
+    """An `accept` that adds its CPU seconds to the attempt's row (and stays stoppable if the inner one is)."""
+
+    def __init__(self, inner, spent: list[float]):
+        self.inner, self.spent, self.stoppable = inner, spent, getattr(inner, "stoppable", False)
+
+    def __call__(self, result, **kwargs):
+        c0 = _cpu()
+        try:
+            return self.inner(result, **kwargs)
+        finally:
+            self.spent[0] += _cpu() - c0
+
+
+def _timed_attempts(attempts) -> None:
+    """Wrap `attempts.try_plane` so that every attempt's CPU seconds are split into cut and stability."""
+    plain = attempts.try_plane
+
+    def timed(**kwargs):
+        spent = [0.0]
+        if kwargs.get("accept") is not None:
+            kwargs["accept"] = _TimedAccept(kwargs["accept"], spent)
+        c0 = _cpu()
+        out = plain(**kwargs)
+        ROWS.append((kwargs["rank"], _cpu() - c0 - spent[0], spent[0], out.attempt.reason))
+        return out
+
+    attempts.try_plane = timed
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("store")
@@ -52,8 +86,10 @@ def main() -> None:
     from nestcraft.catalog import load_entry
     from nestcraft.geometry.measure import face_areas
     from nestcraft.store import Store
+    from nestcraft.tasks.cut import attempts
     from nestcraft.tasks.cut.level_cut import open_level, subtree_density
 
+    _timed_attempts(attempts)
     entry = load_entry(a.entry)
     store = Store(a.store)
     refs = set(store.manifests()[entry.name]["refs"])
@@ -82,6 +118,7 @@ def main() -> None:
         kids = {c: store.get_mesh(fitted[c]) for c in children[g]}
         areas = {c: float(face_areas(*store.get_mesh(fitted[c])).sum()) for c in subtree(g)}
         dens = {c: subtree_density(c, children, areas, entry.options.grammage_gsm) for c in kids}
+        ROWS.clear()
         c0 = _cpu()
         level = open_level(store.get_mesh(fitted[g]), kids, dens, store.get(views[g])["direction"].values,
                            mm_per_unit, entry.face_budget(g), name=g, start=entry.view_start(g),
@@ -101,6 +138,8 @@ def main() -> None:
         sys.stdout.write(f"{g:10s} cpu {cpu:6.2f} s  view {chosen.rank}  attempts "
                          f"{sum(x.cut_s > 0 for x in level.attempts)}  pieces "
                          f"{'same as stored' if all(equal) else 'DIFFERENT'}\n")
+        for rank, cut, check, reason in ROWS:
+            sys.stdout.write(f"  attempt view {rank:3d}  cut {cut:5.2f} s  stability {check:5.2f} s  {reason[:90]}\n")
         sys.stdout.flush()
     sys.stdout.write(f"total cpu {total:.2f} s; {'all pieces same' if same else 'PIECES DIFFER'}\n")
 
