@@ -59,35 +59,27 @@ def per_face(face: np.ndarray, bary: np.ndarray, corners: np.ndarray) -> np.ndar
     column is spread over the pixels by runs of equal `face` (a raster's rows cross few faces), copying the
     same values as a gather.
     """
-    P = len(face)
-    out = np.zeros((corners.shape[2], P)).T
-    term = np.empty(P)
+    out = np.zeros((corners.shape[2], len(face))).T
     spread = _runs(face)
     for j in range(corners.shape[2]):
         col = out[:, j]
         for k in range(corners.shape[1]):
-            spread(corners[:, k, j], term)
+            term = spread(corners[:, k, j])
             if k < bary.shape[1]:
-                np.multiply(bary[:, k], term, out=term)
+                term *= bary[:, k]
             col += term
     return out
 
 
 def _runs(face: np.ndarray):
-    """A function filling `out` (P,) with `values[face]` for per-face `values` (F,): by runs of equal face ids
+    """A function giving a new (P,) array `values[face]` for per-face `values` (F,): by runs of equal face ids
     (np.repeat) when they are long, else by a gather."""
     face = np.asarray(face)
-    if len(face) == 0:
-        return lambda values, out: None
-    starts = np.flatnonzero(np.r_[True, face[1:] != face[:-1]])
+    starts = np.flatnonzero(np.r_[len(face) > 0, face[1:] != face[:-1]])
     if len(starts) > len(face) // 4:
-        return lambda values, out: np.take(np.ascontiguousarray(values), face, out=out)
+        return lambda values: np.take(np.ascontiguousarray(values), face)
     which, lengths = face[starts], np.diff(np.r_[starts, len(face)])
-
-    def spread(values: np.ndarray, out: np.ndarray) -> None:
-        out[:] = np.repeat(np.asarray(values)[which], lengths)
-
-    return spread
+    return lambda values: np.repeat(np.asarray(values)[which], lengths)
 
 
 def inflation_rays(vertices: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray
@@ -226,10 +218,11 @@ def cast(caster: Caster, origins: np.ndarray | RayField, directions: np.ndarray 
     d = field.directions
     face, t = caster.first_hits(field.start(start), d, field.directions32())
     hit = face >= 0
+    on = np.flatnonzero(hit)  # rows taken by index: the same rows as a mask selects, faster
     leaving = np.zeros(len(face), bool)
     # row-major operands, as ever: einsum's sums (and so the sign of a grazing hit) depend on the layout
-    leaving[hit] = np.einsum("pj,pj->p", np.ascontiguousarray(caster.normals[face[hit]]),
-                             np.ascontiguousarray(d[hit])) > 0
+    leaving[on] = np.einsum("pj,pj->p", np.ascontiguousarray(caster.normals.take(face.take(on), axis=0)),
+                            np.ascontiguousarray(d.take(on, axis=0))) > 0
     depth = np.where(leaving, start, start + t)
     hit &= depth <= stop
     return hit, np.where(hit, depth, np.nan).astype(np.float32)
