@@ -41,14 +41,50 @@ TAKAHASHI = sorted((DATA / "takahashi").glob("*.off"))
 STARTUP_TIMEOUT_S = 600  # Prefect test server start-up (a bound on waiting, not a measured budget)
 
 
-@pytest.fixture(scope="session")
-def prefect_harness():
-    """A real Prefect server with a temporary database, shared by every flow test of the session. It may take
-    minutes to start on a machine shared by several sessions (120 s timed out at a load of 14 on 2 cores)."""
-    from prefect.testing.utilities import prefect_test_harness
+SHARED = "nestcraft_shared_dir"  # workerinput key: the run's folder for state shared by the xdist workers
 
-    with prefect_test_harness(server_startup_timeout=STARTUP_TIMEOUT_S):
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """xdist controller, per worker: the run's shared folder and the controller's pid (tests/shared_prefect.py)."""
+    config = node.config
+    if not hasattr(config, "_nestcraft_shared"):
+        config._nestcraft_shared = tempfile.mkdtemp(prefix="nestcraft-tests-")
+    node.workerinput[SHARED] = config._nestcraft_shared
+    node.workerinput[SHARED + "_owner"] = os.getpid()
+
+
+def pytest_unconfigure(config):
+    """xdist controller, at the end of the run: stop the workers' shared Prefect server."""
+    folder = getattr(config, "_nestcraft_shared", None)
+    if folder is not None:
+        from tests.shared_prefect import stop_shared_server
+
+        stop_shared_server(Path(folder))
+
+
+@pytest.fixture(scope="session")
+def prefect_harness(request):
+    """A real Prefect server with a temporary database, shared by every flow test of the session (under xdist,
+    by every worker's: see tests/shared_prefect.py). It may take minutes to start on a machine shared by
+    several sessions (120 s timed out at a load of 14 on 2 cores)."""
+    workerinput = getattr(request.config, "workerinput", {})
+    if SHARED not in workerinput:
+        from prefect.testing.utilities import prefect_test_harness
+
+        with prefect_test_harness(server_startup_timeout=STARTUP_TIMEOUT_S):
+            yield
+        return
+    import prefect.context
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    from tests.shared_prefect import drain_client_workers, shared_server_url
+
+    url = shared_server_url(Path(workerinput[SHARED]), workerinput[SHARED + "_owner"], STARTUP_TIMEOUT_S)
+    with temporary_settings(updates={PREFECT_API_URL: url}), \
+            prefect.context._temporary_global_settings_context(prefect.context.get_settings_context()):
         yield
+        drain_client_workers()  # as prefect_test_harness does: this worker's logs and events reach the server
 
 
 def icosphere(subdivisions: int = 3, radius: float = 1.0, centre=(0.0, 0.0, 0.0)):
