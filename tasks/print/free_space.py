@@ -121,23 +121,60 @@ class SheetSpace:
         sides = np.concatenate([np.full(len(g[3]), g[1]) for g in groups])
         dist = np.round(np.hypot(*(centres - anchors).T), 6)
         order = np.lexsort((np.arange(len(centres)), sides, dist, kind))  # nearest first within each kind
-        order = order[self.holds(centres[order], a, b, angles[order])]
-        if not len(order):
+        found = self._first_free(placer, centres[order], a, b, angles[order], anchors[order])
+        if found is None:
             return None
-        centres, angles = centres[order], angles[order]
-        lines = leader_lines(centres, a, b, angles, anchors[order])
-        clear = self.clear_lines(lines)
-        for strict in (True, False):  # the second pass need not try again what the first one did
-            tries = 0
-            for c, angle, line, ok in zip(centres, angles.tolist(), lines, clear, strict=True):
-                if ok != strict:
-                    continue
-                if tries == FREE_TRIES:
-                    break
-                tries += 1
-                if placer.free(c, a, b, angle, line):
-                    return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
-                                 tuple(map(tuple, line.tolist())))
+        c, angle, line = found
+        return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
+                     tuple(map(tuple, line.tolist())))
+
+    def _first_free(self, placer: Placer, centres: np.ndarray, a: float, b: float, angles: np.ndarray,
+                    anchors: np.ndarray) -> tuple[np.ndarray, float, np.ndarray] | None:
+        """The first of the ordered places (centre, angle, leader) that `holds`, whose leader is clear
+        (`clear_lines`) and that is `placer.free`, among the first FREE_TRIES that hold and are clear; else the
+        first such among the first FREE_TRIES that hold and are not clear; None when there is none.
+
+        Every test is a pure function of one place, so the places are taken in order in growing batches,
+        and in a batch the tests run cheapest first on the places still in question: the label boxes
+        (`Placer.boxes_free`), `holds` on the free ones, their leaders (`Placer.leaders_free`), then
+        `clear_lines`. The other places are tested only where a count of the places before the answer is
+        needed (an answer past FREE_TRIES)."""
+        n = len(centres)
+        held = np.full(n, -1, np.int8)  # -1: not tested yet
+        clear = np.full(n, -1, np.int8)
+        lines = np.zeros((n, 2, 2))
+        firsts: dict[bool, int] = {}  # clear or not -> the first free place of that kind
+
+        def scan(start: int, step: int, until: bool) -> tuple[int, int]:
+            while until not in firsts and start < n:
+                idx = np.arange(start, min(start + step, n))
+                idx = idx[placer.boxes_free(centres[idx], a, b, angles[idx])]
+                ok = self.holds(centres[idx], a, b, angles[idx])
+                held[idx] = ok
+                idx = idx[ok]
+                lines[idx] = leader_lines(centres[idx], a, b, angles[idx], anchors[idx])
+                idx = idx[placer.leaders_free(lines[idx])]
+                clear[idx] = self.clear_lines(lines[idx])
+                for p in idx.tolist():
+                    firsts.setdefault(bool(clear[p]), p)
+                start, step = start + step, 2 * step
+            return start, step
+
+        def rank(p: int, kind: bool) -> int:
+            """How many places before p hold and are (not) clear: all of them tested."""
+            todo = np.flatnonzero(held[:p] < 0)
+            held[todo] = self.holds(centres[todo], a, b, angles[todo])
+            todo = np.flatnonzero((held[:p] == 1) & (clear[:p] < 0))
+            lines[todo] = leader_lines(centres[todo], a, b, angles[todo], anchors[todo])
+            clear[todo] = self.clear_lines(lines[todo])
+            return int(np.sum((held[:p] == 1) & (clear[:p] == int(kind))))
+
+        at = (0, 256)
+        for strict in (True, False):
+            at = scan(*at, strict)
+            p = firsts.get(strict)
+            if p is not None and (p < FREE_TRIES or rank(p, strict) < FREE_TRIES):
+                return centres[p], float(angles[p]), lines[p]
         return None
 
 

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from nestcraft.tasks.print.obstacles import boxes_hit, cell_key, same_boxes_hit, segment_boxes
+
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
@@ -225,6 +227,14 @@ def _region_rows_of(data: bytes, shape: tuple[int, ...]) -> tuple[float, list[tu
     return inradius_bound(region), _edge_rows(region)
 
 
+@lru_cache(maxsize=65536)
+def _feasible_of(data: bytes, shape: tuple[int, ...], a: float, b: float, angle_deg: float) -> np.ndarray:
+    """`feasible_centres` of a region (by its bytes) at CLEAR_MM, kept: neighbouring numbers try the same
+    faces at the same sizes and angles (do not modify the result)."""
+    return feasible_centres(np.frombuffer(data, float).reshape(shape), a, b, angle_deg, CLEAR_MM,
+                            _region_rows_of(data, shape)[1])
+
+
 def _edge_rows(region: np.ndarray) -> list[tuple[float, float, float, float]]:
     pts, normals = _inward(np.asarray(region, float))
     return [(*p, *n) for p, n in zip(pts.tolist(), normals.tolist(), strict=True)]
@@ -278,6 +288,9 @@ class Placer:
         self.items: list[tuple] = []  # (cx, cy, ux, uy, vx, vy, a, b, is_leader)
         self.active: list[bool] = []
         self.grid: dict[tuple[int, int], list[int]] = {}
+        self.cell_keys: list[int] = []  # the grid as (obstacles.cell_key, item) rows, for `free_many`
+        self.cell_items: list[int] = []
+        self.snapshot = None  # obstacles.Snapshot of the items, rebuilt after `add`
 
     def _cells(self, cx: float, cy: float, r: float) -> list[tuple[int, int]]:
         cols = range(math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM) + 1)
@@ -350,6 +363,8 @@ class Placer:
             self.active.append(True)
             for cell in self._cells(float(c[0]), float(c[1]), a + b):
                 self.grid.setdefault(cell, []).append(k)
+                self.cell_keys.append(cell_key(*cell))
+                self.cell_items.append(k)
             out.append(k)
         return out
 
@@ -358,7 +373,26 @@ class Placer:
         other = Placer()
         other.items, other.active = list(self.items), list(self.active)
         other.grid = {cell: list(ks) for cell, ks in self.grid.items()}
+        other.cell_keys, other.cell_items = list(self.cell_keys), list(self.cell_items)
         return other
+
+    def boxes_free(self, centres: np.ndarray, a: float, b: float, angles: np.ndarray) -> np.ndarray:
+        """(N,) bool: `free` of each box (half extents a, b) at `centres : (N, 2)` and `angles : (N,)`
+        degrees, its leader left out (obstacles.same_boxes_hit: the same answers, in one batch)."""
+        centres = np.asarray(centres, float).reshape(-1, 2)
+        listed = np.asarray(angles, float).reshape(-1).tolist()
+        index = {angle: k for k, angle in enumerate(dict.fromkeys(listed))}
+        which = np.array([index[angle] for angle in listed], np.int64)
+        axes = [frame(angle) for angle in index]
+        return ~same_boxes_hit(self, centres[:, 0], centres[:, 1], axes, which, a, b, GAP_MM, CELL_MM)
+
+    def leaders_free(self, lines: np.ndarray) -> np.ndarray:
+        """(N,) bool: whether each leader `lines : (N, 2, 2)` keeps GAP_MM from every placed box (the leader
+        half of `free`, in one batch)."""
+        lines = np.asarray(lines, float).reshape(-1, 2, 2)
+        c, u, half = segment_boxes(lines)
+        return ~boxes_hit(self, c[:, 0], c[:, 1], u[:, 0], u[:, 1], -u[:, 1], u[:, 0], half,
+                          np.zeros(len(half)), True, GAP_MM, CELL_MM, first=(lines[:, 1], lines[:, 0]))
 
     def remove(self, rows: list[int]) -> None:
         for k in rows:
@@ -369,7 +403,9 @@ class Placer:
                    texts: tuple[str, ...] | None = None) -> Label | None:
         """The first free label of `req` inside `region` (centres nearest `target` first), or None."""
         texts, sizes = texts or req.texts, sizes or req.sizes
-        room, edges = _region_rows(region)
+        region = np.asarray(region, float)
+        data = region.tobytes()
+        room = _region_rows_of(data, region.shape)[0]
         if all(half_side(t, s, req.bold) + CLEAR_MM > room + 1e-9 for t in texts for s in sizes):
             return None  # no box fits: grown by CLEAR_MM, it holds a disc of half its short side
         for text in texts:
@@ -379,15 +415,21 @@ class Placer:
                 if min(a, b) + CLEAR_MM > room + 1e-9:
                     continue
                 for angle in angles:
-                    poly = feasible_centres(region, a, b, angle, CLEAR_MM, edges)
+                    poly = _feasible_of(data, region.shape, a, b, float(angle))
                     if len(poly) == 0:
                         continue
+                    u, v = frame(angle)
                     for c in _candidates(poly, target):
                         c = np.array(c)
+                        if self._hits(c, u, v, a, b, leader=False):  # `free`, the leader drawn only when needed
+                            continue
                         line = leader_line(c, a, b, angle, req.anchor) if leader else None
-                        if self.free(c, a, b, angle, line):
-                            return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
-                                         None if line is None else tuple(map(tuple, line.tolist())))
+                        if line is not None:
+                            lc, lu, la = _segment_box(line)
+                            if self._hits(lc, lu, np.array([-lu[1], lu[0]]), la, 0.0, leader=True):
+                                continue
+                        return Label(text, float(c[0]), float(c[1]), float(angle), float(size), req.bold,
+                                     None if line is None else tuple(map(tuple, line.tolist())))
         return None
 
 
@@ -409,7 +451,13 @@ def inradius_bound(region: np.ndarray) -> float:
 
 
 def _key(region: np.ndarray) -> bytes:
-    return np.round(np.asarray(region, float), 4).tobytes()
+    region = np.asarray(region, float)
+    return _key_of(region.tobytes(), region.shape)
+
+
+@lru_cache(maxsize=65536)
+def _key_of(data: bytes, shape: tuple[int, ...]) -> bytes:
+    return np.round(np.frombuffer(data, float).reshape(shape), 4).tobytes()
 
 
 def readable_angle(angle_deg: float) -> float:
@@ -429,7 +477,13 @@ def direction_deg(d: np.ndarray) -> float:
 
 def _long_side_deg(poly: np.ndarray) -> float:
     """Readable direction (degrees) of the longest side of a polygon (the first of equally long ones)."""
-    pts = poly.tolist()
+    poly = np.asarray(poly, float)
+    return _long_side_of(poly.tobytes(), poly.shape)
+
+
+@lru_cache(maxsize=65536)
+def _long_side_of(data: bytes, shape: tuple[int, ...]) -> float:
+    pts = np.frombuffer(data, float).reshape(shape).tolist()
     best, dx, dy = -1.0, 0.0, 0.0
     for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
         length = float(np.hypot(x1 - x0, y1 - y0))
