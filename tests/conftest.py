@@ -37,6 +37,11 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         first.setdefault(item.path.name, order[id(item)])
     items.sort(key=lambda i: (rank[i.path.name], first[i.path.name], order[id(i)]))
+    workerinput = getattr(config, "workerinput", {})
+    if SHARED in workerinput and any("prefect_harness" in item.fixturenames for item in items):
+        from tests.shared_prefect import launch
+
+        launch(Path(workerinput[SHARED]), workerinput[SHARED + "_owner"])  # boots while other tests run
 TAKAHASHI = sorted((DATA / "takahashi").glob("*.off"))
 STARTUP_TIMEOUT_S = 600  # Prefect test server start-up (a bound on waiting, not a measured budget)
 

@@ -1,11 +1,11 @@
 """One Prefect test server for all pytest-xdist workers of a run, instead of one per worker (each costs ~13 CPU s
 of database migrations and imports, and up to a minute of waiting on a busy machine).
 
-The first worker that needs it starts it, under a file lock in a folder the controller made for the run, and
-records its URL there; the other workers read the URL. It is the server `prefect_test_harness` runs (the
-same uvicorn command, a throwaway SQLite database), started through a watchdog that ends it when the run's
-controller process is gone. The controller stops it at the end of the run (`stop_shared_server`), so it
-outlives any one worker (a worker may finish its last tests while another still uses the server).
+A worker whose collected tests use it launches it right after collection, under a file lock in a folder the
+controller made for the run, so it boots while the workers run other tests; the fixture waits for its URL.
+It is the server `prefect_test_harness` runs (the same uvicorn command, a throwaway SQLite database), under a
+watchdog that ends it when the run's controller process is gone. The controller stops it at the end of the
+run (`stop_shared_server`), so it outlives any one worker (one may finish while another still uses it).
 """
 
 from __future__ import annotations
@@ -15,30 +15,55 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 import urllib.request
 from pathlib import Path
 
-STATE = "prefect-server.json"
-UVICORN_PORT_IN_USE = 3  # uvicorn's exit code when the port was taken meanwhile
+STATE = "prefect-server.json"  # {"pgid": ...}: written when the server is launched
+URL = "prefect-server.url"  # written by the watchdog once the server answers (FAILED if it gave up)
 
-# Runs the server as its child; ends it when the controller (argv[1]) is gone, or on SIGTERM; exits with its code.
+# The watchdog: picks a port, runs the server as its child (again on another port if uvicorn exits with 3, the
+# port taken meanwhile), writes the URL once healthy (or FAILED), and ends the server when the controller
+# (argv[1]) is gone or on SIGTERM; exits with the server's code.
 WATCHDOG = """
-import os, signal, subprocess, sys, time
-owner, cmd = int(sys.argv[1]), sys.argv[2:]
-server = subprocess.Popen(cmd)
-signal.signal(signal.SIGTERM, lambda *_: server.terminate())
+import os, signal, socket, subprocess, sys, time, urllib.request
+from pathlib import Path
+owner, folder, cmd = int(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
+stopping = []
+signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
 def alive(pid):
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     return True
-while server.poll() is None and alive(owner):
-    time.sleep(1.0)
+def healthy(url):
+    try:
+        with urllib.request.urlopen(url + "/health", timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
+def running():
+    return server.poll() is None and not stopping and alive(owner)
+for _ in range(5):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    url = f"http://127.0.0.1:{port}/api"
+    server = subprocess.Popen([c.replace("{port}", str(port)) for c in cmd])
+    while running() and not healthy(url):
+        time.sleep(0.2)
+    if server.poll() != 3:
+        break
+if running():
+    (folder / "url.tmp").write_text(url)
+    os.replace(folder / "url.tmp", folder / "prefect-server.url")
+else:
+    (folder / "FAILED").write_text("")
+while running():
+    time.sleep(0.5)
 if server.poll() is None:
     server.terminate()
     try:
@@ -49,10 +74,41 @@ sys.exit(server.wait())
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def launch(folder: Path, owner_pid: int) -> None:
+    """Start the run's server in the background unless a worker did already (call early: it boots while the
+    workers run other tests). The watchdog gets its own session, so one killpg ends it and the server."""
+    import prefect
+
+    with open(folder / "prefect-server.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (folder / STATE).exists():
+            return
+        env = {**os.environ, "PREFECT_UI_ENABLED": "0", "PREFECT__SERVER_EPHEMERAL": "1",
+               "PREFECT__SERVER_FINAL": "1", "PREFECT_HOME": str(folder / "home"),
+               "PREFECT_SERVER_DATABASE_CONNECTION_URL": f"sqlite+aiosqlite:///{folder / 'prefect-test.db'}"}
+        env.pop("PREFECT_API_URL", None)
+        cmd = [sys.executable, "-m", "uvicorn", "--app-dir", str(prefect.__module_path__.parent), "--factory",
+               "prefect.server.api.server:create_app", "--host", "127.0.0.1", "--port", "{port}",
+               "--log-level", "error", "--lifespan", "on"]  # what prefect_test_harness runs
+        with open(folder / "server.log", "ab") as log:
+            proc = subprocess.Popen([sys.executable, "-c", WATCHDOG, str(owner_pid), str(folder), *cmd], env=env,
+                                    stdout=log, stderr=log, start_new_session=True)
+        (folder / STATE).write_text(json.dumps({"pgid": proc.pid}))
+
+
+def shared_server_url(folder: Path, owner_pid: int, timeout_s: float) -> str:
+    """The API URL of the run's server (launched here if no worker has yet), once it answers."""
+    launch(folder, owner_pid)
+    deadline = time.monotonic() + timeout_s  # a bound on waiting, not a measured budget
+    while time.monotonic() < deadline:
+        if (folder / "FAILED").exists():
+            break
+        if (folder / URL).exists():
+            url = (folder / URL).read_text()
+            if _healthy(url):
+                return url
+        time.sleep(0.2)
+    raise RuntimeError(f"the shared Prefect test server did not start (see {folder / 'server.log'})")
 
 
 def _healthy(url: str) -> bool:
@@ -61,47 +117,6 @@ def _healthy(url: str) -> bool:
             return r.status == 200
     except OSError:
         return False
-
-
-def _start(folder: Path, owner_pid: int, timeout_s: float) -> dict:
-    """Start the server and its watchdog (own session, so one killpg ends both); wait until healthy."""
-    import prefect
-
-    env = {**os.environ, "PREFECT_UI_ENABLED": "0", "PREFECT__SERVER_EPHEMERAL": "1", "PREFECT__SERVER_FINAL": "1",
-           "PREFECT_HOME": str(folder / "home"),
-           "PREFECT_SERVER_DATABASE_CONNECTION_URL": f"sqlite+aiosqlite:///{folder / 'prefect-test.db'}"}
-    env.pop("PREFECT_API_URL", None)
-    log = open(folder / "server.log", "ab")  # noqa: SIM115 (kept open by the child)
-    for _ in range(5):  # a new port when another process took it between the probe and uvicorn's bind
-        port = _free_port()
-        cmd = [sys.executable, "-m", "uvicorn", "--app-dir", str(prefect.__module_path__.parent), "--factory",
-               "prefect.server.api.server:create_app", "--host", "127.0.0.1", "--port", str(port),
-               "--log-level", "error", "--lifespan", "on"]
-        proc = subprocess.Popen([sys.executable, "-c", WATCHDOG, str(owner_pid), *cmd], env=env, stdout=log,
-                                stderr=log, start_new_session=True)
-        url = f"http://127.0.0.1:{port}/api"
-        deadline = time.monotonic() + timeout_s  # a bound on waiting, not a measured budget
-        while proc.poll() is None and time.monotonic() < deadline and not _healthy(url):
-            time.sleep(0.2)
-        if proc.poll() == UVICORN_PORT_IN_USE:
-            continue
-        if proc.poll() is None and _healthy(url):
-            return {"url": url, "pgid": proc.pid}
-        stop({"pgid": proc.pid})
-        raise RuntimeError(f"the shared Prefect test server did not start (see {folder / 'server.log'})")
-    raise RuntimeError("the shared Prefect test server found no free port in 5 tries")
-
-
-def shared_server_url(folder: Path, owner_pid: int, timeout_s: float) -> str:
-    """The API URL of the run's server, started here if no worker has started it yet."""
-    with open(folder / "prefect-server.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        state = folder / STATE
-        if state.exists():
-            return json.loads(state.read_text())["url"]
-        info = _start(folder, owner_pid, timeout_s)
-        state.write_text(json.dumps(info))
-        return info["url"]
 
 
 def stop(info: dict, timeout_s: float = 60.0) -> None:
