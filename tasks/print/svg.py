@@ -23,7 +23,7 @@ import numpy as np
 from nestcraft.errors import UnfoldError
 from nestcraft.net import Net
 from nestcraft.tasks.print.layout import MARK_ARM_MM, MARK_R_MM, PAPER_MM, PageFrame
-from nestcraft.tasks.print.sheet import PT_MM, Label, SheetPlan, polylines, sheet_plan
+from nestcraft.tasks.print.sheet import PT_MM, Label, SheetPlan, polylines, sheet_plan, sheet_plans
 from nestcraft.tasks.print.textures import PieceImage, clip_rings, png_bytes
 
 INKSCAPE_NS = "http://www.inkscape.org/namespaces/inkscape"
@@ -85,14 +85,15 @@ def _textures_layer(plan: SheetPlan, images: Mapping[str, PieceImage]) -> list[s
 
 
 def sheet_svg(net: Net, page: int, margin_mm: float | None = None,
-              images: Mapping[str, PieceImage] | None = None) -> str:
+              images: Mapping[str, PieceImage] | None = None, plan: SheetPlan | None = None) -> str:
     """The SVG document of layout page `page` (front frame, not mirrored).
 
     images : optional piece name -> projected texture image: a `textures` layer under the line layers.
+    plan : the page's `sheet_plan`, when already made (`sheet_svgs` plans all pages at once).
     """
     if not 0 <= page < len(net.pages):
         raise UnfoldError(f"page {page} does not exist ({len(net.pages)} pages)", source="sheet_svg")
-    plan = sheet_plan(net, page)
+    plan = plan if plan is not None else sheet_plan(net, page)
     w, h = plan.width, plan.height
     paper = next((k for k, v in PAPER_MM.items() if np.allclose(v, (w, h))), "custom")
     marks = PageFrame(paper, w, h, float(net.margin_mm if margin_mm is None else margin_mm)).registration_marks()
@@ -130,8 +131,15 @@ def write_svgs(net: Net, directory: str | Path, stem: str = "sheet", margin_mm: 
     out_dir = Path(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for page in range(len(net.pages)):
+    for page, text in enumerate(sheet_svgs(net, margin_mm, images)):
         path = out_dir / f"{stem}-{page + 1}.svg"
-        path.write_text(sheet_svg(net, page, margin_mm, images), encoding="utf-8")
+        path.write_text(text, encoding="utf-8")
         paths.append(path)
     return paths
+
+
+def sheet_svgs(net: Net, margin_mm: float | None = None,
+               images: Mapping[str, PieceImage] | None = None) -> list[str]:
+    """`sheet_svg` of every page, the pages planned together (`sheet_plans`: the net rounded as saved, its
+    codes and split groups found once, not once per page)."""
+    return [sheet_svg(net, page, margin_mm, images, plan) for page, plan in enumerate(sheet_plans(net))]
