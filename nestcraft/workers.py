@@ -29,8 +29,9 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from contextvars import ContextVar
 
-# Imported once by the fork server, so each worker starts with them loaded (no GL context, no Prefect run).
-PRELOAD = ["numpy", "trimesh", "xarray", "zarr", "prefect", "nestcraft.flows.build"]
+# Imported once by the fork server, so each worker starts with them loaded (no GL context, no Prefect run;
+# dask.array is what xarray imports at its first Dataset: 0.5 s of CPU that each worker would pay again).
+PRELOAD = ["numpy", "trimesh", "xarray", "dask.array", "zarr", "prefect", "nestcraft.flows.build"]
 
 _POOL: ContextVar[StepPool | None] = ContextVar("nestcraft_step_pool", default=None)
 _SECONDS: dict[str, float] = {}  # task run id -> seconds its body took (for the build summary)
