@@ -208,11 +208,12 @@ def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(
 def test_deleted_artifacts_are_rebuilt(model, tmp_path):
     root, entry, store_url, first = model
     store = Store(store_url)
-    pm = next(r.result["ref"] for r in first.records if r.step == "approximate" and r.label == "skin")
-    store.delete(pm)
+    # the core's piece (a 0.2 s unfold; any step's artifact goes the same way, a papermesh costs seconds)
+    piece = next(r.result["ref"] for r in first.records if r.step == "unfold" and r.label == "core")
+    store.delete(piece)
     result = build_model(str(entry), str(tmp_path / "out"), store_url)
-    assert store.exists(pm)
-    assert _ran(result) == [("approximate", "skin")]  # same content again: everything after it is cached
+    assert store.exists(piece)
+    assert _ran(result) == [("unfold", "core")]  # same content again: everything after it is cached
 
 
 def _cli(args):
