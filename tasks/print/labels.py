@@ -20,6 +20,7 @@ import io
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from itertools import chain
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -291,6 +292,8 @@ class Placer:
         self.cell_keys: list[int] = []  # the grid as (obstacles.cell_key, item) rows, for `free_many`
         self.cell_items: list[int] = []
         self.snapshot = None  # obstacles.Snapshot of the items, rebuilt after `add`
+        self.ranges: list[tuple[int, int, int, int]] = []  # per item, its first and last grid cell in x and y
+        self.last_hit = -1  # the item `_hits` found last (tried first: neighbouring tries meet the same one)
 
     def _cells(self, cx: float, cy: float, r: float) -> list[tuple[int, int]]:
         cols = range(math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM) + 1)
@@ -308,9 +311,18 @@ class Placer:
         own_v = a * abs(vx * ux + vy * uy) + b * abs(vx * vx + vy * vy)
         items, active, get = self.items, self.active, self.grid.get
         ab = a + b
+        r = ab + GAP_MM
+        i0, i1 = math.floor((cx - r) / CELL_MM), math.floor((cx + r) / CELL_MM)
+        j0, j1 = math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM)
         seen = set()
-        for cell in self._cells(cx, cy, ab + GAP_MM):
-            for k in get(cell, ()):
+        hint = self.last_hit  # the item that hit last is tried first when it is in a cell this box reaches
+        if hint >= 0:
+            h0, h1, g0, g1 = self.ranges[hint]
+            first = [[hint]] if h0 <= i1 and i0 <= h1 and g0 <= j1 and j0 <= g1 else []
+        else:
+            first = []
+        for ks in chain(first, (get((i, j), ()) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1))):
+            for k in ks:
                 if k in seen or not active[k]:
                     continue
                 seen.add(k)
@@ -334,6 +346,7 @@ class Placer:
                                                 + oa * abs(ovx * oux + ovy * ouy)
                                                 + ob * abs(ovx * ovx + ovy * ovy)) + GAP_MM:
                     continue
+                self.last_hit = k
                 return True
         return False
 
@@ -361,7 +374,9 @@ class Placer:
             self.items.append((float(c[0]), float(c[1]), float(u[0]), float(u[1]), float(v[0]), float(v[1]),
                                float(a), float(b), is_leader))
             self.active.append(True)
-            for cell in self._cells(float(c[0]), float(c[1]), a + b):
+            cells = self._cells(float(c[0]), float(c[1]), a + b)
+            self.ranges.append((cells[0][0], cells[-1][0], cells[0][1], cells[-1][1]))
+            for cell in cells:
                 self.grid.setdefault(cell, []).append(k)
                 self.cell_keys.append(cell_key(*cell))
                 self.cell_items.append(k)
@@ -374,6 +389,7 @@ class Placer:
         other.items, other.active = list(self.items), list(self.active)
         other.grid = {cell: list(ks) for cell, ks in self.grid.items()}
         other.cell_keys, other.cell_items = list(self.cell_keys), list(self.cell_items)
+        other.ranges = list(self.ranges)
         return other
 
     def boxes_free(self, centres: np.ndarray, a: float, b: float, angles: np.ndarray) -> np.ndarray:
