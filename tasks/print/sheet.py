@@ -25,6 +25,7 @@ from shapely.prepared import prep
 
 from nestcraft.net import Net, Piece
 from nestcraft.netcheck import base_side, edge_copies_2d, mesh_edges, split_groups
+from nestcraft.tasks.print import labels as placement
 from nestcraft.tasks.print.codes import PieceCode, piece_codes
 from nestcraft.tasks.print.free_space import SheetSpace
 from nestcraft.tasks.print.labels import (
@@ -161,9 +162,11 @@ def _tab_request(poly: np.ndarray, base: np.ndarray, texts: tuple[str, ...], nea
 
 
 def _near_faces(f2: np.ndarray, point: np.ndarray, skip: int) -> list[np.ndarray]:
-    """The triangles of the patch but `skip`, nearest to `point` first."""
+    """The triangles of the patch but `skip`, nearest to `point` first: as many as placement ever tries
+    (labels.NEAR_FACES + labels.FAR_FACES: a big patch's other faces are never reached)."""
     d = np.linalg.norm(f2.mean(axis=1) - point, axis=1)
-    return [f2[int(i)] for i in np.argsort(d, kind="stable") if i != skip]
+    order = np.argsort(d, kind="stable")[:placement.NEAR_FACES + placement.FAR_FACES + 1].tolist()
+    return [f2[i] for i in order if i != skip][:placement.NEAR_FACES + placement.FAR_FACES]
 
 
 def name_label(piece: Piece, texts: tuple[str, ...] | None = None) -> tuple[Label, bool]:
