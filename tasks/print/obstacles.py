@@ -1,7 +1,7 @@
 """Many label boxes at once against a `labels.Placer`'s obstacles: the same answers as `Placer.free`, one by one.
 
 The free sheet space tries up to thousands of places per number (free_space.SheetSpace.place); asking the
-placer about each in turn was most of a crowded page's plan (mannequin-1376: ~90 % of 33 CPU s). Here the
+placer about each in turn was most of a crowded page's plan (mannequin-1376: ~80 % of 33 CPU s). Here the
 boxes of a batch are paired with the obstacles of the grid cells they reach (the cells `Placer._hits`
 visits) and the separating-axis test runs on all pairs as numpy arrays, with the same operations in the same
 order as the scalar test, so every comparison sees the same float64 numbers. The one exception is the
