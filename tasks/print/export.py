@@ -199,13 +199,12 @@ def sheet_svgs(store: Store, net_ref: str, texture_refs: Mapping[str, str] | Non
                stem: str = "sheet") -> dict[str, bytes]:
     """The SVG sheets' bytes by file name (`<stem>-<n>.svg`), textures layer included when given."""
     from nestcraft.net import net_from_dataset
-    from nestcraft.tasks.print.svg import sheet_svg
+    from nestcraft.tasks.print.svg import sheet_svgs as svg_texts
     from nestcraft.tasks.print.textures import load_images
 
     net = net_from_dataset(store.get(net_ref))
     images = load_images(store, texture_refs) if texture_refs else None
-    return {f"{stem}-{page + 1}.svg": sheet_svg(net, page, None, images).encode("utf-8")
-            for page in range(len(net.pages))}
+    return {f"{stem}-{page + 1}.svg": text.encode("utf-8") for page, text in enumerate(svg_texts(net, None, images))}
 
 
 def sheets_job(store_url: str, **kwargs) -> dict[str, bytes]:
