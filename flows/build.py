@@ -131,19 +131,21 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                                   face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
-        previews = submit(preview_job, dict(store_url=store.url, fitted=fitted["refs"],
-                                            cuts={g: cuts[g]["refs"] for g in levels}, children=children,
-                                            colours=colours, depth=depths(tree["parents"]), mm_per_unit=mm_per_unit))
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole
         for g in tree["order"]:
             if g in cuts:
                 piece_refs.update({f"{g}/{p}": ref for p, ref in cuts[g]["refs"].items()})
             else:
                 piece_refs[g] = fitted["refs"][g]
-        unfolds = journal.map(unfold_papermesh, {
+        unfold_jobs = journal.submit_all(unfold_papermesh, {
             p: dict(name=p, mesh_ref=ref, mm_per_unit=mm_per_unit, seed=entry.options.seed, store_url=store.url)
             for p, ref in piece_refs.items()
         })
+        journal.queued(unfold_jobs.values())  # the previews after the unfolds: beside the layout, which waits for these
+        previews = submit(preview_job, dict(store_url=store.url, fitted=fitted["refs"],
+                                            cuts={g: cuts[g]["refs"] for g in levels}, children=children,
+                                            colours=colours, depth=depths(tree["parents"]), mm_per_unit=mm_per_unit))
+        unfolds = journal.collect_all(unfold_jobs)
         net = journal.run(layout_pieces, entry.name, unfold_refs=[u["ref"] for u in unfolds.values()],
                           paper=entry.options.paper, size_mm=entry.options.size_mm,
                           model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url,
@@ -170,12 +172,16 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                                  colours=piece_colours, texture_refs=tex_refs,
                                  ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
                                  parents=tree["parents"], guide=entry.options.guide)
-        # The SVG sheets and the filter previews need the net and the textures only: drawn beside the PDF.
+        # The SVG sheets and the filter previews need the net and the textures only: drawn beside the PDF
+        # (which goes first: the longest).
+        journal.queued([pdf_job])
         sheets = submit(sheets_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs))
-        filters = submit(filter_previews_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs,
-                                                   inks=inks, colours=piece_colours))
+        filters = [submit(filter_previews_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs,
+                                                    inks=inks, colours=piece_colours, part=part))
+                   for part in ("sheets", "model")]
         pdf = journal.collect(pdf_job)
-        drawn = {"previews": previews.result(), "sheets": sheets.result(), "filters": filters.result()}
+        drawn = {"previews": previews.result(), "sheets": sheets.result(),
+                 "filters": {name: png for job in filters for name, png in job.result().items()}}
     except BaseException:
         journal.rollback()
         raise

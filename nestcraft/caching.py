@@ -41,7 +41,7 @@ from nestcraft.progress import report
 from nestcraft.records import PrefectEncoded, read_record, write_record
 from nestcraft.results import StepRecord
 from nestcraft.settings import results_dir
-from nestcraft.workers import parallel, pop_seconds, run_step
+from nestcraft.workers import parallel, pop_seconds, run_step, wait_queued
 
 __all__ = ["Journal", "Step", "StepRecord", "call_cached", "code_version", "result_refs", "result_storage",
            "step_key", "step_task"]
@@ -459,6 +459,13 @@ class Journal:
     def _now(self, step_fn, label: str, kwargs: dict) -> Pending:
         """The call run here and now (its error raised at once: nothing else was started)."""
         return Pending(step_fn, label, kwargs, value=self.run(step_fn, label, **kwargs))
+
+    def queued(self, pendings: Iterable[Pending]) -> None:
+        """Block until every submitted call is queued for the workers (or has ended), so that a job the flow
+        sends next (`nestcraft.workers.submit`) runs after them."""
+        runs = [(str(p.future.task_run_id), p.future.wrapped_future.done) for p in pendings if p.future is not None]
+        if runs:
+            wait_queued(runs)
 
     def collect(self, pending: Pending) -> dict:
         """The result of a submitted call (its record noted now), or its error raised."""

@@ -70,11 +70,15 @@ class StepPool:
             return []
         return [self._pool().submit(os.getpid) for _ in range(self.workers)]
 
-    def call(self, fn: Callable, kwargs: dict) -> tuple[object, float]:
+    def call(self, fn: Callable, kwargs: dict, on_sent: Callable[[], None] | None = None) -> tuple[object, float]:
         """Run `fn(**kwargs)` in a worker; returns (result, seconds in the worker). Log lines are re-emitted
-        on the current Prefect run logger (or the stdlib logger outside a run)."""
+        on the current Prefect run logger (or the stdlib logger outside a run). `on_sent()` is called once the
+        call is queued for the workers."""
         target = f"{fn.__module__}:{fn.__name__}"
-        result, lines, seconds = self._pool().submit(_run, target, kwargs).result()
+        future = self._pool().submit(_run, target, kwargs)
+        if on_sent is not None:
+            on_sent()
+        result, lines, seconds = future.result()
         if lines:
             logger = run_logger()
             for level, message in lines:
@@ -183,7 +187,7 @@ def run_step(fn: Callable, kwargs: dict, run_id: str | None = None):
     pool = _POOL.get()
     t0 = time.perf_counter()
     if pool is not None and pool.parallel and not getattr(fn, "nestcraft_fans_out", False):
-        result, seconds = pool.call(fn, kwargs)
+        result, seconds = pool.call(fn, kwargs, on_sent=lambda: _sent(run_id))
     else:
         result, seconds = fn(**kwargs), None
     if run_id is not None:
@@ -191,8 +195,31 @@ def run_step(fn: Callable, kwargs: dict, run_id: str | None = None):
     return result
 
 
+_SENT: set[str] = set()  # task runs whose body has been queued for the workers
+_SENT_CHANGED = threading.Condition()
+
+
+def _sent(run_id: str | None) -> None:
+    if run_id is not None:
+        with _SENT_CHANGED:
+            _SENT.add(run_id)
+            _SENT_CHANGED.notify_all()
+
+
+def wait_queued(runs: list[tuple[str, Callable[[], bool]]]) -> None:
+    """Block until each `(task run id, ended)` has its body queued for the workers, or has ended (a cached
+    run never queues one): what the caller sends next then queues behind them (the pool runs calls in the
+    order they are queued)."""
+    with _SENT_CHANGED:
+        while not all(run_id in _SENT or ended() for run_id, ended in runs):
+            _SENT_CHANGED.wait(0.01)  # a run may end without notice (cached): look again soon
+        _SENT.difference_update(run_id for run_id, _ in runs)
+
+
 def pop_seconds(run_id: str) -> float | None:
     """Seconds the body of task run `run_id` took (None if it did not run: cached)."""
+    with _SENT_CHANGED:
+        _SENT.discard(run_id)
     return _SECONDS.pop(run_id, None)
 
 

@@ -196,12 +196,17 @@ def _save(data: bytes, path: Path) -> Path:
 
 
 def filter_preview_pngs(net: Net, images: Mapping[str, PieceImage], filters: Sequence[str],
-                        colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI) -> dict[str, bytes]:
+                        colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI,
+                        part: str | None = None) -> dict[str, bytes]:
     """PNG bytes by file name: `sheet-<n>.png` per layout page and `model.png`, each followed by
-    `<stem>-<filter>.png` per filter."""
+    `<stem>-<filter>.png` per filter (`part` "sheets" or "model": only those, e.g. in two workers)."""
     out = {}
-    views = [(f"sheet-{page + 1}", lambda page=page: sheet_image(net, page, images, dpi, colours))
-             for page in range(len(net.pages))] + [("model", lambda: model_image(net, images, colours))]
+    views = []
+    if part in (None, "sheets"):
+        views += [(f"sheet-{page + 1}", lambda page=page: sheet_image(net, page, images, dpi, colours))
+                  for page in range(len(net.pages))]
+    if part in (None, "model"):
+        views.append(("model", lambda: model_image(net, images, colours)))
     for stem, make in views:
         rgb = make()
         out[f"{stem}.png"] = png_bytes(rgb)
@@ -218,12 +223,12 @@ def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Pa
 
 def filter_pngs(store, net_ref: str, texture_refs: Mapping[str, str] | None, *,
                 inks: Mapping[str, str] | None = None, colours: Mapping[str, str] | None = None,
-                dpi: float = PREVIEW_DPI) -> dict[str, bytes]:
+                dpi: float = PREVIEW_DPI, part: str | None = None) -> dict[str, bytes]:
     """`filter_preview_pngs` of a build's net and textures (none without textures)."""
     if not texture_refs:
         return {}
     net = net_from_dataset(store.get(net_ref))
-    return filter_preview_pngs(net, load_images(store, texture_refs), filters_for(inks), colours, dpi)
+    return filter_preview_pngs(net, load_images(store, texture_refs), filters_for(inks), colours, dpi, part)
 
 
 def filter_previews_job(store_url: str, net_ref: str, texture_refs: Mapping[str, str] | None, **kwargs
