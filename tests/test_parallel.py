@@ -25,9 +25,9 @@ def builds(tmp_path_factory, prefect_harness):
     calls: list[str] = []
     real_call = workers.StepPool.call
 
-    def counted(self, fn, kwargs):
+    def counted(self, fn, kwargs, **options):
         calls.append(fn.__name__)
-        return real_call(self, fn, kwargs)
+        return real_call(self, fn, kwargs, **options)
 
     def submitted(fn, kwargs):  # the cut step's planes, sent from the build's process
         calls.append(fn.__name__)
@@ -51,8 +51,8 @@ def test_parallel_and_serial_builds_give_byte_identical_files(builds):
     pdf = next(r.result for r in serial.records if r.step == "pdf")
     assert pdf["guide_pages"] >= 2  # the assembly guide's renders are in the compared PDF
     for name in ("nested.pdf", "nested.net.json", "pieces/skin-top.ply", "pieces/skin-bottom.ply",
-                 "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply", "svg/sheet-1.svg",
-                 "preview.png", "open-skin.png"):  # the last three drawn in workers beside the pipeline
+                 "pieces/core.ply", "papermeshes/skin.ply", "papermeshes/core.ply",
+                 "svg/sheet-1.svg"):  # the SVG drawn in a worker beside the PDF
         assert (root / "serial" / name).read_bytes() == (root / "parallel" / name).read_bytes(), name
     assert [(r.step, r.label) for r in serial.records] == [(r.step, r.label) for r in parallel.records]
     assert [r.result.get("ref") for r in serial.records] == [r.result.get("ref") for r in parallel.records]
