@@ -179,19 +179,11 @@ def render_opened(step: GuideStep, steps: Mapping[str, GuideStep], tints: Mappin
 
 
 def one_mesh(parts: list[tuple[np.ndarray, np.ndarray, tuple]]):
-    """One PreviewMesh of (vertices, faces, tint) parts, tints as per-face colours, faces in the given order.
+    """One PreviewMesh of (vertices, faces, tint) parts, tints as per-face colours, faces in the given order
+    (`preview.merged`: depth ties go to the earlier part every time, so the same net gives the same picture)."""
+    from nestcraft.tasks.print.preview import PreviewMesh, merged
 
-    pyrender draws a scene's meshes in the order of a set of nodes (object ids) with GL_LESS, so where two
-    meshes tie in depth the one drawn first would win by chance; one mesh is one draw call, drawn in face
-    order, so a tie goes to the earlier part every time and the same net gives the same picture.
-    """
-    from nestcraft.tasks.print.preview import PreviewMesh
-
-    offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
-    vertices = np.concatenate([np.asarray(v, float) for v, _, _ in parts])
-    faces = np.concatenate([np.asarray(f, np.int64) + o for (_, f, _), o in zip(parts, offsets, strict=False)])
-    colours = np.concatenate([np.tile(np.round(255 * np.asarray(t, float)), (len(f), 1)) for _, f, t in parts])
-    return PreviewMesh(vertices, faces, (1.0, 1.0, 1.0), face_colours=colours.astype(np.uint8))
+    return merged([PreviewMesh(np.asarray(v, float), np.asarray(f, np.int64), tuple(t)) for v, f, t in parts])
 
 
 def level_tints(steps: list[GuideStep]) -> dict[str, tuple[float, float, float]]:

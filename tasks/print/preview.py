@@ -67,6 +67,26 @@ def cutaway(meshes: list[PreviewMesh], azimuth_deg: float = 50.0) -> list[Previe
     return out
 
 
+def merged(meshes: list[PreviewMesh]) -> PreviewMesh:
+    """One opaque PreviewMesh of several, their colours as per-face colours, faces in the given order (drawn
+    from both sides if any was).
+
+    pyrender draws a scene's meshes in the order of a set of nodes (object ids) with GL_LESS, so where two
+    meshes tie in depth the one drawn first would win by chance; one mesh is one draw call, drawn in face
+    order, so a tie goes to the earlier mesh every time.
+    """
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
+    vertices = np.concatenate([np.asarray(m.vertices, float) for m in meshes])
+    faces = np.concatenate([np.asarray(m.faces, np.int64) + o for m, o in zip(meshes, offsets, strict=False)])
+    colours = []
+    for m in meshes:
+        tint = np.asarray(m.colour, float)
+        own = np.ones((len(m.faces), 3)) if m.face_colours is None else np.asarray(m.face_colours, float) / 255.0
+        colours.append(np.round(255 * own * tint))
+    return PreviewMesh(vertices, faces, (1.0, 1.0, 1.0), open_shell=any(m.open_shell for m in meshes),
+                       face_colours=np.concatenate(colours).astype(np.uint8))
+
+
 def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimuth_deg: float = 50.0,
            elevation_deg: float = 15.0, fill: float = 1.25) -> np.ndarray:
     """(H, W, 3) uint8 image of the meshes, flat-shaded, opaque ones first; per-face colours when given.
@@ -77,6 +97,8 @@ def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimut
     import pyrender
     import trimesh
 
+    if len(meshes) > 1 and all(m.alpha >= 1.0 for m in meshes):
+        meshes = [merged(meshes)]  # one draw call, in list order: the same meshes give the same picture
     pts = np.concatenate([m.vertices for m in meshes])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
