@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -22,10 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
+from profile_steps import _cpu  # noqa: E402
 
 
 def _record(store_url: str, refs: set[str], step: str, want: str) -> dict:

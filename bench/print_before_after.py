@@ -27,18 +27,13 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from profile_steps import _cpu, say  # noqa: E402  (imports no print module: the base ones load first)
+
 MODULES = ("obstacles", "labels", "free_space", "codes", "sheet", "textures", "guide", "pdf", "svg")
 
 
-def say(line: str) -> None:
-    """One line on stdout, flushed."""
-    sys.stdout.write(line + "\n")
-    sys.stdout.flush()
-
-
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 def export_base(rev: str, folder: Path) -> None:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -32,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
 from print_stage import _records, inputs  # noqa: E402  (the build's inputs, rebuilt from its store)
+from profile_steps import _cpu, say  # noqa: E402
 
 from nestcraft.net import net_from_dataset  # noqa: E402
 from nestcraft.store import Store  # noqa: E402
@@ -39,15 +39,6 @@ from nestcraft.store import Store  # noqa: E402
 MODULES = ("rays", "raster", "colour", "step")
 
 
-def say(line: str) -> None:
-    """One line on stdout, flushed."""
-    sys.stdout.write(line + "\n")
-    sys.stdout.flush()
-
-
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 def base_steps(rev: str, folder: Path):

@@ -224,11 +224,7 @@ def export_print(store: Store, net_ref: str, pdf_ref: str, out_dir: Path, stem: 
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pdf_path = out_dir / f"{stem}.pdf"
-    tmp = pdf_path.with_name(f".{pdf_path.name}.tmp")
-    tmp.write_bytes(store.get(pdf_ref)["pdf"].values.tobytes())
-    os.replace(tmp, pdf_path)
-    files = [pdf_path]
+    files = [write_bytes(out_dir / f"{stem}.pdf", store.get(pdf_ref)["pdf"].values.tobytes())]
     net = net_from_dataset(store.get(net_ref))
     if net_path is not None:
         net_path = Path(net_path)

@@ -19,7 +19,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from nestcraft.net import Net, Piece, net_from_dataset
-from nestcraft.tasks.print.export import replace_outputs
+from nestcraft.tasks.print.export import replace_outputs, write_bytes
 from nestcraft.tasks.print.pdf import CUT, PALETTE, TAB_FRONT
 from nestcraft.tasks.print.sheet import sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, load_images, png_bytes, sample
@@ -185,16 +185,6 @@ def filters_for(inks: Mapping[str, str] | None) -> list[str]:
     return [f for f in FILTERS if f in wanted]
 
 
-def _save(data: bytes, path: Path) -> Path:
-    import os
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-    return path
-
-
 def filter_preview_pngs(net: Net, images: Mapping[str, PieceImage], filters: Sequence[str],
                         colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI,
                         part: str | None = None) -> dict[str, bytes]:
@@ -217,7 +207,7 @@ def filter_preview_pngs(net: Net, images: Mapping[str, PieceImage], filters: Seq
 def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Path, filters: Sequence[str],
                           colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI) -> list[Path]:
     """`sheet-<n>.png` per layout page and `model.png`, each with `<stem>-<filter>.png` per filter."""
-    return [_save(data, folder / name)
+    return [write_bytes(folder / name, data)
             for name, data in filter_preview_pngs(net, images, filters, colours, dpi).items()]
 
 
@@ -254,7 +244,7 @@ def export_filter_previews(store, net_ref: str, texture_refs: Mapping[str, str] 
     folder = Path(out_dir) / FOLDER
     if pngs is None:
         pngs = filter_pngs(store, net_ref, texture_refs, inks=inks, colours=colours, dpi=dpi)
-    files = [_save(data, folder / name) for name, data in pngs.items()]
+    files = [write_bytes(folder / name, data) for name, data in pngs.items()]
     if folder.is_dir():  # only previews an earlier export wrote (and nobody edited) go; a user's own PNG stays
         replace_outputs(folder, "*.png", files)
     return files
