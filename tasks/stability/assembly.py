@@ -121,7 +121,8 @@ class StabilityResult:
     stable: bool
     pose: str
     bodies: tuple[BodyMotion, ...]
-    simulated_s: float  # the test's length; steps after the world came to rest are not simulated
+    simulated_s: float  # the test's length; steps after the world came to rest (or, with `fail_fast`, after a
+    #   body failed for certain) are not simulated
     steps: int  # steps simulated
     parts: int  # convex hulls simulated in total
     wall_s: float = field(compare=False)
@@ -204,13 +205,16 @@ def _quaternion(axes: np.ndarray) -> list[float]:
     return [float(x) for x in q]
 
 
-def _reason(name, move, turn, vector_mm, final_turn, support, max_move, max_turn) -> str:
+def _reason(name, move, turn, vector_mm, final_turn, support, max_move, max_turn, stopped_s: float | None = None
+            ) -> str:
     """One line saying what a failed body did, e.g. "piece 'head/top' slid 7.3 mm off 'head/bottom' (...)".
 
-    The verb and its figure describe the end of the run; the largest excursion is added in brackets.
+    The verb and its figure describe the end of the run; the largest excursion is added in brackets, with the
+    time the run was stopped at (`stopped_s`) when `fail_fast` ended it once a body had failed.
     """
     final = float(np.linalg.norm(vector_mm))
-    extra = f"at most {move:.1f} mm and {turn:.1f} deg; limits {max_move:g} mm, {max_turn:g} deg"
+    when = "" if stopped_s is None else f" when the test stopped at {stopped_s:.2f} s, once it failed"
+    extra = f"at most {move:.1f} mm and {turn:.1f} deg{when}; limits {max_move:g} mm, {max_turn:g} deg"
     if not support:
         return f"piece '{name}' fell {final:.1f} mm: nothing holds it ({extra})"
     table = support == TABLE
@@ -249,6 +253,7 @@ def check_stability(
     rest_tilt_deg: float = REST_TILT_DEG,
     rest_s: float | None = REST_S,
     stop: Callable[[], bool] | None = None,
+    fail_fast: bool = False,
 ) -> StabilityResult:
     """Simulate bodies standing on a table and report which of them moved or turned too far.
 
@@ -278,6 +283,11 @@ def check_stability(
     stop : asked at every motion sample whether the caller still wants the result; once it says True the
         check ends with `Stopped` (a plane search drops the attempts past its chosen plane). It never changes
         a result: a check either runs as without it or gives none
+    fail_fast : end the run at the first motion sample at which the verdict can no longer be `stable` (some
+        body's settling or rest figure is already over its limit; `_FailWatch`). A check that passes gives the
+        very result it gives without; a failing one the same verdict, with the bodies failed so far named, the
+        figures measured up to the stop (its reason says when) and `steps` the steps simulated. For a search
+        that only needs the verdict (a rejected plane)
     """
     _validate(bodies)
     start = time.perf_counter()
@@ -292,6 +302,18 @@ def check_stability(
     parts = [None if h is None else h[0] for h in hulls]
     pose_rt = _set_down(bodies, shell, lowest, ground, rest_tilt_deg)
     steps = int(round(seconds * STEP_HZ))
+    k_settle = int(round(settle_s * STEP_HZ / SAMPLE_EVERY))  # the sample where the bodies have settled
+    display = [_quaternion(s.axes) for s in shell]  # the settling turn counts from the display pose
+    fixed = [b.fixed for b in bodies]
+    limits = (max_move_mm, max_turn_deg, settle_move_mm, settle_turn_deg)
+    watch = None
+    if fail_fast:
+        def fails(pos: np.ndarray, quat: np.ndarray) -> bool:
+            k0 = min(len(pos) - 1, k_settle)
+            return any(_failed(*_figures(pos[:, i], quat[:, i], k0, display[i], fixed[i])[3:], limits)
+                       for i in range(len(bodies)))
+
+        watch = _FailWatch(k_settle, display, fixed, limits, fails)
     mu = math.sqrt(friction)  # Bullet multiplies the two bodies' coefficients
     with tempfile.TemporaryDirectory(prefix="nestcraft-stability-") as tmp, quiet_stdout():
         import pybullet as pb
@@ -303,28 +325,22 @@ def check_stability(
             down = [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]
             gravity = (GRAVITY_MM_S2 / UNIT_MM) * np.array(down)
             rest_steps = 0 if rest_s is None else SAMPLE_EVERY * max(1, int(round(rest_s * STEP_HZ / SAMPLE_EVERY)))
-            pos, quat, support, simulated = _run(pb, client, ids, steps, gravity,
-                                                 rest_from=int(round(settle_s * STEP_HZ)), rest_steps=rest_steps,
-                                                 stop=stop)
+            pos, quat, support, simulated, failed_at = _run(pb, client, ids, steps, gravity,
+                                                            rest_from=int(round(settle_s * STEP_HZ)),
+                                                            rest_steps=rest_steps, stop=stop, watch=watch)
         finally:
             pb.disconnect(client)
     motions = []
-    k0 = min(len(pos) - 1, int(round(settle_s * STEP_HZ / SAMPLE_EVERY)))  # the sample where it has settled
+    k0 = min(len(pos) - 1, k_settle)
+    stopped_s = None if failed_at is None else failed_at / STEP_HZ
     for i, b in enumerate(bodies):
         sup = "" if support[i] < 0 else (TABLE if support[i] == len(bodies) else bodies[support[i]].name)
-        vec = (pos[:, i] - pos[0, i]) * UNIT_MM
-        move = np.linalg.norm(vec, axis=1)
-        turn = _turn_deg(np.broadcast_to(quat[0, i], quat[:, i].shape), quat[:, i])
-        rest_move = float(np.linalg.norm((pos[k0:, i] - pos[k0, i]) * UNIT_MM, axis=1).max())
-        rest_turn = float(_turn_deg(np.broadcast_to(quat[k0, i], quat[k0:, i].shape), quat[k0:, i]).max())
-        settle_move = float(move[: k0 + 1].max())
-        # the turn budget counts from the display pose: a set-down and the settling after it share SETTLE_TURN_DEG
-        display = np.broadcast_to(_quaternion(shell[i].axes), quat[: k0 + 1, i].shape)
-        settle_turn = float(_turn_deg(display, quat[: k0 + 1, i]).max()) if not b.fixed else 0.0
-        failed = tuple(t for t, bad in (("move", rest_move > max_move_mm or settle_move > settle_move_mm),
-                                        ("turn", rest_turn > max_turn_deg or settle_turn > settle_turn_deg)) if bad)
+        vec, move, turn, settle_move, settle_turn, rest_move, rest_turn = _figures(pos[:, i], quat[:, i], k0,
+                                                                                   display[i], b.fixed)
+        failed = _failed(settle_move, settle_turn, rest_move, rest_turn, limits)
         mmax, tmax = float(move.max()), float(turn.max())
-        reason = _reason(b.name, mmax, tmax, vec[-1], float(turn[-1]), sup, max_move_mm, max_turn_deg) if failed else ""
+        reason = _reason(b.name, mmax, tmax, vec[-1], float(turn[-1]), sup, max_move_mm, max_turn_deg,
+                         stopped_s) if failed else ""
         motions.append(BodyMotion(b.name, shell[i].mass_g, mmax, tmax, float(move[-1]), float(turn[-1]), sup, failed,
                                   reason, settle_move, settle_turn, rest_move, rest_turn))
     n_parts = sum(len(p) for p in parts if p is not None)
@@ -338,6 +354,72 @@ def check_stability(
         time.perf_counter() - start,
         pose_rt[2],
     )
+
+
+def _figures(pos: np.ndarray, quat: np.ndarray, k0: int, display: list[float], fixed: bool):
+    """One body's figures from its samples (S, 3) and (S, 4), settled at sample k0: the displacement (S, 3) and
+    distance (S,) of its centre of mass and its turn (S,) from the first sample, then the largest settling move
+    and turn (samples up to k0; the turn from the `display` quaternion: a set-down and the settling after it
+    share SETTLE_TURN_DEG) and the largest rest move and turn (from the pose at k0 on)."""
+    vec = (pos - pos[0]) * UNIT_MM
+    move = np.linalg.norm(vec, axis=1)
+    turn = _turn_deg(np.broadcast_to(quat[0], quat.shape), quat)
+    rest_move = float(np.linalg.norm((pos[k0:] - pos[k0]) * UNIT_MM, axis=1).max())
+    rest_turn = float(_turn_deg(np.broadcast_to(quat[k0], quat[k0:].shape), quat[k0:]).max())
+    settle_move = float(move[: k0 + 1].max())
+    settle = np.broadcast_to(display, quat[: k0 + 1].shape)
+    settle_turn = float(_turn_deg(settle, quat[: k0 + 1]).max()) if not fixed else 0.0
+    return vec, move, turn, settle_move, settle_turn, rest_move, rest_turn
+
+
+def _failed(settle_move: float, settle_turn: float, rest_move: float, rest_turn: float,
+            limits: tuple[float, float, float, float]) -> tuple[str, ...]:
+    """The failed tests ("move", "turn") of a body's figures against (max_move_mm, max_turn_deg,
+    settle_move_mm, settle_turn_deg)."""
+    max_move, max_turn, settle_move_mm, settle_turn_deg = limits
+    return tuple(t for t, bad in (("move", rest_move > max_move or settle_move > settle_move_mm),
+                                  ("turn", rest_turn > max_turn or settle_turn > settle_turn_deg)) if bad)
+
+
+class _FailWatch:
+    """Whether some body has failed for certain, asked by `_run` at every motion sample (`fail_fast`).
+
+    Every figure the verdict reads is a maximum that can only grow as the run goes on: the settling move and
+    turn are maxima over the samples up to the settled one (k0), the rest move and turn maxima over the samples
+    from k0 on, and the early rest stop only adds (extrapolated) samples. So once the samples so far fail a
+    body, the whole run fails it, and a run that passes is never stopped. Running maxima (a few array
+    operations per sample) flag a sample; `fails` confirms it from the samples so far with the very figures
+    the result then reports (`_figures`, as at the end of a run), so a stopped run's verdict is its result's.
+    """
+
+    def __init__(self, k0: int, display: list[list[float]], fixed: list[bool],
+                 limits: tuple[float, float, float, float], fails: Callable[[np.ndarray, np.ndarray], bool]):
+        self.k0, self.fails = k0, fails
+        self.display = np.asarray(display, np.float64)
+        self.fixed = np.asarray(fixed, bool)
+        self.limits = np.asarray(limits, np.float64)
+        self.highest = np.zeros((4, len(fixed)))  # rest move, rest turn, settle move, settle turn, per body
+        self.first = self.settled = None
+
+    def __call__(self, pos: list, quat: list, ask: bool = True) -> bool:
+        """Take in the latest of the samples so far; if `ask`, whether the samples so far fail a body."""
+        k = len(pos) - 1
+        p, q = np.asarray(pos[k], np.float64), np.asarray(quat[k], np.float64)
+        if k == 0:
+            self.first = p
+        if k <= self.k0:
+            turn = np.where(self.fixed, 0.0, _turn_deg(self.display, q))
+            np.maximum(self.highest[2], np.linalg.norm((p - self.first) * UNIT_MM, axis=1), out=self.highest[2])
+            np.maximum(self.highest[3], turn, out=self.highest[3])
+        if k == self.k0:
+            self.settled = (p, q)
+        if k > self.k0:
+            p0, q0 = self.settled
+            np.maximum(self.highest[0], np.linalg.norm((p - p0) * UNIT_MM, axis=1), out=self.highest[0])
+            np.maximum(self.highest[1], _turn_deg(q0, q), out=self.highest[1])
+        if not ask or not (self.highest > self.limits[:, None]).any():
+            return False
+        return self.fails(np.asarray(pos, np.float64), np.asarray(quat, np.float64))
 
 
 def _set_down(bodies: list[Body], shell, lowest: float, ground: float, max_tilt_deg: float):
@@ -475,16 +557,18 @@ def _build_world(pb, client, bodies, shell, hulls, ground, mu, tmp: Path, pose_r
 
 
 def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_steps: int = 0,
-         stop: Callable[[], bool] | None = None):
-    """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support and the
-    steps simulated.
+         stop: Callable[[], bool] | None = None, watch: Callable[[list, list, bool], bool] | None = None):
+    """Step the world; return sampled positions (S, B, 3), quaternions (S, B, 4), each body's support, the
+    steps simulated and the step at which `watch` stopped the run (None: it did not).
 
     Gravity ramps up over the first `RAMP_S` seconds: Bullet lets bodies sink a full step of free
     fall (0.17 mm) into their supports when gravity is switched on at once. From step `rest_from` on, the
     run is cut into windows of `rest_steps` steps; once REST_WINDOWS consecutive windows are quiet
     (`_quiet`), the world is at rest and the remaining samples are extrapolated from the last window's
     drift (`_extrapolate`) instead of simulated. `rest_from` None (or `rest_steps` 0) simulates every step.
-    `stop()` is asked at every sample; True ends the run with `Stopped`.
+    `stop()` is asked at every sample; True ends the run with `Stopped`. `watch(pos, quat, ask)` sees every
+    sample, and is asked (`ask`) from step SUPPORT_STEPS on (so the supports are those of a full run) at every
+    sample but the last; True (a body failed for certain) ends the run there, its samples as they are.
     """
     ramp = max(1, int(round(RAMP_S * STEP_HZ)))
     n = len(ids) - 1
@@ -493,7 +577,7 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
     pos, quat = [], []
     window = rest_steps // SAMPLE_EVERY if rest_from is not None else 0  # samples per rest window
     k0 = -1 if not window else -(-rest_from // SAMPLE_EVERY)  # first sample of the first window
-    quiet, simulated = 0, steps
+    quiet, simulated, failed_at = 0, steps, None
     for step in range(steps + 1):
         if step % SAMPLE_EVERY == 0 or step == steps:
             if stop is not None and stop():
@@ -502,6 +586,9 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
             pos.append([s[0] for s in states])
             quat.append([s[1] for s in states])
             k = len(pos) - 1
+            if watch is not None and watch(pos, quat, SUPPORT_STEPS <= step < steps):
+                simulated = failed_at = step
+                break
             if window and step < steps and k > k0 and (k - k0) % window == 0:
                 quiet = quiet + 1 if _quiet(np.asarray(pos[k - window :]), np.asarray(quat[k - window :])) else 0
                 if quiet >= REST_WINDOWS:
@@ -519,10 +606,10 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
                     if (c[7][2] if mine else -c[7][2]) > 0:  # the other body pushes this one up
                         force[k, index[c[2] if mine else c[1]]] += c[9]
     pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
-    if simulated < steps:
+    if simulated < steps and failed_at is None:
         pos, quat = _extrapolate(pos, quat, window, simulated, steps)
     support = np.where(force.max(axis=1) > 0, force.argmax(axis=1), -1)
-    return pos, quat, support, simulated
+    return pos, quat, support, simulated, failed_at
 
 
 def _quiet(pos: np.ndarray, quat: np.ndarray) -> bool:
@@ -584,7 +671,9 @@ def check_assembly(
         plane search that only needs the verdict saves the second check): that pose is then `not_simulated`
     first : which pose is simulated first. Each pose is its own world, so the order changes no result; with
         `stop_early` it chooses which pose a failing level is judged by (the opened pose is the cheaper one)
-    options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, stop, ...)
+    options : passed to `check_stability` (max_move_mm, max_turn_deg, tilt_deg, friction, stop, fail_fast, ...);
+        with `stop_early` and `fail_fast` a rejected level costs the first pose's run up to its first certain
+        failure only
     """
     held = [dataclasses.replace(b, fixed=True) for b in support or []]
     _validate(pieces + inner + held)
