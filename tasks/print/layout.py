@@ -37,7 +37,7 @@ from nestcraft.errors import UnfoldError
 from nestcraft.net import Net, Piece, net_from_dataset, net_to_dataset
 from nestcraft.netcheck import check_net, signed_areas_2d, split_groups
 from nestcraft.store import Store
-from nestcraft.tasks.print.packing import Orientation, orientation, outline, pack
+from nestcraft.tasks.print.packing import Orientation, orientation, outline, pack, packing_key
 from nestcraft.tasks.print.paper import (  # noqa: F401  (re-exported: pdf.py, svg.py and tests import them here)
     DEFAULT_MARGIN_MM,
     FOOTER_MM,
@@ -348,13 +348,13 @@ def _best_packing(options: list[list[Orientation]], frames: list[PageFrame], see
     best, best_key = None, None
     masks: dict = {}  # the orientations' spectra, shared by every ordering
     for prefer in range(len(frames)):
-        for order in orders:
-            placement, kinds = pack(options, usable, GAP_MM, [int(i) for i in order], prefer, masks)
-            pages = len(kinds)
-            last = max(p[3] + options[i][p[1]].h for i, p in enumerate(placement) if p[0] == pages - 1)
-            key = (pages, round(float(last), 6))
+        for order in orders:  # an ordering stops once it cannot beat the best so far (pack's `beat`)
+            packed = pack(options, usable, GAP_MM, [int(i) for i in order], prefer, masks, beat=best_key)
+            if packed is None:
+                continue
+            key = packing_key(*packed, options)
             if best_key is None or key < best_key:
-                best, best_key = (placement, kinds), key
+                best, best_key = packed, key
     return best
 
 
