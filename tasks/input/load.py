@@ -23,6 +23,7 @@ from nestcraft.geometry.topology import unique_edges, weld
 from nestcraft.hashing import file_digest
 from nestcraft.meshcheck import MeshReport, mesh_report
 from nestcraft.store import Store, canonical_json
+from nestcraft.tasks.input import known_reports
 from nestcraft.tasks.input.sniff import check_binary_stl, check_not_other_format, check_off_counts
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
@@ -301,8 +302,9 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str, allow_
     `meshed`: the surface is `volume_surface`'s as it returned it (welded at the default tolerance of a box
     at least as large, closed, oriented, 2-manifold, positive volume), so the weld and the winding repairs,
     which would leave it unchanged, are skipped (0.35 + 0.37 CPU s on Colin27's 372 k-face head); the checks
-    and the report are the same. A surface that turns out not closed, consistently wound and outward is
-    prepared in full after all, so a wrong `meshed` costs time, never a wrong surface."""
+    and the report are the same, and it is the one `volume_surface` already took of these very bytes when
+    there is one (`known_reports`: 1.9 CPU s on the head). A surface that turns out not closed, consistently
+    wound and outward is prepared in full after all, so a wrong `meshed` costs time, never a wrong surface."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
@@ -347,7 +349,7 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
         repairs.append(f"dropped {len(degenerate)} degenerate (zero-area) faces: "
                        + ", ".join(f"face {i}" for i in degenerate[:5]) + (" ..." if len(degenerate) > 5 else ""))
     if meshed:  # the report first: if it confirms the promise, the edge checks below would change nothing
-        report = mesh_report(vertices, faces)
+        report = known_reports.recall(vertices, faces) or mesh_report(vertices, faces)  # volume_surface took it
         if report.closed_manifold and report.consistently_oriented and report.volume > 0:
             return LoadedSurface(vertices, faces, report, tuple(repairs))
     edges, _, counts = unique_edges(faces)  # topology first; the full report (self-intersections) once, at the end

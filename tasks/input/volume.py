@@ -28,7 +28,9 @@ from skimage import measure
 from nestcraft.errors import CatalogError, InputError, MeshError
 from nestcraft.geometry.measure import face_volumes, signed_volume
 from nestcraft.geometry.topology import face_components, topology, weld
+from nestcraft.meshcheck import MeshReport, mesh_report
 from nestcraft.resources import check_memory
+from nestcraft.tasks.input import known_reports
 from nestcraft.tasks.input import morphology as morph
 from nestcraft.tolerances import TOL
 
@@ -276,21 +278,48 @@ def volume_surface(volume: Volume, selection: VolumeSelection
         radius = selection.closing_mm + attempt * selection.closing_step_mm
         mask, shifted = _cleaned(volume, selection, radius)  # shared with selections inside this one
         vertices, faces = _mesh(mask, shifted, volume.affine, selection, source)
-        topo = topology(faces, len(vertices))
-        if not topo.manifold:
-            raise MeshError(f"marching cubes gave a surface that is not a closed oriented 2-manifold "
-                            f"(closed={topo.closed}, oriented={topo.oriented})", source)
-        genus = topo.genus
+        checked = genus0_report(vertices, faces)
+        if checked is None:  # not closed genus 0: which of the two, as the topology tells
+            topo = topology(faces, len(vertices))
+            if not topo.manifold:
+                raise MeshError(f"marching cubes gave a surface that is not a closed oriented 2-manifold "
+                                f"(closed={topo.closed}, oriented={topo.oriented})", source)
+            genus = topo.genus
+        else:
+            genus = 0
+            known_reports.remember(vertices, faces, checked)  # for prepare_surface, a moment later
         if genus == 0:
+            volume_ml = (checked.volume if checked is not None else signed_volume(vertices, faces)) / 1000.0
             report = SurfaceReport(
                 source=source, genus=0, closing_mm=float(radius), closing_tries=attempt + 1,
                 voxels_selected=_prepared_once(volume, selection)[2], voxels=int(mask.sum()), vertices=len(vertices),
-                faces=len(faces),
-                volume_ml=signed_volume(vertices, faces) / 1000.0, ms=1000.0 * (time.perf_counter() - start))
+                faces=len(faces), volume_ml=volume_ml, ms=1000.0 * (time.perf_counter() - start))
             return vertices, faces, report
     raise MeshError(f"surface has genus {genus} even after a {radius:g} mm ball closing "
                     f"(max_closing_mm={selection.max_closing_mm:g}); raise max_closing_mm or fill holes",
                     source)
+
+
+def genus0_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport | None:
+    """`mesh_report` of a surface that is closed, 2-manifold, consistently oriented and of genus 0, else None.
+
+    Why: the load step needs both the genus check of each closing try and, for the surface it keeps, the full
+    input report (`prepare_surface`), which finds the same facts again (closed and 2-manifold: no boundary or
+    non-manifold edge or vertex; consistently oriented; genus from the same components and Euler
+    characteristic). Taking the report in place of `topology` for the kept surface saves one pass (0.3 CPU s
+    on Colin27's head). A try that is not genus 0 usually shows it for the price of its components: a
+    closed 2-manifold has E = 3F/2, so genus 0 over c components means 2 V - F = 4 c; only a surface that
+    passes that count gets the report (a try that fails it goes to `topology`, as does one whose report
+    says otherwise)."""
+    faces = np.asarray(faces, np.int64)
+    count, _ = face_components(faces, len(vertices))
+    used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(vertices))))
+    if count == 0 or 2 * used - len(faces) != 4 * count:
+        return None
+    report = mesh_report(vertices, faces)
+    if report.closed_manifold and report.consistently_oriented and report.genus == 0:
+        return report
+    return None
 
 
 def label_surfaces(volume: Volume, selections: dict[str, VolumeSelection]
