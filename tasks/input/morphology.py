@@ -138,6 +138,11 @@ def fill_holes(mask: np.ndarray, mode: str) -> np.ndarray:
     "slices" first fills, along each of the three array axes, every region of background enclosed
     within its slice, then fills in 3-D. It closes shapes that are open at the edge of the scan (a head
     cropped at the neck), where a 3-D fill alone does nothing.
+
+    The 3-D fill after the slices is skipped: it never changes anything there (one labelling of the box, 0.07
+    CPU s on Colin27's head). A background voxel the last slice pass leaves is in an in-plane 4-connected
+    background region that reaches its slice's edge, and that whole region stays background: so every
+    6-connected background component reaches the array's faces, and none is enclosed.
     """
     if mode not in FILL_MODES:
         raise CatalogError(f"fill must be one of {FILL_MODES}, got {mode!r}", "VolumeSelection.fill")
@@ -152,6 +157,7 @@ def fill_holes(mask: np.ndarray, mode: str) -> np.ndarray:
             structure[tuple(index)] = ndi.generate_binary_structure(2, 1)
             # In-plane connectivity: every slice is filled on its own, open only at its in-plane edges.
             out = _fill_enclosed(out, structure, [a for a in range(3) if a != axis])
+        return out
     return _fill_enclosed(out, ndi.generate_binary_structure(3, 1), [0, 1, 2])
 
 
