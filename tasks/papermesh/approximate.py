@@ -30,7 +30,7 @@ from nestcraft.caching import step_task
 from nestcraft.errors import BudgetError, MeshError, NestcraftError
 from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.geometry.solids import to_manifold
-from nestcraft.geometry.topology import face_components, join_meshes, unique_edges
+from nestcraft.geometry.topology import face_components, join_meshes
 from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.store import Store
 from nestcraft.tasks.papermesh.quality import enforce_quality
@@ -272,12 +272,23 @@ def _presimplified(V: np.ndarray, F: np.ndarray, diag: float, notes: list[str]) 
 
 def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
     """One closed 2-manifold surface of Euler characteristic 2 (edges with exactly two faces; a pinched
-    vertex would still pass, and the decimated candidate is checked in full anyway)."""
-    edges, _, counts = unique_edges(F)
-    if not (counts == 2).all():
+    vertex would still pass, and the decimated candidate is checked in full anyway).
+
+    The answer of `topology.unique_edges` counts and `np.unique` of the used vertices, for a quarter of
+    their CPU on Colin27's 372 k-face head (0.24 -> 0.07 s): the edge keys are sorted, not uniqued with an
+    inverse, and every edge has two faces exactly when the sorted keys come in equal pairs, each pair
+    different from the next; the used vertices are counted with a bincount."""
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
         return False
-    used = np.unique(F)
-    return face_components(F, n_vertices)[0] == 1 and len(used) - len(edges) + len(F) == 2
+    e = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    n = int(F.max()) + 1
+    keys = np.sort(np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1]))
+    first, second = keys[0::2], keys[1::2]  # len(keys) = 6 F is even
+    if not (first == second).all() or not (second[:-1] != first[1:]).all():
+        return False
+    used = int(np.count_nonzero(np.bincount(F.ravel(), minlength=n)))
+    return face_components(F, n_vertices)[0] == 1 and used - len(first) + len(F) == 2
 
 
 def _papermesh(W, WF, sample, target, quality_thr, min_edge, diag, tol, seed, polish):
@@ -370,6 +381,7 @@ class _NearFaces:
         self.V, self.F = V, F
         self._tree = None
         self._spheres = None
+        self._triangles = None
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """(P, 12) int64 faces around each point's nearest used vertex, ascending, padded with -1."""
@@ -385,13 +397,21 @@ class _NearFaces:
     def spheres(self) -> tuple[np.ndarray, np.ndarray]:
         """`_face_spheres` of (V, F), computed once."""
         if self._spheres is None:
-            self._spheres = _face_spheres(self.V, self.F)
+            self._spheres = _face_spheres(self.V, self.F, self.triangles())
         return self._spheres
 
+    def triangles(self) -> np.ndarray:
+        """(F, 3, 3) `V[F]`, gathered once: a candidate face's corners are then one row, not three scattered
+        vertices (the fidelity's gathers of Colin27's head: 0.17 -> 0.05 CPU s)."""
+        if self._triangles is None:
+            self._triangles = self.V[self.F]
+        return self._triangles
 
-def _face_spheres(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(F, 3) centroids and (F,) radii of spheres about them that hold each face (corners farthest)."""
-    tri = V[F]
+
+def _face_spheres(V: np.ndarray, F: np.ndarray, tri: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3) centroids and (F,) radii of spheres about them that hold each face (corners farthest);
+    `tri`: `V[F]` when the caller has it."""
+    tri = V[F] if tri is None else tri
     centre = tri.mean(axis=1)
     return centre, np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
 
@@ -415,7 +435,8 @@ def _one_sided(points, sample, V, F, k, near=None):
     cand = np.sort(np.concatenate(cand, axis=1), axis=1)
     centre, radius = near.spheres()
     slack = TOL.geometric_eps * (float(np.abs(points).max(initial=0.0)) + float(np.abs(V).max(initial=0.0)) + 1.0)
-    tri = V[F[first]]
+    tris = near.triangles()
+    tri = tris[first]
     q = closest_on_triangles(points, tri[:, 0], tri[:, 1], tri[:, 2])  # row by row: a subset's values are the
     best = np.linalg.norm(points - q, axis=1)  # whole batch's
     for j in range(cand.shape[1]):
@@ -433,7 +454,7 @@ def _one_sided(points, sample, V, F, k, near=None):
         rows, f, p = rows[keep], f[keep], p[keep]
         if not len(rows):
             continue
-        tri = V[F[f]]
+        tri = tris[f]
         q = closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
         best[rows] = np.minimum(best[rows], np.linalg.norm(p - q, axis=1))
     return best

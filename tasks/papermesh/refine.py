@@ -25,7 +25,7 @@ from nestcraft.tolerances import TOL
 EMPHASIS = 3.0  # residual weight 1 + (d / mean d) ** EMPHASIS: larger values chase the Hausdorff distance
 
 
-def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
+def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6, points_max: float | None = None):
     """Closest point on a coarse mesh for many points, among the `k` faces with the nearest centroids.
 
     Exact for faces of similar size (the coarse meshes refined here); otherwise a close upper bound.
@@ -33,7 +33,8 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
     centroid) or plane lies farther than the best distance so far, with `TOL.geometric_eps` of the
     coordinates' scale to spare, cannot be strictly closer and is not measured: the result is the same as
     measuring all `k` (Colin27's hippocampus: 25 % of the candidates skipped by the spheres, 67 % with the
-    planes too; its 40 calls 0.97 -> ~0.5 CPU s).
+    planes too; its 40 calls 0.97 -> ~0.5 CPU s). `points_max`: `np.abs(points).max()` when the caller knows it
+    (the fit asks with the same points every round).
 
     Returns
     -------
@@ -46,7 +47,9 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6):
     radius = np.sqrt(((tris - centroid[:, None]) ** 2).sum(axis=2).max(axis=1))
     gap, cand = cKDTree(centroid).query(points, k=k, workers=1)
     cand, gap = cand.reshape(len(points), k), gap.reshape(len(points), k)
-    slack = TOL.geometric_eps * (float(np.abs(points).max(initial=0.0)) + float(np.abs(V).max(initial=0.0)) + 1.0)
+    if points_max is None:
+        points_max = float(np.abs(points).max(initial=0.0))
+    slack = TOL.geometric_eps * (points_max + float(np.abs(V).max(initial=0.0)) + 1.0)
     best = np.full(len(points), np.inf)
     out = np.zeros_like(points)
     face = np.zeros(len(points), np.int64)
@@ -114,8 +117,9 @@ def refine_fit(
     S = structure.points[::step]
     floor = np.radians(min_angle_deg)
     si = self_intersections
+    S_max = float(np.abs(S).max(initial=0.0))
     for it in range(iterations):
-        q, f = closest_faces(S, V, F)
+        q, f = closest_faces(S, V, F, points_max=S_max)
         own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1, tree=False)
         target, _ = structure.closest(own.points)
         points = np.concatenate([q, own.points])

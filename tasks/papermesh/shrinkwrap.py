@@ -106,7 +106,6 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     """
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
-    tri = V[F]
     cross = face_cross(V, F)
     dbl = np.linalg.norm(cross, axis=1)
     total = dbl.sum()
@@ -117,7 +116,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     fi = np.minimum(np.searchsorted(cum, rng.random(n) * cum[-1], side="right"), len(F) - 1)
     r1, r2 = rng.random(n), rng.random(n)
     s = np.sqrt(r1)
-    t = tri[fi]
+    t = V[F[fi]]  # the drawn faces' corners only (not all of them: Colin27's head has 372 k faces)
     pts = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
     normals = cross[fi] / np.maximum(dbl[fi], np.finfo(float).tiny)[:, None]
     return SurfaceSample(pts, normals, fi.astype(np.int64), cKDTree(pts, **SAMPLE_TREE) if tree else None)
@@ -196,10 +195,9 @@ def _deform(W, F, sample, attract, iterations, final):
     inc = incidence(F, len(W))
     e = F[:, [0, 1]]
     h = float(np.linalg.norm(W[e[:, 0]] - W[e[:, 1]], axis=1).mean())
+    fn = face_cross(W, F)  # each later step's comes from _revert_flips (its last test of the accepted step)
     for it in range(iterations):
         frac = it / max(iterations - 1, 1)
-        tri = W[F]
-        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         N = inc @ fn
         N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), np.finfo(float).tiny)
         target, _ = sample.closest(W)
@@ -219,7 +217,9 @@ def _deform(W, F, sample, attract, iterations, final):
         lap_n = np.einsum("ij,ij->i", lap, N)[:, None] * N
         smooth_n = 0.3 * (1 - frac) + (0.05 if final else 0.15)
         W_new = W_new + 0.5 * (lap - lap_n) + smooth_n * lap_n
-        W = _revert_flips(W, W_new, F)
+        W, fn = _revert_flips(W, W_new, F, fn)
+        if fn is None:
+            fn = face_cross(W, F)
     return W
 
 
@@ -230,14 +230,26 @@ def incidence(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, len(faces)))
 
 
-def _revert_flips(old: np.ndarray, new: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    n_old = face_normals(old, faces)
+def _unit_rows(cross: np.ndarray) -> np.ndarray:
+    """`measure.face_normals` from its face cross products (the same operations): unit rows, zero rows kept."""
+    norm = np.linalg.norm(cross, axis=1, keepdims=True)
+    return np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
+
+
+def _revert_flips(old: np.ndarray, new: np.ndarray, faces: np.ndarray, old_cross: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Halve, up to four times, then undo the moves of the vertices of faces whose normal turns by more than
+    ~78 degrees; `old_cross` is `face_cross(old, faces)`. Returns the positions and their face cross products
+    when the last test saw them unchanged (the next step's `old_cross`: one face_cross a step instead of three,
+    the same arrays), else None."""
+    n_old = _unit_rows(old_cross)
     for _ in range(4):
-        bad = np.einsum("ij,ij->i", n_old, face_normals(new, faces)) < 0.2
+        cross = face_cross(new, faces)
+        bad = np.einsum("ij,ij->i", n_old, _unit_rows(cross)) < 0.2
         if not bad.any():
-            break
+            return new, cross
         idx = np.unique(faces[bad])
         new[idx] = 0.5 * (old[idx] + new[idx])
     bad = np.einsum("ij,ij->i", n_old, face_normals(new, faces)) < 0.2
     new[np.unique(faces[bad])] = old[np.unique(faces[bad])]
-    return new
+    return new, None
