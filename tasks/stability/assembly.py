@@ -381,43 +381,56 @@ def _failed(settle_move: float, settle_turn: float, rest_move: float, rest_turn:
                                   ("turn", rest_turn > max_turn or settle_turn > settle_turn_deg)) if bad)
 
 
+FLAG_MARGIN = 1e-9  # relative: the watch flags a sample this much before a limit, for the exact figures to judge
+
+
 class _FailWatch:
     """Whether some body has failed for certain, asked by `_run` at every motion sample (`fail_fast`).
 
     Every figure the verdict reads is a maximum that can only grow as the run goes on: the settling move and
     turn are maxima over the samples up to the settled one (k0), the rest move and turn maxima over the samples
     from k0 on, and the early rest stop only adds (extrapolated) samples. So once the samples so far fail a
-    body, the whole run fails it, and a run that passes is never stopped. Running maxima (a few array
-    operations per sample) flag a sample; `fails` confirms it from the samples so far with the very figures
-    the result then reports (`_figures`, as at the end of a run), so a stopped run's verdict is its result's.
+    body, the whole run fails it, and a run that passes is never stopped. Cheap running extremes flag a sample:
+    squared distances, and for turns |q0 . q| / (|q0| |q|), the cosine of half the angle `_turn_deg` measures
+    (no trigonometry, no cross products), both FLAG_MARGIN on the early side of the limits. `fails` then
+    confirms it from the samples so far with the very figures the result reports (`_figures`, as at the end of
+    a run), so a stopped run's verdict is its result's, and the stop is at the first sample that fails.
     """
 
     def __init__(self, k0: int, display: list[list[float]], fixed: list[bool],
                  limits: tuple[float, float, float, float], fails: Callable[[np.ndarray, np.ndarray], bool]):
+        max_move, max_turn, settle_move, settle_turn = limits
         self.k0, self.fails = k0, fails
         self.display = np.asarray(display, np.float64)
+        self.display_norm = np.sqrt(np.einsum("ij,ij->i", self.display, self.display))
         self.fixed = np.asarray(fixed, bool)
-        self.limits = np.asarray(limits, np.float64)
-        self.highest = np.zeros((4, len(fixed)))  # rest move, rest turn, settle move, settle turn, per body
+        self.move2 = (np.array([max_move, settle_move]) / UNIT_MM) ** 2 * (1.0 - FLAG_MARGIN)  # rest, settling
+        half = np.radians(np.clip([max_turn, settle_turn], 0.0, 180.0)) / 2.0
+        self.cos = np.cos(half) * (1.0 + FLAG_MARGIN)
+        self.far = np.zeros((2, len(fixed)))  # largest squared distance (simulation units), rest and settling
+        self.near = np.ones((2, len(fixed)))  # smallest half-angle cosine, rest and settling
         self.first = self.settled = None
 
     def __call__(self, pos: list, quat: list, ask: bool = True) -> bool:
         """Take in the latest of the samples so far; if `ask`, whether the samples so far fail a body."""
         k = len(pos) - 1
         p, q = np.asarray(pos[k], np.float64), np.asarray(quat[k], np.float64)
+        q_norm = np.sqrt(np.einsum("ij,ij->i", q, q))
         if k == 0:
             self.first = p
         if k <= self.k0:
-            turn = np.where(self.fixed, 0.0, _turn_deg(self.display, q))
-            np.maximum(self.highest[2], np.linalg.norm((p - self.first) * UNIT_MM, axis=1), out=self.highest[2])
-            np.maximum(self.highest[3], turn, out=self.highest[3])
+            d = p - self.first
+            np.maximum(self.far[1], np.einsum("ij,ij->i", d, d), out=self.far[1])
+            c = np.abs(np.einsum("ij,ij->i", self.display, q)) / (self.display_norm * q_norm)
+            np.minimum(self.near[1], np.where(self.fixed, 1.0, c), out=self.near[1])
         if k == self.k0:
-            self.settled = (p, q)
+            self.settled = (p, q, q_norm)
         if k > self.k0:
-            p0, q0 = self.settled
-            np.maximum(self.highest[0], np.linalg.norm((p - p0) * UNIT_MM, axis=1), out=self.highest[0])
-            np.maximum(self.highest[1], _turn_deg(q0, q), out=self.highest[1])
-        if not ask or not (self.highest > self.limits[:, None]).any():
+            p0, q0, n0 = self.settled
+            d = p - p0
+            np.maximum(self.far[0], np.einsum("ij,ij->i", d, d), out=self.far[0])
+            np.minimum(self.near[0], np.abs(np.einsum("ij,ij->i", q0, q)) / (n0 * q_norm), out=self.near[0])
+        if not ask or not ((self.far > self.move2[:, None]).any() or (self.near < self.cos[:, None]).any()):
             return False
         return self.fails(np.asarray(pos, np.float64), np.asarray(quat, np.float64))
 
