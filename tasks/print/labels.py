@@ -206,13 +206,22 @@ def feasible_centres(region: np.ndarray, a: float, b: float, angle_deg: float, c
     """(K, 2) convex polygon of the centres where a box (half extents a, b at `angle_deg`) grown by `clear`
     lies inside the convex `region`; empty when none. `edges`: the region's [(px, py, nx, ny)] edge starts and
     inward normals, when known."""
+    poly = _feasible_list(region, a, b, angle_deg, clear, edges)
+    return np.array(poly) if poly else np.zeros((0, 2))
+
+
+def _feasible_list(region: np.ndarray, a: float, b: float, angle_deg: float, clear: float,
+                   edges: list | None = None) -> list[tuple[float, float]]:
+    """`feasible_centres` as a list of (x, y) (empty when none), on Python floats (the same float64
+    operations as on numpy scalars, without their cost)."""
     u, up = frame(angle_deg)
-    poly = [tuple(map(float, q)) for q in np.asarray(region, float)]
+    u0, u1, up0, up1 = float(u[0]), float(u[1]), float(up[0]), float(up[1])
+    poly = [tuple(q) for q in np.asarray(region, float).tolist()]
     for px, py, nx, ny in edges or _edge_rows(region):
-        poly = _clip(poly, px, py, nx, ny, clear + a * abs(nx * u[0] + ny * u[1]) + b * abs(nx * up[0] + ny * up[1]))
+        poly = _clip(poly, px, py, nx, ny, clear + a * abs(nx * u0 + ny * u1) + b * abs(nx * up0 + ny * up1))
         if len(poly) < 3:
-            return np.zeros((0, 2))
-    return np.array(poly)
+            return []
+    return poly
 
 
 def _region_rows(region: np.ndarray) -> tuple[float, list[tuple[float, float, float, float]]]:
@@ -229,16 +238,26 @@ def _region_rows_of(data: bytes, shape: tuple[int, ...]) -> tuple[float, list[tu
 
 
 @lru_cache(maxsize=65536)
-def _feasible_of(data: bytes, shape: tuple[int, ...], a: float, b: float, angle_deg: float) -> np.ndarray:
-    """`feasible_centres` of a region (by its bytes) at CLEAR_MM, kept: neighbouring numbers try the same
-    faces at the same sizes and angles (do not modify the result)."""
-    return feasible_centres(np.frombuffer(data, float).reshape(shape), a, b, angle_deg, CLEAR_MM,
-                            _region_rows_of(data, shape)[1])
+def _feasible_of(data: bytes, shape: tuple[int, ...], a: float, b: float, angle_deg: float) -> tuple:
+    """`feasible_centres` of a region (by its bytes) at CLEAR_MM as `_fixed_candidates` (None when there are
+    none), kept: neighbouring numbers try the same faces at the same sizes and angles."""
+    poly = _feasible_list(np.frombuffer(data, float).reshape(shape), a, b, angle_deg, CLEAR_MM,
+                          _region_rows_of(data, shape)[1])
+    return _fixed_candidates(poly) if poly else None
 
 
 def _edge_rows(region: np.ndarray) -> list[tuple[float, float, float, float]]:
-    pts, normals = _inward(np.asarray(region, float))
-    return [(*p, *n) for p, n in zip(pts.tolist(), normals.tolist(), strict=True)]
+    """[(px, py, nx, ny)]: `_inward` of a region as rows, the same float64 operations on Python floats (numpy's
+    hypot and sum kept: a few-point polygon's setup in numpy cost more than its arithmetic)."""
+    pts = np.asarray(region, float).tolist()
+    nxt = pts[1:] + pts[:1]
+    dx = [q[0] - p[0] for p, q in zip(pts, nxt, strict=True)]
+    dy = [q[1] - p[1] for p, q in zip(pts, nxt, strict=True)]
+    length = np.hypot(dx, dy).tolist()
+    area = float(np.sum([p[0] * q[1] - q[0] * p[1] for p, q in zip(pts, nxt, strict=True)]))
+    sign = 1.0 if area > 0 else -1.0
+    return [(p[0], p[1], -(y / n) * sign, (x / n) * sign)
+            for p, x, y, n in zip(pts, dx, dy, length, strict=True) if n > 1e-9]
 
 
 def _nearest_in(poly: list[tuple[float, float]], qx: float, qy: float) -> tuple[float, float]:
@@ -265,13 +284,30 @@ def _nearest_in(poly: list[tuple[float, float]], qx: float, qy: float) -> tuple[
 def _candidates(poly: np.ndarray, target: np.ndarray) -> list[tuple[float, float]]:
     """Centres to try in a feasible polygon: nearest to target, then its centre, edge midpoints and corners,
     each ordered by distance to target."""
-    pts = [tuple(map(float, p)) for p in poly]
+    return _ordered(_fixed_candidates([tuple(p) for p in np.asarray(poly, float).tolist()]), target)
+
+
+def _fixed_candidates(pts: list[tuple[float, float]]) -> tuple:
+    """(corners, [centre, edge midpoints, corners], their (M, 2) array): the candidates of a feasible polygon
+    that do not depend on the target."""
     n = len(pts)
-    tx, ty = float(target[0]), float(target[1])
     mids = [(0.5 * (pts[i][0] + pts[(i + 1) % n][0]), 0.5 * (pts[i][1] + pts[(i + 1) % n][1])) for i in range(n)]
     centre = (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n)
-    cands = [_nearest_in(pts, tx, ty), centre, *mids, *pts]
-    order = sorted(range(len(cands)), key=lambda i: (round(float(np.hypot(cands[i][0] - tx, cands[i][1] - ty)), 6), i))
+    rest = [centre, *mids, *pts]
+    return pts, rest, np.array(rest)
+
+
+def _ordered(fixed: tuple, target: np.ndarray) -> list[tuple[float, float]]:
+    """`_candidates` from `_fixed_candidates`: the point nearest to the target first in the list, then all by
+    distance to the target (rounded to 1e-6 mm; ties in list order). The distances are numpy's hypot on
+    arrays, elementwise the same float64 as on scalars."""
+    pts, rest, arr = fixed
+    tx, ty = float(target[0]), float(target[1])
+    near = _nearest_in(pts, tx, ty)
+    cands = [near, *rest]
+    dist = [round(float(np.hypot(near[0] - tx, near[1] - ty)), 6)]
+    dist += [round(d, 6) for d in np.hypot(arr[:, 0] - tx, arr[:, 1] - ty).tolist()]
+    order = sorted(range(len(cands)), key=lambda i: (dist[i], i))
     return [cands[i] for i in order]
 
 
@@ -294,6 +330,7 @@ class Placer:
         self.snapshot = None  # obstacles.Snapshot of the items, rebuilt after `add`
         self.ranges: list[tuple[int, int, int, int]] = []  # per item, its first and last grid cell in x and y
         self.last_hit = -1  # the item `_hits` found last (tried first: neighbouring tries meet the same one)
+        self.reaches: dict[tuple[float, ...], dict[int, tuple]] = {}  # `_box_hits`' per-item terms by box
 
     def _cells(self, cx: float, cy: float, r: float) -> list[tuple[int, int]]:
         cols = range(math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM) + 1)
@@ -349,6 +386,66 @@ class Placer:
                 self.last_hit = k
                 return True
         return False
+
+    def _box_hits(self, u, v, a: float, b: float):
+        """`_hits(c, u, v, a, b, leader=False)` as a function of the centre (cx, cy) alone, for the many
+        centres `try_region` tries with one box: the right-hand sides of the five tests depend on the item
+        and the box, not on the centre, so they are computed once per item (as `_hits` computes them) and kept
+        for this box as long as the placer lives (items never change; `active` is read on every call)."""
+        ux, uy, vx, vy = float(u[0]), float(u[1]), float(v[0]), float(v[1])
+        own_u = a * abs(ux * ux + uy * uy) + b * abs(ux * vx + uy * vy)  # reach of this box along u, v
+        own_v = a * abs(vx * ux + vy * uy) + b * abs(vx * vx + vy * vy)
+        ab = a + b
+        r = ab + GAP_MM
+        items, active, get, ranges = self.items, self.active, self.grid.get, self.ranges
+        near = self.reaches.setdefault((ux, uy, vx, vy, a, b), {})  # item -> (ox, oy, squared reach)
+        full: dict[int, tuple] = self.reaches.setdefault((ux, uy, vx, vy, a, b, 1), {})  # item -> axes' terms
+        floor = math.floor
+
+        def hits(cx: float, cy: float) -> bool:
+            i0, i1 = floor((cx - r) / CELL_MM), floor((cx + r) / CELL_MM)
+            j0, j1 = floor((cy - r) / CELL_MM), floor((cy + r) / CELL_MM)
+            seen = set()
+            hint = self.last_hit
+            if hint >= 0:
+                h0, h1, g0, g1 = ranges[hint]
+                first = [[hint]] if h0 <= i1 and i0 <= h1 and g0 <= j1 and j0 <= g1 else []
+            else:
+                first = []
+            for ks in chain(first, (get((i, j), ()) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1))):
+                for k in ks:
+                    if k in seen or not active[k]:
+                        continue
+                    seen.add(k)
+                    row = near.get(k)
+                    if row is None:
+                        ox, oy, _, _, _, _, oa, ob, _ = items[k]
+                        row = near[k] = (ox, oy, (ab + oa + ob + GAP_MM) ** 2)
+                    dx, dy = row[0] - cx, row[1] - cy
+                    if dx * dx + dy * dy >= row[2]:
+                        continue
+                    terms = full.get(k)
+                    if terms is None:
+                        _, _, oux, ouy, ovx, ovy, oa, ob, _ = items[k]
+                        terms = full[k] = (
+                            (own_u + oa * abs(ux * oux + uy * ouy) + ob * abs(ux * ovx + uy * ovy)) + GAP_MM,
+                            (own_v + oa * abs(vx * oux + vy * ouy) + ob * abs(vx * ovx + vy * ovy)) + GAP_MM,
+                            oux, ouy,
+                            (a * abs(oux * ux + ouy * uy) + b * abs(oux * vx + ouy * vy)
+                             + oa * abs(oux * oux + ouy * ouy) + ob * abs(oux * ovx + ouy * ovy)) + GAP_MM,
+                            ovx, ovy,
+                            (a * abs(ovx * ux + ovy * uy) + b * abs(ovx * vx + ovy * vy)
+                             + oa * abs(ovx * oux + ovy * ouy) + ob * abs(ovx * ovx + ovy * ovy)) + GAP_MM)
+                    r_u, r_v, oux, ouy, r_ou, ovx, ovy, r_ov = terms
+                    if abs(dx * ux + dy * uy) >= r_u or abs(dx * vx + dy * vy) >= r_v:
+                        continue
+                    if abs(dx * oux + dy * ouy) >= r_ou or abs(dx * ovx + dy * ovy) >= r_ov:
+                        continue
+                    self.last_hit = k
+                    return True
+            return False
+
+        return hits
 
     def free(self, c, a: float, b: float, angle_deg: float, leader: np.ndarray | None = None) -> bool:
         """Whether the box (and its `leader`) keeps GAP_MM from every placed box (and leader)."""
@@ -431,14 +528,15 @@ class Placer:
                 if min(a, b) + CLEAR_MM > room + 1e-9:
                     continue
                 for angle in angles:
-                    poly = _feasible_of(data, region.shape, a, b, float(angle))
-                    if len(poly) == 0:
+                    fixed = _feasible_of(data, region.shape, a, b, float(angle))
+                    if fixed is None:
                         continue
                     u, v = frame(angle)
-                    for c in _candidates(poly, target):
-                        c = np.array(c)
-                        if self._hits(c, u, v, a, b, leader=False):  # `free`, the leader drawn only when needed
+                    box_hits = self._box_hits(u, v, a, b)
+                    for cx, cy in _ordered(fixed, target):
+                        if box_hits(cx, cy):  # `free`, the leader drawn only when needed
                             continue
+                        c = np.array((cx, cy))
                         line = leader_line(c, a, b, angle, req.anchor) if leader else None
                         if line is not None:
                             lc, lu, la = _segment_box(line)
