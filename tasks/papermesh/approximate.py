@@ -284,7 +284,9 @@ def _is_sphere(F: np.ndarray, n_vertices: int) -> bool:
     e = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     n = int(F.max()) + 1
     keys = np.sort(np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1]))
-    first, second = keys[0::2], keys[1::2]  # len(keys) = 6 F is even
+    if len(keys) % 2:  # 3 F corners' edges: an odd count cannot pair up
+        return False
+    first, second = keys[0::2], keys[1::2]
     if not (first == second).all() or not (second[:-1] != first[1:]).all():
         return False
     used = int(np.count_nonzero(np.bincount(F.ravel(), minlength=n)))
