@@ -30,12 +30,15 @@ from profile_steps import _cpu, say  # noqa: E402
 
 def _cut(store: str, entry: str) -> tuple[list[str], float]:
     """`cut_entry`'s output lines for the entry and the CPU seconds of the run."""
-    out = io.StringIO()
-    sys.argv = [sys.argv[0], store, entry]
-    c0 = _cpu()
-    with contextlib.redirect_stdout(out):
-        cut_entry.main()
-    return out.getvalue().splitlines(), _cpu() - c0
+    out, argv = io.StringIO(), sys.argv
+    sys.argv = [argv[0], store, entry]  # cut_entry reads its arguments from there
+    try:
+        c0 = _cpu()
+        with contextlib.redirect_stdout(out):
+            cut_entry.main()
+        return out.getvalue().splitlines(), _cpu() - c0
+    finally:
+        sys.argv = argv
 
 
 def _level(bodies) -> str:
