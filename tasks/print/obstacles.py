@@ -59,6 +59,13 @@ def _pairs(grid: tuple[np.ndarray, np.ndarray], cx: np.ndarray, cy: np.ndarray, 
     """(query, item) index pairs: every item of `grid` (sorted cell keys, their items) registered in a cell
     that query box i reaches (radius r[i], as `Placer._cells`)."""
     keys_sorted, members = grid
+    if not r.any():  # one cell per query (the cell of its point): no cell ranges to expand
+        keys = cell_key(np.floor(cx / cell).astype(np.int64), np.floor(cy / cell).astype(np.int64))
+        lo = np.searchsorted(keys_sorted, keys, "left")
+        n = np.searchsorted(keys_sorted, keys, "right") - lo
+        pq = np.repeat(np.arange(len(cx)), n)
+        at = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(len(pq))
+        return pq, members[at]
     i0 = np.floor((cx - r) / cell).astype(np.int64)
     i1 = np.floor((cx + r) / cell).astype(np.int64)
     j0 = np.floor((cy - r) / cell).astype(np.int64)
