@@ -14,7 +14,9 @@ held by friction. A body passes if, after settling, its centre of mass never mov
 never turns more than `max_turn_deg`. After settling the run is cut into REST_S windows; once REST_WINDOWS
 windows in a row see no body stray more than REST_MOVE_MM or turn more than REST_TURN_DEG from its pose at the
 window's start, the world is at rest: the rest of the run is not simulated but extrapolated, every body going
-on at its last window's drift, so a body creeping towards the limits still fails (`_extrapolate`). Poses are
+on at its last window's drift, so a body creeping towards the limits still fails (`_extrapolate`). With
+`fail_fast` a run also ends at the first motion sample at which a body's failure is certain (`_FailWatch`): a
+search that only needs the verdict of a rejected pose does not simulate the rest of its fall. Poses are
 compared, not velocities: small light bodies keep a contact jitter of 0.01-0.03 mm/s and 0.1-0.4 deg/s at
 rest, which moves them by less than a micrometre.
 
