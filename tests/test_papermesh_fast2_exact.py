@@ -3,7 +3,9 @@
 `_is_sphere` sorts edge keys instead of uniquing them with an inverse; the shrink-wrap's flip test
 (`_revert_flips`) passes on the accepted step's face cross products instead of recomputing them;
 `sample_surface` gathers only the drawn faces' corners; `_one_sided` takes a candidate face's corners from
-`_NearFaces.triangles`; `closest_faces` may be given `np.abs(points).max()`. The replaced versions are kept
+`_NearFaces.triangles`; `closest_faces` may be given `np.abs(points).max()` and the face normals; the fit's
+step test (`_guarded`) takes the accepted positions' measures from the previous step and, after a halving,
+measures again only the faces of the halved vertices. The replaced versions are kept
 here and compared with `np.array_equal` (the papermesh must not move by a single bit: a change "by chance"
 broke Colin27's brain cut in session 11).
 """
@@ -19,11 +21,12 @@ from scipy.spatial import cKDTree
 from nestcraft.errors import MeshError
 from nestcraft.geometry.creation import icosphere
 from nestcraft.geometry.distance import closest_on_triangles
-from nestcraft.geometry.measure import face_cross, face_normals
+from nestcraft.geometry.measure import edge_lengths, face_cross, face_normals, triangle_angles
 from nestcraft.geometry.topology import face_components, join_meshes, unique_edges
+from nestcraft.meshcheck import self_intersecting_faces
 from nestcraft.tasks.papermesh import shrinkwrap
 from nestcraft.tasks.papermesh.approximate import _is_sphere, _NearFaces, _one_sided
-from nestcraft.tasks.papermesh.refine import closest_faces
+from nestcraft.tasks.papermesh.refine import _guarded, closest_faces, face_measures, refine_fit
 from nestcraft.tasks.papermesh.shrinkwrap import (
     TANGENTIAL_PULL,
     hull_wrap,
@@ -300,3 +303,107 @@ def test_closest_faces_with_the_points_bound_given_is_the_same():
     given = closest_faces(points, V, F, points_max=float(np.abs(points).max()))
     for a, b in zip(given, closest_faces(points, V, F), strict=True):
         assert np.array_equal(a, b)
+
+
+def _guarded_before(old, new, F, floor, min_edge=0.0, si_old=None):
+    """refine._guarded as it was: every face measured for the old positions and at every halving."""
+    n_old = face_normals(old, F)
+    old_min = np.nan_to_num(triangle_angles(old, F), nan=0.0).min(axis=1)
+    old_edge = edge_lengths(old, F).min(axis=1)
+    tested = {} if si_old is None else {"old": si_old}
+
+    def bad_faces(X):
+        ang = np.nan_to_num(triangle_angles(X, F), nan=0.0).min(axis=1)
+        flip = np.einsum("ij,ij->i", n_old, face_normals(X, F)) < 0.5
+        short = edge_lengths(X, F).min(axis=1) < np.minimum(min_edge, old_edge)
+        bad = flip | short | (ang < np.minimum(floor, old_min))
+        tested.pop("new", None)
+        if bad.any():
+            return bad
+        if "old" not in tested:
+            tested["old"] = self_intersecting_faces(old, F)
+        tested["new"] = self_intersecting_faces(X, F)
+        return tested["new"] & ~tested["old"]
+
+    for _ in range(8):
+        bad = bad_faces(new)
+        if not bad.any():
+            return new, tested.get("new")
+        idx = np.unique(F[bad])
+        new[idx] = 0.5 * (new[idx] + old[idx])
+    idx = np.unique(F[bad_faces(new)])
+    new[idx] = old[idx]
+    return new, None
+
+
+def test_face_measures_of_a_subset_are_the_rows_of_the_whole():
+    V, F = _blob(3, 13)
+    V[F[5, 1]] = V[F[5, 0]]  # a degenerate face: NaN angles become 0 the same way
+    rows = np.random.default_rng(14).choice(len(F), 97, replace=False)
+    for whole, part in zip(face_measures(V, F), face_measures(V, F[rows]), strict=True):
+        assert np.array_equal(whole[rows], part)
+
+
+GUARD_CASES = [("noise", 0.01), ("noise", 0.3), ("noise", 1.5), ("noise", 8.0), ("shrink", 0.9)]
+
+
+def _guard_case(kind: str, amount: float, seed: int):
+    """Old positions, a step and the edge floor: random moves of `amount` mm, or every vertex pulled
+    `amount` of the way to the centre with an edge floor over every edge (no halving makes an edge as long
+    as before, so the step ends undone per vertex)."""
+    old, F = _blob(2, 15)
+    if kind == "shrink":
+        centre = old.mean(axis=0)
+        return old, F, centre + amount * (old - centre), 100.0
+    return old, F, old + amount * np.random.default_rng(seed).standard_normal(old.shape), 2.0
+
+
+@pytest.mark.parametrize("kind,amount", GUARD_CASES)
+@pytest.mark.parametrize("known", [False, True])
+def test_guarded_is_the_former_step_test(kind, amount, known):
+    """Steps that pass at once, after halvings, and that end undone per vertex, with and without the old
+    positions' measures given: the same positions, self-intersection flags and measures of what it returns."""
+    old, F, step, min_edge = _guard_case(kind, amount, int(amount * 100) + known)
+    floor = np.radians(12.0)
+    want, want_si = _guarded_before(old, step.copy(), F, floor, min_edge)
+    got, got_si, measures = _guarded(old, step.copy(), F, floor, min_edge,
+                                     old_measures=face_measures(old, F) if known else None)
+    assert np.array_equal(got, want)
+    assert (got_si is None) == (want_si is None)
+    if got_si is not None:
+        assert np.array_equal(got_si, want_si)
+    assert (measures is None) == (got_si is None)
+    if measures is not None:
+        for a, b in zip(measures, face_measures(got, F), strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_guarded_cases_pass_halve_and_undo():
+    """The cases above reach all three endings of the step test, or they prove nothing."""
+    endings = set()
+    for kind, amount in GUARD_CASES:
+        old, F, step, min_edge = _guard_case(kind, amount, int(amount * 100))
+        got, si, _ = _guarded(old, step.copy(), F, np.radians(12.0), min_edge)
+        endings.add("undone" if si is None else ("passed" if np.array_equal(got, step) else "halved"))
+    assert endings == {"passed", "halved", "undone"}
+
+
+def test_refine_fit_is_the_former_fit(monkeypatch):
+    """The whole fit (closest faces with the carried normals, the carried measures) against the fit with the
+    former step test and every measure recomputed."""
+    from nestcraft.tasks.papermesh import refine
+
+    z = np.load(NUCLEI)
+    P, PF = z["striatum_left_vertices"], z["striatum_left_faces"]
+    V, F = _blob(4, 16, scale=12.0, offset=tuple(P.mean(axis=0)))
+    sample = sample_surface(V, F, 20_000, seed=0)
+    kwargs = dict(iterations=6, min_angle_deg=10.0, min_edge=1.0, seed=3)
+    got = refine_fit(P, PF, sample, **kwargs)
+
+    def former(old, new, F, floor, min_edge=0.0, si_old=None, old_measures=None):
+        return (*_guarded_before(old, new, F, floor, min_edge, si_old), None)
+
+    monkeypatch.setattr(refine, "_guarded", former)
+    monkeypatch.setattr(refine, "face_measures", lambda X, F: (None, None, None))
+    want = refine_fit(P, PF, sample, **kwargs)
+    assert np.array_equal(got, want)

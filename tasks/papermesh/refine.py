@@ -25,7 +25,8 @@ from nestcraft.tolerances import TOL
 EMPHASIS = 3.0  # residual weight 1 + (d / mean d) ** EMPHASIS: larger values chase the Hausdorff distance
 
 
-def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6, points_max: float | None = None):
+def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6, points_max: float | None = None,
+                  normal: np.ndarray | None = None):
     """Closest point on a coarse mesh for many points, among the `k` faces with the nearest centroids.
 
     Exact for faces of similar size (the coarse meshes refined here); otherwise a close upper bound.
@@ -34,7 +35,7 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6, 
     coordinates' scale to spare, cannot be strictly closer and is not measured: the result is the same as
     measuring all `k` (Colin27's hippocampus: 25 % of the candidates skipped by the spheres, 67 % with the
     planes too; its 40 calls 0.97 -> ~0.5 CPU s). `points_max`: `np.abs(points).max()` when the caller knows it
-    (the fit asks with the same points every round).
+    (the fit asks with the same points every round); `normal`: `face_normals(V, F)` when it does.
 
     Returns
     -------
@@ -53,7 +54,8 @@ def closest_faces(points: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 6, 
     best = np.full(len(points), np.inf)
     out = np.zeros_like(points)
     face = np.zeros(len(points), np.int64)
-    normal = face_normals(V, F)  # (0, 0, 0) for a degenerate face: its plane gives no bound
+    if normal is None:
+        normal = face_normals(V, F)  # (0, 0, 0) for a degenerate face: its plane gives no bound
     for j in range(k):
         c = cand[:, j]
         lower = gap[:, j] - radius[c]  # the face's bounding sphere and its plane: both <= its distance
@@ -118,14 +120,17 @@ def refine_fit(
     floor = np.radians(min_angle_deg)
     si = self_intersections
     S_max = float(np.abs(S).max(initial=0.0))
+    measures = None  # face_measures of V, when the last step's test left them
     for it in range(iterations):
-        q, f = closest_faces(S, V, F, points_max=S_max)
+        if measures is None:
+            measures = face_measures(V, F)
+        q, f = closest_faces(S, V, F, points_max=S_max, normal=measures[0])
         own = sample_surface(V, F, max(2000, 40 * len(F)), seed=seed + it + 1, tree=False)
         target, _ = structure.closest(own.points)
         points = np.concatenate([q, own.points])
         face = np.concatenate([f, own.face_index])
         goal = np.concatenate([S, target])
-        V, si = _guarded(V, _solve(V, F, points, face, goal, damping), F, floor, min_edge, si)
+        V, si, measures = _guarded(V, _solve(V, F, points, face, goal, damping), F, floor, min_edge, si, measures)
     return V
 
 
@@ -147,22 +152,40 @@ def _solve(V, F, points, face, goal, damping):
     return np.asarray(spsolve(lhs, rhs)).reshape(V.shape)
 
 
+def face_measures(X: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F, 3) unit normals, (F,) smallest angle (0 where degenerate) and (F,) shortest edge of each face: what
+    `_guarded` tests. Row by row (a subset of faces gets the rows of the whole), so that a step's faces that did
+    not move keep their measures."""
+    return (face_normals(X, F), np.nan_to_num(triangle_angles(X, F), nan=0.0).min(axis=1),
+            edge_lengths(X, F).min(axis=1))
+
+
 def _guarded(old: np.ndarray, new: np.ndarray, F: np.ndarray, floor: float, min_edge: float = 0.0,
-             si_old: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+             si_old: np.ndarray | None = None, old_measures: tuple | None = None
+             ) -> tuple[np.ndarray, np.ndarray | None, tuple | None]:
     """Damp, then undo, the moves of vertices whose faces would flip, get an angle under `floor` or an
     edge under `min_edge` (or under their old value, if that was smaller) or newly self-intersect.
 
-    `si_old`: the self-intersecting faces of `old`, if known (else tested when first needed). Returns the
-    positions and their self-intersecting faces when tested on the returned positions (else None)."""
-    n_old = face_normals(old, F)
-    old_min = np.nan_to_num(triangle_angles(old, F), nan=0.0).min(axis=1)
-    old_edge = edge_lengths(old, F).min(axis=1)
+    `si_old`: the self-intersecting faces of `old`, if known (else tested when first needed); `old_measures`:
+    its `face_measures`, if known. Returns the positions, their self-intersecting faces when tested on the
+    returned positions (else None) and their `face_measures` when known (else None): the next step's `si_old`
+    and `old_measures`. After a halving only the faces of the halved vertices are measured again."""
+    n_old, old_min, old_edge = face_measures(old, F) if old_measures is None else old_measures
     tested: dict[str, np.ndarray] = {} if si_old is None else {"old": si_old}
+    measured: list = [None]  # face_measures of the positions last tested
 
-    def bad_faces(X):
-        ang = np.nan_to_num(triangle_angles(X, F), nan=0.0).min(axis=1)
-        flip = np.einsum("ij,ij->i", n_old, face_normals(X, F)) < 0.5
-        short = edge_lengths(X, F).min(axis=1) < np.minimum(min_edge, old_edge)
+    def bad_faces(X, moved=None):
+        if moved is None or measured[0] is None:
+            measured[0] = face_measures(X, F)
+        else:
+            touch = np.zeros(len(X), bool)
+            touch[moved] = True
+            rows = np.flatnonzero(touch[F].any(axis=1))
+            for whole, part in zip(measured[0], face_measures(X, F[rows]), strict=True):
+                whole[rows] = part
+        normals, ang, edge = measured[0]
+        flip = np.einsum("ij,ij->i", n_old, normals) < 0.5
+        short = edge < np.minimum(min_edge, old_edge)
         bad = flip | short | (ang < np.minimum(floor, old_min))
         tested.pop("new", None)
         if bad.any():  # the cheap tests first; the intersection test only for an otherwise valid step
@@ -172,15 +195,16 @@ def _guarded(old: np.ndarray, new: np.ndarray, F: np.ndarray, floor: float, min_
         tested["new"] = self_intersecting_faces(X, F)
         return tested["new"] & ~tested["old"]
 
+    idx = None
     for _ in range(8):
-        bad = bad_faces(new)
+        bad = bad_faces(new, idx)
         if not bad.any():
-            return new, tested.get("new")
+            return new, tested.get("new"), measured[0]
         idx = np.unique(F[bad])
         new[idx] = 0.5 * (new[idx] + old[idx])
-    idx = np.unique(F[bad_faces(new)])
+    idx = np.unique(F[bad_faces(new, idx)])
     new[idx] = old[idx]
-    return new, None
+    return new, None, None
 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 10) -> tuple[np.ndarray, np.ndarray]:
