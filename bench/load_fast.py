@@ -92,7 +92,10 @@ def snapshot(rev: str, into: Path) -> Path:
 def run_side(cmd: list[str], tmp: Path) -> dict[str, dict]:
     """name -> {cpu, ref, ...} from one side run into a fresh store."""
     with tempfile.TemporaryDirectory(dir=tmp) as store:
-        out = subprocess.run([*cmd, "--store", store], check=True, capture_output=True, text=True, cwd=ROOT).stdout
+        done = subprocess.run([*cmd, "--store", store], capture_output=True, text=True, cwd=ROOT)
+    if done.returncode:
+        raise SystemExit(f"side failed ({' '.join(cmd)}):\n{done.stderr[-3000:]}")
+    out = done.stdout
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     return {r["name"]: r for r in rows if "name" in r}
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from nestcraft.geometry.topology import topology
+from nestcraft.geometry.topology import face_components, topology
 from nestcraft.meshcheck import mesh_report
 from nestcraft.tasks.input import known_reports
 from nestcraft.tasks.input.load import prepare_surface, read_structure
@@ -48,6 +48,8 @@ def test_genus0_report_agrees_with_topology_and_is_mesh_report(name):
     assert (report is not None) == (topo.manifold and topo.genus == 0), name
     if report is not None:
         assert dataclasses.asdict(report) == dataclasses.asdict(mesh_report(V, F))
+    count = face_components(F, len(V))[0]
+    assert genus0_report(V, F, components=count) == report  # the count given, as _mesh may know it
 
 
 def test_known_reports_match_only_the_same_bytes():

@@ -369,7 +369,7 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
             repairs.append(f"left {len(left)} holes open (allow_open)")
     if not meshed:  # a meshed volume is oriented, closed and wound outward already
         vertices, faces = _orient_outward(vertices, faces, repairs)
-    report = mesh_report(vertices, faces)
+    report = known_reports.recall(vertices, faces) or mesh_report(vertices, faces)
     if meshed and not (report.closed_manifold and report.consistently_oriented and report.volume > 0):
         return _prepare(*given, source, allow_open)  # not as `meshed` promised: weld and orient after all
     if (report.boundary_edges and not allow_open) or report.non_manifold_edges:

@@ -277,8 +277,8 @@ def volume_surface(volume: Volume, selection: VolumeSelection
     for attempt in range(tries):
         radius = selection.closing_mm + attempt * selection.closing_step_mm
         mask, shifted = _cleaned(volume, selection, radius)  # shared with selections inside this one
-        vertices, faces = _mesh(mask, shifted, volume.affine, selection, source)
-        checked = genus0_report(vertices, faces)
+        vertices, faces, components = _mesh(mask, shifted, volume.affine, selection, source)
+        checked = genus0_report(vertices, faces, components)
         if checked is None:  # not closed genus 0: which of the two, as the topology tells
             topo = topology(faces, len(vertices))
             if not topo.manifold:
@@ -300,7 +300,7 @@ def volume_surface(volume: Volume, selection: VolumeSelection
                     source)
 
 
-def genus0_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport | None:
+def genus0_report(vertices: np.ndarray, faces: np.ndarray, components: int | None = None) -> MeshReport | None:
     """`mesh_report` of a surface that is closed, 2-manifold, consistently oriented and of genus 0, else None.
 
     Why: the load step needs both the genus check of each closing try and, for the surface it keeps, the full
@@ -310,9 +310,9 @@ def genus0_report(vertices: np.ndarray, faces: np.ndarray) -> MeshReport | None:
     on Colin27's head). A try that is not genus 0 usually shows it for the price of its components: a
     closed 2-manifold has E = 3F/2, so genus 0 over c components means 2 V - F = 4 c; only a surface that
     passes that count gets the report (a try that fails it goes to `topology`, as does one whose report
-    says otherwise)."""
+    says otherwise). `components`: `face_components`' count of this surface when the caller has it."""
     faces = np.asarray(faces, np.int64)
-    count, _ = face_components(faces, len(vertices))
+    count = face_components(faces, len(vertices))[0] if components is None else components
     used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(vertices))))
     if count == 0 or 2 * used - len(faces) != 4 * count:
         return None
@@ -463,8 +463,9 @@ def weld_marched(index_vertices: np.ndarray, faces: np.ndarray, origin: np.ndarr
     faces = np.asarray(faces).astype(np.int64)
     if len(world) == 0 or len(faces) == 0 or len(world) >= 2**21:  # (face keys below need n^3 < 2^63)
         return weld(world, faces)
-    tol = TOL.weld_frac * float(np.linalg.norm(world.max(axis=0) - world.min(axis=0)))
-    bound = 2 * tol + 1e-9 * (1.0 + float(np.abs(world).max()))
+    high, low = world.max(axis=0), world.min(axis=0)
+    tol = TOL.weld_frac * float(np.linalg.norm(high - low))
+    bound = 2 * tol + 1e-9 * (1.0 + float(max(high.max(), -low.min())))  # = np.abs(world).max(), exactly
     local = np.asarray(index_vertices, np.float64)
     offset = np.abs(local - np.round(local))  # on an edge: two coordinates whole, the third along the edge
     along = np.argmax(offset, axis=1)
@@ -502,8 +503,9 @@ def weld_marched(index_vertices: np.ndarray, faces: np.ndarray, origin: np.ndarr
 
 
 def _mesh(mask: np.ndarray, origin: np.ndarray, affine: np.ndarray, selection: VolumeSelection,
-          source: str) -> tuple[np.ndarray, np.ndarray]:
-    """Smooth, marching cubes, to world mm, weld, keep the largest piece, wind outward.
+          source: str) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """Smooth, marching cubes, to world mm, weld, keep the largest piece, wind outward; also the surface's
+    count of face components when it was taken (one piece kept from one), else None.
 
     Without `grow_mm` the field is the blurred mask, cut at 0.5. With it, the field is the blurred
     signed distance to the mask boundary (mm, positive inside), cut at -grow_mm: an offset by a
@@ -528,12 +530,15 @@ def _mesh(mask: np.ndarray, origin: np.ndarray, affine: np.ndarray, selection: V
     field_[np.abs(field_ - level) < nudge] = level + nudge
     index_vertices, faces, _, _ = measure.marching_cubes(field_, level, allow_degenerate=False)
     vertices, faces = weld_marched(index_vertices, faces, origin, affine)
+    components = None
     if selection.largest_component or selection.component_at_mm is not None:
         count, labels = face_components(faces, len(vertices))
-        if count > 1:
+        if count <= 1:
+            components = count
+        else:
             per_face = face_volumes(vertices, faces)
             biggest = int(np.argmax(np.abs(np.bincount(labels, weights=per_face, minlength=count))))
             vertices, faces = weld(vertices, faces[labels == biggest], tol=0.0)
     if signed_volume(vertices, faces) < 0:  # marching cubes' winding, mirrored by a det < 0 affine
         faces = faces[:, [0, 2, 1]]
-    return vertices, faces
+    return vertices, faces, components
