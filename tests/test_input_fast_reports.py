@@ -108,3 +108,28 @@ def test_a_surface_with_handles_after_every_try_still_names_its_genus(tmp_path):
     volume = Volume(ring.astype(np.uint8), np.eye(4), (1.0, 1.0, 1.0), "torus.nii.gz")
     with pytest.raises(MeshError, match="genus 1"):
         volume_surface(volume, VolumeSelection(labels=(1,), max_closing_mm=1.0))
+
+
+@pytest.mark.parametrize("flat_base", [None, 4.0])
+def test_a_load_takes_one_report(flat_base, tmp_path, monkeypatch):
+    """read_structure + prepare_surface take the input report once: in volume_surface when the surface is
+    prepared as it is, in prepare_surface when a flat base is cut first (volume_surface then checks the genus
+    only); the prepared surface is the same as with the genus check."""
+    import nestcraft.tasks.input.load as load
+    import nestcraft.tasks.input.volume as volume
+
+    path, _ = _blob_volume(1, tmp_path)
+    source = {"volume": path, "labels": [3], "flat_base_mm": flat_base}
+    calls = []
+    for module in (load, volume):
+        monkeypatch.setattr(module, "mesh_report", lambda V, F, f=mesh_report: calls.append(len(F)) or f(V, F))
+    V, F, _ = read_structure(path, source)
+    taken_in_volume = len(calls)
+    prepared = prepare_surface(V, F, path, meshed=load.meshed_from_volume(source))
+    assert len(calls) == 1 and taken_in_volume == (0 if flat_base else 1)
+    monkeypatch.setattr(volume, "genus0_report", lambda *a, **k: None)  # the genus check only, as before
+    known_reports._REPORTS.clear()
+    V2, F2, _ = read_structure(path, source)
+    again = prepare_surface(V2, F2, path, meshed=load.meshed_from_volume(source))
+    assert np.array_equal(V, V2) and np.array_equal(F, F2)
+    assert dataclasses.asdict(prepared.report) == dataclasses.asdict(again.report)

@@ -227,7 +227,8 @@ def read_structure(path: str | Path | None, source: dict) -> tuple[np.ndarray, n
         from nestcraft.tasks.input.volume import VolumeSelection, read_volume, volume_surface
 
         selection = {k: v for k, v in source.items() if k != "flat_base_mm"}
-        vertices, faces, report = volume_surface(read_volume(path), _selection(selection, VolumeSelection))
+        vertices, faces, report = volume_surface(read_volume(path), _selection(selection, VolumeSelection),
+                                                 keep_report=meshed_from_volume(source))
         notes = [f"closing raised to {report.closing_mm:g} mm to reach genus 0"] if report.closing_tries > 1 else []
     if source.get("flat_base_mm"):
         vertices, faces = flat_base(vertices, faces, float(source["flat_base_mm"]), str(path))
@@ -249,7 +250,7 @@ def remesh_by_volume(vertices: np.ndarray, faces: np.ndarray, source: dict, wher
     volume = voxelize(surface.vertices, surface.faces, pitch, margin_mm=max(grow, 0.0) + closing, source=where)
     selection = VolumeSelection(above=0.5, fill="3d", closing_mm=closing, max_closing_mm=max(closing, 12.0),
                                 grow_mm=grow)
-    V, F, report = volume_surface(volume, selection)
+    V, F, report = volume_surface(volume, selection, keep_report=meshed_from_volume(source))
     note = (f"voxelized at {pitch:g} mm, closed by {report.closing_mm:g} mm, grown by {grow:g} mm: "
             f"{report.volume_ml:.1f} ml")
     return V, F, note

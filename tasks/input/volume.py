@@ -256,9 +256,13 @@ def selection_mask(volume: Volume, selection: VolumeSelection) -> np.ndarray:
     return mask
 
 
-def volume_surface(volume: Volume, selection: VolumeSelection
+def volume_surface(volume: Volume, selection: VolumeSelection, keep_report: bool = False
                    ) -> tuple[np.ndarray, np.ndarray, SurfaceReport]:
     """Closed, outward-oriented, 2-manifold genus-0 surface of the selected voxels.
+
+    `keep_report`: the caller prepares the surface as it is (`prepare_surface`, meshed), so the kept try is
+    checked by its full input report (`genus0_report`), remembered for that (`known_reports`), in place of
+    the genus check; the surface is the same either way.
 
     Returns
     -------
@@ -278,7 +282,7 @@ def volume_surface(volume: Volume, selection: VolumeSelection
         radius = selection.closing_mm + attempt * selection.closing_step_mm
         mask, shifted = _cleaned(volume, selection, radius)  # shared with selections inside this one
         vertices, faces, components = _mesh(mask, shifted, volume.affine, selection, source)
-        checked = genus0_report(vertices, faces, components)
+        checked = genus0_report(vertices, faces, components) if keep_report else None
         if checked is None:  # not closed genus 0: which of the two, as the topology tells
             topo = topology(faces, len(vertices))
             if not topo.manifold:
