@@ -34,37 +34,28 @@ def _record(store_url: str, refs: set[str], step: str, want: str) -> dict:
     raise SystemExit(f"{store_url}: no {step} record of this build")
 
 
-ROWS: list[tuple[int, float, float, str]] = []  # per attempt: rank, cut CPU s, stability CPU s, reason
+ROWS: list[list] = []  # per attempt: rank, cut CPU s, stability CPU s, the cut's reason
 
 
-class _TimedAccept:
-    """An `accept` that adds its CPU seconds to the attempt's row (and stays stoppable if the inner one is)."""
+def _timed_attempts(plane_search) -> None:
+    """Wrap the search's `cut_plane` and `check_pose` (one by one, in this process) so that every attempt's CPU
+    seconds are split into cut and stability; its reason is the search's (`level.attempts`)."""
+    cut, pose = plane_search.cut_plane, plane_search.check_pose
 
-    def __init__(self, inner, spent: list[float]):
-        self.inner, self.spent, self.stoppable = inner, spent, getattr(inner, "stoppable", False)
-
-    def __call__(self, result, **kwargs):
+    def timed_cut(**kwargs):
         c0 = _cpu()
-        try:
-            return self.inner(result, **kwargs)
-        finally:
-            self.spent[0] += _cpu() - c0
-
-
-def _timed_attempts(attempts) -> None:
-    """Wrap `attempts.try_plane` so that every attempt's CPU seconds are split into cut and stability."""
-    plain = attempts.try_plane
-
-    def timed(**kwargs):
-        spent = [0.0]
-        if kwargs.get("accept") is not None:
-            kwargs["accept"] = _TimedAccept(kwargs["accept"], spent)
-        c0 = _cpu()
-        out = plain(**kwargs)
-        ROWS.append((kwargs["rank"], _cpu() - c0 - spent[0], spent[0], out.attempt.reason))
+        out = cut(**kwargs)
+        ROWS.append([kwargs["rank"], _cpu() - c0, 0.0, out.attempt.reason])
         return out
 
-    attempts.try_plane = timed
+    def timed_pose(**kwargs):
+        c0 = _cpu()
+        try:
+            return pose(**kwargs)
+        finally:
+            ROWS[-1][2] += _cpu() - c0
+
+    plane_search.cut_plane, plane_search.check_pose = timed_cut, timed_pose
 
 
 def main() -> None:
@@ -82,10 +73,10 @@ def main() -> None:
     from nestcraft.catalog import load_entry
     from nestcraft.geometry.measure import face_areas
     from nestcraft.store import Store
-    from nestcraft.tasks.cut import attempts
+    from nestcraft.tasks.cut import plane_search
     from nestcraft.tasks.cut.level_cut import open_level, subtree_density
 
-    _timed_attempts(attempts)
+    _timed_attempts(plane_search)
     entry = load_entry(a.entry)
     store = Store(a.store)
     refs = set(store.manifests()[entry.name]["refs"])
@@ -134,7 +125,9 @@ def main() -> None:
         sys.stdout.write(f"{g:10s} cpu {cpu:6.2f} s  view {chosen.rank}  attempts "
                          f"{sum(x.cut_s > 0 for x in level.attempts)}  pieces "
                          f"{'same as stored' if all(equal) else 'DIFFERENT'}\n")
-        for rank, cut, check, reason in ROWS:
+        reasons = {x.rank: x.reason for x in level.attempts}
+        for rank, cut, check, why in ROWS:
+            reason = reasons.get(rank, why)
             sys.stdout.write(f"  attempt view {rank:3d}  cut {cut:5.2f} s  stability {check:5.2f} s  {reason[:90]}\n")
         sys.stdout.flush()
     sys.stdout.write(f"total cpu {total:.2f} s; {'all pieces same' if same else 'PIECES DIFFER'}\n")

@@ -31,7 +31,8 @@ from nestcraft.results import BuildResult
 from nestcraft.settings import default_store
 from nestcraft.sources import entry_fingerprint, resolve_sources
 from nestcraft.store import Store
-from nestcraft.tasks.cut.level_cut import cut_level_step
+from nestcraft.tasks.cut.level_cut import cut_level_step, offer_cuts
+from nestcraft.tasks.cut.plane_search import PREFETCH
 from nestcraft.tasks.input.load import load_structure
 from nestcraft.tasks.nesting.fit import fit_nesting
 from nestcraft.tasks.nesting.hierarchy import depths, detect_hierarchy, model_extent
@@ -117,18 +118,25 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         views: dict[str, dict] = {}
         cuts: dict[str, dict] = {}
         for g in levels:  # parents first: an inner level is tested standing in its opened parent; a level's cut
-            views[g] = journal.collect(view_jobs[g])  # starts once its views are ranked, the others' still running
+            if g not in views:  # starts once its views are ranked, the others' still running
+                views[g] = journal.collect(view_jobs[g])
             parent = tree["parents"][g]
             support = ({f"{parent}/{p}": r for p, r in cuts[parent]["refs"].items() if not p.startswith("top")}
                        if parent in cuts else None)
-            cuts[g] = journal.run(cut_level_step, g, name=g, outer_ref=fitted["refs"][g],
-                                  child_refs={c: fitted["refs"][c] for c in children[g]},
-                                  subtree_refs={c: fitted["refs"][c] for c in _subtree(g, children)},
-                                  children=children, view_ref=views[g]["ref"], start=entry.view_start(g),
-                                  max_attempts=entry.options.cut_attempts, stability=entry.options.stability,
-                                  grammage_gsm=entry.options.grammage_gsm,
-                                  paper_mm=entry.options.paper_thickness_mm, mm_per_unit=mm_per_unit,
-                                  face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
+            cut_job = journal.submit(cut_level_step, g, name=g, outer_ref=fitted["refs"][g],
+                                     child_refs={c: fitted["refs"][c] for c in children[g]},
+                                     subtree_refs={c: fitted["refs"][c] for c in _subtree(g, children)},
+                                     children=children, view_ref=views[g]["ref"], start=entry.view_start(g),
+                                     max_attempts=entry.options.cut_attempts, stability=entry.options.stability,
+                                     grammage_gsm=entry.options.grammage_gsm,
+                                     paper_mm=entry.options.paper_thickness_mm, mm_per_unit=mm_per_unit,
+                                     face_budget=entry.face_budget(g), store_url=store.url, support_refs=support)
+            for h in (h for h in levels if tree["parents"][h] == g):  # its inner levels' first planes, cut by
+                views[h] = journal.collect(view_jobs[h])  # workers its search can spare (nothing moves)
+                offer_cuts(h, store.url, fitted["refs"][h], {c: fitted["refs"][c] for c in children[h]},
+                           views[h]["ref"], fitted["refs"][g], entry.view_start(h), entry.options.cut_attempts,
+                           mm_per_unit, entry.face_budget(h), entry.options.paper_thickness_mm)
+            cuts[g] = journal.collect(cut_job)
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole
@@ -185,6 +193,8 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
     except BaseException:
         journal.rollback()
         raise
+    finally:
+        PREFETCH.clear()  # cuts offered ahead that no search took
     # Written only now, the pipeline done: a failed build leaves the last outputs as they were.
     mark("export")
     files = export_print(store, net["ref"], pdf["ref"], out, entry.name, out / "svg", out / f"{entry.name}.net.json",

@@ -18,7 +18,6 @@ import nestcraft.tasks.cut.envelope as envelope
 from nestcraft import shapes
 from nestcraft.errors import BudgetError, NestingError
 from nestcraft.meshcheck import face_normals, is_closed_genus0, mesh_report, papermesh_problems, triangle_angles
-from nestcraft.tasks.cut.attempts import search_planes
 from nestcraft.tasks.cut.envelope import (
     CAVITY_GAP_FRAC,
     HULL_MOVE,
@@ -29,6 +28,7 @@ from nestcraft.tasks.cut.envelope import (
     grow,
     grow_cavities,
 )
+from nestcraft.tasks.cut.plane_search import search_planes
 from nestcraft.tasks.nesting.fit import inside, min_distance
 from nestcraft.tasks.nesting.proximity import point_mesh_distance
 from nestcraft.tasks.papermesh.approximate import approximate

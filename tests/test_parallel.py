@@ -59,13 +59,18 @@ def test_parallel_and_serial_builds_give_byte_identical_files(builds):
 
 
 def test_one_worker_runs_in_process_and_two_run_every_step_in_workers(builds):
-    """Every step's body runs in a worker, but the cut's, which sends each plane it tries to one."""
+    """Every step's body runs in a worker, but the cut's, which sends each plane it tries (its cut and each
+    stability pose) to one."""
     root, serial, parallel, serial_calls, parallel_calls = builds
     assert serial_calls == []
     steps = [r.step for r in parallel.records]
-    assert sorted(c for c in parallel_calls if c != "try_plane") == sorted(_fn_name(s) for s in steps if s != "cut")
+    plane_jobs = ("cut_plane", "check_pose")  # the cut step's planes and their stability poses
+    assert sorted(c for c in parallel_calls if c not in plane_jobs) == sorted(_fn_name(s) for s in steps if s != "cut")
     tried = sum(sum(a["cut_s"] > 0 for a in r.result["attempts"]) for r in parallel.records if r.step == "cut")
-    assert steps.count("cut") >= 1 and parallel_calls.count("try_plane") >= tried
+    assert steps.count("cut") >= 1 and parallel_calls.count("cut_plane") >= tried
+    tested = sum(sum(a["reason"] == "ok" or a["reason"].startswith("unstable") for a in r.result["attempts"])
+                 for r in parallel.records if r.step == "cut")
+    assert tested >= 1 and parallel_calls.count("check_pose") >= tested  # each tested plane's poses: own jobs
 
 
 def _fn_name(step: str) -> str:

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import NestingError
-from nestcraft.tasks.cut.attempts import DROPPED, candidates, search_planes, try_plane
+from nestcraft.tasks.cut.attempts import DROPPED, candidates, try_plane
 from nestcraft.tasks.cut.envelope import CutResult
+from nestcraft.tasks.cut.plane_search import search_planes
 from nestcraft.tasks.papermesh.approximate import approximate
 from nestcraft.workers import step_workers, submit, width
 from tests.test_cut import MM, bumpy, centroid_of, ellipsoid

@@ -4,23 +4,18 @@
 (`even_first`), duplicates (d and -d give one plane) and the first `start` distinct planes passed over, and
 a `precheck` that rejects a plane before cutting. `try_plane` is one attempt: the cut with its fallbacks
 (convex cavities, then shared cavities) and the `accept` test after (the stability check).
-`search_planes` takes the first plane in that order that cuts and is accepted.
-
-With several worker processes (`nestcraft.workers.submit`), up to `window` attempts run at once, the next
-ones in rank order started while an earlier one is still being tested: the answer is still the first
-accepted plane in rank order, with the same attempts listed before it, so a parallel search and a serial
-one choose the same cut. At most `window - 1` attempts past the chosen one are computed and dropped.
+Its two phases run on their own too, so that worker processes can share an attempt: `cut_plane` (the
+geometry) and `check_pose` (one pose of a `Posed` test, such as the cut step's two stability poses).
+`plane_search.search_planes` takes the first plane in that order that cuts and is accepted.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -29,7 +24,6 @@ from nestcraft.tasks.cut.envelope import CutResult, cut_level
 from nestcraft.tasks.cut.even_planes import even_first
 from nestcraft.tasks.stability.assembly import Stopped
 from nestcraft.tolerances import TOL
-from nestcraft.workers import Job
 
 DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the same plane
 DROPPED = "dropped: a plane before it was chosen"  # an attempt the search no longer needed (never listed)
@@ -71,6 +65,19 @@ class Outcome:
 Accept = Callable[[CutResult], "str | None | tuple[str | None, object]"]
 
 
+@runtime_checkable
+class Posed(Protocol):
+    """An acceptance test made of poses, each simulated on its own (so two can run in two workers at once):
+    `pose(result, name, stop)` tests one and returns something with `stable`; `judge(result, done)` gives the
+    verdict (None or why not, and what to keep) from the poses up to the first failure, in `poses` order."""
+
+    poses: tuple[str, ...]
+
+    def pose(self, result: CutResult, name: str, stop: Callable[[], bool] | None = None): ...
+
+    def judge(self, result: CutResult, done: dict[str, object]) -> tuple[str | None, object]: ...
+
+
 def candidates(ranking_directions: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
                point: np.ndarray | Callable[[np.ndarray], np.ndarray], start: int = 0,
                precheck: Callable[[np.ndarray], str | None] | None = None) -> list[Candidate]:
@@ -102,25 +109,26 @@ def candidates(ranking_directions: np.ndarray, children: list[tuple[np.ndarray, 
     return out
 
 
-def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndarray, np.ndarray]], rank: int,
+def cut_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndarray, np.ndarray]], rank: int,
               normal: np.ndarray, point: np.ndarray, mm_per_unit: float, face_budget: int, tol=TOL,
-              min_gap_mm: float | None = None, accept: Accept | None = None, token: str | None = None) -> Outcome:
-    """Cut along one plane (with convex cavities if that fails, and with shared cavities at the paper's gap
-    if that fails too), then `accept` the cut: it returns None or why not, or (that, something to keep).
-    A module-level function of plain arguments, so a worker process can run it. With a `token` (a file's
-    path), each phase starts only while that file exists: the search removes it when the plane is no longer
-    needed, and the attempt ends as DROPPED. An `accept` marked `stoppable` is also given `stop` (whether the
-    token is gone), which it asks while it runs, and ends with `Stopped`: a dropped plane's stability test
-    stops within a motion sample instead of keeping a worker busy for seconds after the search returned."""
+              min_gap_mm: float | None = None, token: str | None = None) -> Outcome:
+    """The geometry of one attempt: cut along one plane (with convex cavities if that fails, and with shared
+    cavities at the paper's gap if that fails too). A module-level function of plain arguments, so a worker
+    process can run it. With a `token` (a file's path), each phase starts only while that file exists: the
+    search removes it when the plane is no longer needed, and the attempt ends as DROPPED."""
     t0 = time.perf_counter()
-    if token is not None and not os.path.exists(token):
+
+    def dropped() -> bool:
+        return token is not None and not os.path.exists(token)
+
+    if dropped():
         return Outcome(None, CutAttempt(rank, DROPPED))
     try:
         result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, min_gap_mm=min_gap_mm)
     except (NestingError, BudgetError, MeshError) as exc:
         if getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's own cut
             return Outcome(None, CutAttempt(rank, str(exc), time.perf_counter() - t0))
-        if token is not None and not os.path.exists(token):
+        if dropped():
             return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
         try:  # the same plane with convex cavities, which part cleanly
             result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, hull_cavities=True,
@@ -129,7 +137,7 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
             why = f"{exc}; with convex cavities: {hull_exc}"
             result = None
             if min_gap_mm is not None and len(children) > 1:  # cavities at the paper's gap, close ones shared
-                if token is not None and not os.path.exists(token):
+                if dropped():
                     return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
                 try:
                     result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol,
@@ -138,107 +146,110 @@ def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
                     why += f"; with shared cavities: {shared_exc}"
             if result is None:
                 return Outcome(None, CutAttempt(rank, why, time.perf_counter() - t0))
-    t1 = time.perf_counter()
-    if token is not None and not os.path.exists(token):
-        return Outcome(None, CutAttempt(rank, DROPPED, t1 - t0))
-    if accept is None:
-        verdict = None
-    elif token is not None and getattr(accept, "stoppable", False):  # it stops as soon as the token is gone
-        try:
-            verdict = accept(result, stop=lambda: not os.path.exists(token))
-        except Stopped:
-            return Outcome(None, CutAttempt(rank, DROPPED, t1 - t0, time.perf_counter() - t1))
-    else:
-        verdict = accept(result)
-    why, kept = verdict if isinstance(verdict, tuple) else (verdict, None)
-    return Outcome(result, CutAttempt(rank, why or "ok", t1 - t0, time.perf_counter() - t1), kept)
+    return Outcome(result, CutAttempt(rank, "ok", time.perf_counter() - t0))
 
 
 @dataclass(frozen=True)
-class PlaneSearch:
-    """The first accepted cut, every direction visited up to it, and what its `accept` kept."""
+class PoseOutcome:
+    """One pose of a `Posed` test: what `pose` returned (None: dropped, or it raised), its seconds, and what it
+    raised. An error is raised again only where the pose counts (`counted`): a pose after one that failed is
+    never needed, so its error must not end a search that, one pose at a time, would not have run it."""
 
-    result: CutResult
-    attempts: list[CutAttempt]
+    value: object
+    seconds: float
+    error: Exception | None = None
+
+    @property
+    def stood(self) -> bool:
+        return self.error is None and self.value.stable
+
+
+def check_pose(accept: Posed, result: CutResult, pose: str, token: str | None = None) -> PoseOutcome:
+    """Run one pose of `accept` on a cut (a module-level function, so a worker process can run it). With a
+    `token`, the test runs only while that file exists and stops (`Stopped`) soon after it is removed: the
+    outcome is then dropped (value None)."""
+    t0 = time.perf_counter()
+    if token is not None and not os.path.exists(token):
+        return PoseOutcome(None, 0.0)
+    stop = (lambda: not os.path.exists(token)) if token is not None else None
+    try:
+        value = accept.pose(result, pose, stop=stop)
+    except Stopped:
+        return PoseOutcome(None, time.perf_counter() - t0)
+    except Exception as exc:  # raised again where the pose counts (see PoseOutcome)
+        return PoseOutcome(None, time.perf_counter() - t0, exc)
+    return PoseOutcome(value, time.perf_counter() - t0)
+
+
+def counted(poses: tuple[str, ...], done: dict[str, PoseOutcome]) -> dict[str, PoseOutcome] | None:
+    """The poses a verdict counts, in `poses` order up to and including the first that did not stand; None
+    while one of them is missing. Raises what a counted pose raised."""
+    used: dict[str, PoseOutcome] = {}
+    for name in poses:
+        if name not in done:
+            return None
+        used[name] = done[name]
+        if done[name].error is not None:
+            raise done[name].error
+        if not done[name].stood:
+            break
+    return used
+
+
+def try_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndarray, np.ndarray]], rank: int,
+              normal: np.ndarray, point: np.ndarray, mm_per_unit: float, face_budget: int, tol=TOL,
+              min_gap_mm: float | None = None, accept: Accept | None = None, token: str | None = None) -> Outcome:
+    """One whole attempt, here: `cut_plane`, then `accept` the cut. `accept` returns None or why not, or
+    (that, something to keep); a `Posed` accept runs its poses in order, stopping at the first that fails.
+    With a `token` (see `cut_plane`), an `accept` marked `stoppable` is also given `stop` (whether the token is
+    gone), which it asks while it runs, and ends with `Stopped`: the attempt is then DROPPED."""
+    out = cut_plane(outer, children, rank, normal, point, mm_per_unit, face_budget, tol, min_gap_mm, token)
+    if out.result is None:
+        return out
+    cut_s, t1 = out.attempt.cut_s, time.perf_counter()
+    if token is not None and not os.path.exists(token):
+        return Outcome(None, CutAttempt(rank, DROPPED, cut_s))
+    test = accept if accept is None or isinstance(accept, Posed) else Whole(accept)
+    verdict, done = None, {}
+    for name in test.poses if test is not None else ():
+        done[name] = check_pose(test, out.result, name, token)
+        if done[name].value is None and done[name].error is None:
+            return Outcome(None, CutAttempt(rank, DROPPED, cut_s, time.perf_counter() - t1))
+        used = counted(test.poses, done)
+        if used is not None:
+            verdict = test.judge(out.result, {n: o.value for n, o in used.items()})
+            break
+    why, kept = verdict if isinstance(verdict, tuple) else (verdict, None)
+    return Outcome(out.result, CutAttempt(rank, why or "ok", cut_s, time.perf_counter() - t1), kept)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a plain `accept` said of a cut, as the one pose of `Whole`."""
+
+    why: str | None
     kept: object = None
 
+    @property
+    def stable(self) -> bool:
+        return self.why is None
 
-def search_planes(
-    outer: tuple[np.ndarray, np.ndarray],
-    children: list[tuple[np.ndarray, np.ndarray]],
-    ranking_directions: np.ndarray,
-    point: np.ndarray | Callable[[np.ndarray], np.ndarray],
-    mm_per_unit: float,
-    face_budget: int,
-    max_attempts: int = 8,
-    tol=TOL,
-    *,
-    start: int = 0,
-    precheck: Callable[[np.ndarray], str | None] | None = None,
-    accept: Accept | None = None,
-    min_gap_mm: float | None = None,
-    submit: Callable[[Callable, dict], Job] | None = None,
-    window: int = 1,
-) -> PlaneSearch:
-    """Cut along the first plane, in the order of `candidates`, that gives a valid and accepted cut; at most
-    `max_attempts` planes are cut. `point` is the planes' point, or a function of the normal giving it (see
-    `plane_point`); `min_gap_mm` is the cavities' smallest gap (see `cut_level`).
 
-    `submit(try_plane, kwargs)` runs an attempt (`nestcraft.workers.submit`: in a worker process, whose
-    `accept` must then be picklable); up to `window` run at once. Without it, each runs here, one by one.
+@dataclass(frozen=True)
+class Whole:
+    """A plain `accept` as a `Posed` test of one pose (picklable when `accept` is). It is given `stop` only
+    when it is marked `stoppable` and the attempt has a token."""
 
-    Raises NestingError listing every reason when no attempted plane works.
-    """
-    visits = candidates(ranking_directions, children, point, start, precheck)
-    cut_at = [k for k, c in enumerate(visits) if c.skip is None][:max(0, max_attempts)]
-    if len(cut_at) == max_attempts:  # the search stops after its last allowed cut
-        visits = visits[: cut_at[-1] + 1] if cut_at else []
+    accept: Callable
+    poses: ClassVar[tuple[str, ...]] = ("accept",)
 
-    width = max(1, int(window)) if submit is not None else 1
-    tokens = tempfile.mkdtemp(prefix="nestcraft-planes-") if width > 1 else None
+    def pose(self, result: CutResult, name: str, stop: Callable[[], bool] | None = None) -> Verdict:
+        if stop is not None and getattr(self.accept, "stoppable", False):
+            verdict = self.accept(result, stop=stop)
+        else:
+            verdict = self.accept(result)
+        why, kept = verdict if isinstance(verdict, tuple) else (verdict, None)
+        return Verdict(why, kept)
 
-    def launch(j: int) -> Job:
-        c = visits[cut_at[j]]
-        kwargs = dict(outer=outer, children=children, rank=c.rank, normal=c.direction,
-                      point=point(c.direction) if callable(point) else point, mm_per_unit=mm_per_unit,
-                      face_budget=face_budget, tol=tol, min_gap_mm=min_gap_mm, accept=accept)
-        if tokens is None:
-            return Job(value=try_plane(**kwargs))
-        token = os.path.join(tokens, str(j))
-        open(token, "w").close()
-        return submit(try_plane, {**kwargs, "token": token})
-
-    jobs: dict[int, Job] = {}
-    outcomes: dict[int, Outcome] = {}
-    launched, chosen = 0, None
-    try:
-        while chosen is None and len(outcomes) < len(cut_at):
-            first_ok = min((j for j, o in outcomes.items() if o.attempt.ok), default=len(cut_at))
-            while launched < first_ok and len(jobs) < width:  # never past a plane already known to work
-                jobs[launched] = launch(launched)
-                launched += 1
-            running = [job.future for job in jobs.values() if job.future is not None and not job.done()]
-            if running and not any(job.done() for job in jobs.values()):
-                wait(running, return_when=FIRST_COMPLETED)
-            for j in [j for j, job in jobs.items() if job.done()]:
-                outcomes[j] = jobs.pop(j).result()
-            earliest = next((j for j in range(len(cut_at)) if j not in outcomes), len(cut_at))
-            chosen = next((j for j in range(earliest) if outcomes[j].attempt.ok), None)
-    finally:  # the attempts still running are no longer needed: they stop at their next phase
-        for job in jobs.values():
-            if job.future is not None:
-                job.future.cancel()
-        if tokens is not None:
-            shutil.rmtree(tokens, ignore_errors=True)
-    attempts: list[CutAttempt] = []
-    for k, c in enumerate(visits):
-        if c.skip is not None:
-            attempts.append(CutAttempt(c.rank, c.skip))
-            continue
-        j = cut_at.index(k)
-        attempts.append(outcomes[j].attempt)
-        if j == chosen:
-            return PlaneSearch(outcomes[j].result, attempts, outcomes[j].kept)
-    told = "; ".join(f"[{a.rank}] {a.reason}" for a in attempts if not a.reason.startswith("skipped: start"))
-    raise NestingError(f"no valid cut in {len(cut_at)} attempts: {told}", "cut")
-
+    def judge(self, result: CutResult, done: dict[str, object]) -> tuple[str | None, object]:
+        return done["accept"].why, done["accept"].kept

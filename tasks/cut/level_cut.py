@@ -30,10 +30,18 @@ from nestcraft.errors import NestingError
 from nestcraft.geometry.measure import face_areas
 from nestcraft.geometry.topology import join_meshes
 from nestcraft.store import Store
-from nestcraft.tasks.cut.attempts import CutAttempt, search_planes
+from nestcraft.tasks.cut.attempts import CutAttempt, candidates
 from nestcraft.tasks.cut.envelope import CutResult, plane_point
+from nestcraft.tasks.cut.plane_search import PREFETCH, plane_call, search_planes
 from nestcraft.tasks.nesting.paper import cavity_gap_mm
-from nestcraft.tasks.stability.assembly import AssemblyResult, Body, check_assembly
+from nestcraft.tasks.stability.assembly import (
+    AssemblyResult,
+    Body,
+    StabilityResult,
+    check_stability,
+    not_simulated,
+    pose_worlds,
+)
 from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
 from nestcraft.workers import Job, fans_out, run_logger, submit, width
@@ -53,10 +61,12 @@ class LevelCut:
 
 @dataclass(frozen=True)
 class Stands:
-    """The stability test of one cut of a level (paper step f), as `search_planes` calls it: plain data, so
-    that a worker process can run it. Returns None or why the cut does not stand, and the test's result. The
-    opened pose is simulated first (it fails more often: children tilt in the bowl of the bottom piece), and a
-    cut that fails it is not simulated assembled: its reason names the opened pose's failures only."""
+    """The stability test of one cut of a level (paper step f), as `search_planes` runs it: plain data, so
+    that worker processes can run it, one pose each (`attempts.Posed`). The opened pose counts first (it
+    fails more often: children tilt in the bowl of the bottom piece), and a cut that fails it is rejected
+    by the opened pose's failures alone, the assembled pose not counted (nor simulated, one pose at a time).
+    Each pose is its own world, so simulating both at once changes no result. A pose's run ends at its
+    first certain failure (`check_stability(fail_fast=True)`): a standing pose runs to the end, the same."""
 
     inner: tuple[Body, ...]  # the children, print size
     held: tuple[Body, ...]  # the fixed support (an inner level's opened parent), print size
@@ -65,16 +75,33 @@ class Stands:
     grammage: float
     seconds: float
 
-    stoppable: ClassVar[bool] = True  # `search_planes` may pass `stop` (see `try_plane`)
+    poses: ClassVar[tuple[str, ...]] = ("opened", "assembled")
+
+    def pose(self, result: CutResult, name: str, stop: Callable[[], bool] | None = None) -> StabilityResult:
+        """Simulate one pose of the cut; `stop` (asked during the simulation) ends it with `assembly.Stopped`."""
+        pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
+        world = pose_worlds(pieces, list(self.inner), list(lids(result)), list(self.held))[name]
+        return check_stability(world, self.seconds, ground_z=self.ground * self.mm_per_unit, pose=name, stop=stop,
+                               fail_fast=True)  # a rejected cut needs no more of its run once it failed
+
+    def judge(self, result: CutResult, done: dict[str, StabilityResult]) -> tuple[str | None, AssemblyResult]:
+        """The verdict from the poses counted (see `attempts.counted`); a pose not counted is `not_simulated`."""
+        res = AssemblyResult(*(done.get(p) or not_simulated(p) for p in ("assembled", "opened")), lids(result))
+        return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
 
     def __call__(self, result: CutResult, stop: Callable[[], bool] | None = None) -> tuple[str | None, AssemblyResult]:
-        """`stop` (asked during the simulation) ends the test with `assembly.Stopped` once it says True."""
-        pieces = [Body(p.name, p.vertices * self.mm_per_unit, p.faces, self.grammage) for p in result.pieces]
-        lids = [p.name for p in result.pieces if p.name.startswith("top")]
-        res = check_assembly(pieces, list(self.inner), self.seconds, removed=lids,
-                             ground_z=self.ground * self.mm_per_unit, support=list(self.held),
-                             stop_early=True, first="opened", stop=stop)  # a rejected cut needs no second pose
-        return (None if res.stable else "unstable: " + "; ".join(res.failures)), res
+        """Both poses here, one after the other (the opened one first, the assembled one only if it stands)."""
+        done: dict[str, StabilityResult] = {}
+        for name in self.poses:
+            done[name] = self.pose(result, name, stop)
+            if not done[name].stable:
+                break
+        return self.judge(result, done)
+
+
+def lids(result: CutResult) -> tuple[str, ...]:
+    """The pieces lifted off to open a level: those above the plane."""
+    return tuple(p.name for p in result.pieces if p.name.startswith("top"))
 
 
 def upward(direction: np.ndarray) -> np.ndarray:
@@ -140,33 +167,18 @@ def open_level(
     plane is the same as one by one.
     """
     t0 = time.perf_counter()
-    OV, OF = (np.asarray(a) for a in outer)
-    kids = [(np.asarray(v, float), np.asarray(f, np.int64)) for v, f in children.values()]
-    point = area_centroid(*join_meshes(kids))
+    ground = min([float(np.asarray(outer[0])[:, 2].min())]
+                 + [float(np.asarray(v)[:, 2].min()) for v, _ in (support or {}).values()])
+    planes = level_planes(outer, children, directions, mm_per_unit, ground)
     held = [Body(g, np.asarray(v, float) * mm_per_unit, np.asarray(f, np.int64), fixed=True)
             for g, (v, f) in (support or {}).items()]
-    ground = min([float(OV[:, 2].min())] + [float(np.asarray(v)[:, 2].min()) for v, _ in (support or {}).values()])
-    on_table = ON_TABLE_MM / mm_per_unit
-    inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, kids, strict=True)]
-
-    def point_for(n: np.ndarray) -> np.ndarray:
-        return plane_point(kids, n, point)
-
-    def precheck(n: np.ndarray) -> str | None:
-        c = float(n @ point_for(n))
-        for g, (v, _) in zip(children, kids, strict=True):
-            d = v @ n - c
-            if not ((d > 0).any() and (d < 0).any()):
-                return f"the plane misses child {g!r}, which would be sealed in one piece"
-        if top_lowest(OV, OF, n, c) <= ground + on_table:
-            return "the top piece would stand on the table, so it could not be lifted off"
-        return None
-
+    inner = [Body(g, v * mm_per_unit, f, densities[g]) for g, (v, f) in zip(children, planes.kids, strict=True)]
     stands = Stands(tuple(inner), tuple(held), ground, mm_per_unit, grammage, seconds) if stability else None
-    D = np.array([upward(d) for d in np.asarray(directions, float).reshape(-1, 3)])
+    OV, OF = planes.outer
     try:
-        found = search_planes((OV, OF), kids, D, point_for, mm_per_unit, face_budget, max_attempts, tol,
-                              start=start, precheck=precheck, accept=stands, submit=submit, window=window,
+        found = search_planes((OV, OF), planes.kids, planes.directions, planes.point_for, mm_per_unit, face_budget,
+                              max_attempts, tol, start=start, precheck=planes.precheck, accept=stands, submit=submit,
+                              window=window,
                               min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
     except NestingError as exc:
         why = child_names(exc.args[0], list(children))
@@ -175,6 +187,70 @@ def open_level(
                            f"(groups.{name}.view), or give the children more room (clearance_mm, a source's "
                            f"grow_mm, a group's faces or min_edge_mm)", name) from None
     return LevelCut(found.result, found.kept, tuple(found.attempts), time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class LevelPlanes:
+    """The planes a level's search visits: the level's outer, its children (model units), the point the planes
+    pass near (the children's area centroid, moved by `plane_point`), and the ranked directions turned up."""
+
+    outer: tuple[np.ndarray, np.ndarray]
+    names: tuple[str, ...]
+    kids: list[tuple[np.ndarray, np.ndarray]]
+    point: np.ndarray
+    directions: np.ndarray
+    ground: float  # table height, model units
+    on_table: float  # ON_TABLE_MM in model units
+
+    def point_for(self, n: np.ndarray) -> np.ndarray:
+        return plane_point(self.kids, n, self.point)
+
+    def precheck(self, n: np.ndarray) -> str | None:
+        """Why a plane is passed over before cutting: it misses a child, or the top piece reaches the table."""
+        c = float(n @ self.point_for(n))
+        for g, (v, _) in zip(self.names, self.kids, strict=True):
+            d = v @ n - c
+            if not ((d > 0).any() and (d < 0).any()):
+                return f"the plane misses child {g!r}, which would be sealed in one piece"
+        if top_lowest(*self.outer, n, c) <= self.ground + self.on_table:
+            return "the top piece would stand on the table, so it could not be lifted off"
+        return None
+
+    def calls(self, start: int, max_attempts: int, mm_per_unit: float, face_budget: int, tol=TOL,
+              min_gap_mm: float | None = None) -> list[dict]:
+        """The `cut_plane` calls of the planes the search cuts, in its order (`plane_search.plane_call`)."""
+        visits = candidates(self.directions, self.kids, self.point_for, start, self.precheck)
+        return [plane_call(self.outer, self.kids, c.rank, c.direction, self.point_for(c.direction), mm_per_unit,
+                           face_budget, tol, min_gap_mm) for c in visits if c.skip is None][:max(0, max_attempts)]
+
+
+def level_planes(outer: tuple[np.ndarray, np.ndarray], children: dict[str, tuple[np.ndarray, np.ndarray]],
+                 directions: np.ndarray, mm_per_unit: float, ground: float) -> LevelPlanes:
+    """A level's `LevelPlanes`, from its meshes and its view ranking."""
+    kids = [(np.asarray(v, float), np.asarray(f, np.int64)) for v, f in children.values()]
+    D = np.array([upward(d) for d in np.asarray(directions, float).reshape(-1, 3)])
+    return LevelPlanes(tuple(np.asarray(a) for a in outer), tuple(children), kids, area_centroid(*join_meshes(kids)),
+                       D, ground, ON_TABLE_MM / mm_per_unit)
+
+
+def offer_cuts(name: str, store_url: str, outer_ref: str, child_refs: dict[str, str], view_ref: str, parent_ref: str,
+               start: int, max_attempts: int, mm_per_unit: float, face_budget: int,
+               paper_mm: float | None = None) -> None:
+    """Offer a nested level's first planes (`plane_search.PREFETCH`) while its parent's search runs: a worker
+    that search can spare cuts them before this level's own search starts. The table height its precheck
+    needs comes from its opened parent, not known yet: the parent's lowest point stands in (at or below it,
+    so no plane the search will cut is left out). Nothing is read or computed until a running search asks
+    (a cached parent's search never does)."""
+    def calls() -> list[dict]:
+        store = Store(store_url)
+        outer = store.get_mesh(outer_ref)
+        kids = {g: store.get_mesh(r) for g, r in child_refs.items()}
+        ground = min(float(np.asarray(outer[0])[:, 2].min()), float(store.get_mesh(parent_ref)[0][:, 2].min()))
+        planes = level_planes(outer, kids, store.get(view_ref)["direction"].values, mm_per_unit, ground)
+        gap = None if paper_mm is None else cavity_gap_mm(paper_mm)
+        return planes.calls(start, max_attempts, mm_per_unit, face_budget, TOL, gap)
+
+    PREFETCH.offer(name, calls)
 
 
 def child_names(message: str, names: list[str]) -> str:
@@ -202,6 +278,7 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     as many at once as there are workers (`nestcraft.workers.submit`)."""
     logger = run_logger()
     store = Store(store_url)
+    PREFETCH.withdraw(name)  # this search cuts its own planes from now on (those started ahead it takes)
 
     mesh = store.get_mesh
     outer = mesh(outer_ref)

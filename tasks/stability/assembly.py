@@ -700,6 +700,28 @@ def check_assembly(
         removed = [p.name for p in pieces if np.asarray(p.vertices)[np.unique(p.faces), 2].min() > ground + on_table_mm]
         if held:  # resting in a support, not on the table: the top pieces are those above the cut
             raise NestingError("name the top pieces in `removed` when the level rests in a support", "stability")
+    worlds = pose_worlds(pieces, inner, removed, support, validated=True)
+    options.setdefault("hull_cache", {})  # both poses share their bodies' hulls
+    if first not in ("assembled", "opened"):
+        raise InputError(f"unknown first pose {first!r}; expected 'assembled' or 'opened'", "stability")
+    done: dict[str, StabilityResult] = {}
+    for pose in sorted(worlds, key=lambda p: p != first):
+        done[pose] = check_stability(worlds[pose], seconds, ground_z=ground, pose=pose, **options)
+        if stop_early and not done[pose].stable:
+            break
+    assembled, opened = (done[p] if p in done else not_simulated(p) for p in ("assembled", "opened"))
+    return AssemblyResult(assembled, opened, tuple(removed))
+
+
+def pose_worlds(pieces: list[Body], inner: list[Body], removed: list[str], support: list[Body] | None = None,
+                *, validated: bool = False) -> dict[str, list[Body]]:
+    """The bodies of each pose of a level: assembled (every piece, the inner level, the fixed support) and
+    opened (the `removed` pieces lifted off). Each pose is its own world: simulated one after the other or at
+    once, in one process or two, they give the same results. Raises NestingError when `removed` names no
+    piece of the level, or would lift off none or all of them."""
+    held = [dataclasses.replace(b, fixed=True) for b in support or []]
+    if not validated:
+        _validate(pieces + inner + held)
     unknown = sorted(set(removed) - {p.name for p in pieces})
     if unknown:
         raise NestingError(f"pieces to remove {unknown} are not pieces of the level", "stability")
@@ -710,17 +732,7 @@ def check_assembly(
             f"({sorted(removed)}); name the top pieces in `removed`",
             "stability",
         )
-    options.setdefault("hull_cache", {})  # both poses share their bodies' hulls
-    if first not in ("assembled", "opened"):
-        raise InputError(f"unknown first pose {first!r}; expected 'assembled' or 'opened'", "stability")
-    worlds = {"assembled": everything + held, "opened": kept + inner + held}
-    done: dict[str, StabilityResult] = {}
-    for pose in sorted(worlds, key=lambda p: p != first):
-        done[pose] = check_stability(worlds[pose], seconds, ground_z=ground, pose=pose, **options)
-        if stop_early and not done[pose].stable:
-            break
-    assembled, opened = (done[p] if p in done else not_simulated(p) for p in ("assembled", "opened"))
-    return AssemblyResult(assembled, opened, tuple(removed))
+    return {"assembled": pieces + inner + held, "opened": kept + inner + held}
 
 
 def not_simulated(pose: str) -> StabilityResult:
