@@ -134,17 +134,18 @@ def test_no_plane_stands_in_parallel_as_in_serial(level):
     assert errors[0] == errors[1]
 
 
-def test_the_first_pose_of_a_later_plane_goes_before_the_second_pose_of_the_first():
-    """Urgency: with plane 0's first pose running and plane 1 cut, plane 1's first pose is more urgent than
-    plane 0's second (a first pose fails more often and so decides sooner); with no plane 1 cut yet, plane 0's
-    second pose goes before cutting plane 1."""
+def test_urgency_the_plane_waited_for_then_offers_then_later_planes():
+    """With plane 0's first pose running and plane 1 cut: plane 0's second pose first (beside its first), then
+    plane 1's first pose and plane 2's cut, both speculative (where an offered cut would go before them),
+    then plane 1's second pose."""
     from nestcraft.tasks.cut.attempts import CutAttempt, Outcome
 
     plan = _Plan(3, ("first", "second"))
     plan.launched |= {(0, CUT), (1, CUT), (0, "first")}
     plan.cuts[0] = plan.cuts[1] = Outcome(object(), CutAttempt(0, "ok"))
-    assert [(j, n) for _, j, n in plan.ready()][:2] == [(1, "first"), (0, "second")]
-    assert {(j, n) for u, j, n in plan.ready() if u >= SPECULATIVE} == {(1, "second"), (2, CUT)}
+    ready = plan.ready()
+    assert [(j, n) for _, j, n in ready] == [(0, "second"), (1, "first"), (2, CUT), (1, "second")]
+    assert [u for u, _, _ in ready] == [1, SPECULATIVE, SPECULATIVE, SPECULATIVE + 1]
     del plan.cuts[1]  # plane 1 still being cut
     assert [(j, n) for _, j, n in plan.ready()] == [(0, "second"), (2, CUT)]
 

@@ -2,8 +2,8 @@
 
 Each plane is a cut (`attempts.cut_plane`) and then the poses of its test (`attempts.check_pose`), each its own
 job. With several worker processes (`nestcraft.workers.submit`) up to `window` jobs run at once, chosen most
-urgent first: the planes in search order, a plane's cut and then its poses, so that the two poses of a
-plane run side by side and the next plane is cut while one is tested. The answer is still the first
+urgent first (`_Plan.ready`): the plane the answer waits for, its two poses side by side, then cuts offered
+for a later search, then the planes after it, in search order. The answer is still the first
 accepted plane in search order, with the same attempts (and the same reasons) listed before it, so a
 parallel search and a serial one choose the same cut. Jobs that can no longer change the answer are
 dropped (their token file is removed; they stop at their next phase or motion sample).
@@ -128,7 +128,7 @@ PREFETCH = Prefetch()
 
 
 CUT = "cut"  # a plane's geometry phase, before its poses
-SPECULATIVE = 4  # the urgency of a later plane's cut (`_Plan.ready`): an offered cut (`PREFETCH`) goes first
+SPECULATIVE = 3  # the urgency of what leads a later plane (`_Plan.ready`): an offered cut (`PREFETCH`) goes first
 
 
 @dataclass
@@ -194,10 +194,10 @@ class _Plan:
         it is the plane's cut or its first pose not yet known to stand; a later pose *trails* (it counts only
         if the one before it stands). Urgency, then plane order, then pose order:
         0. what leads the first plane not yet known (the one the answer waits for);
-        1. what leads a later plane whose cut is done (a pose that often fails decides it sooner);
-        2. what trails the first plane not yet known (run beside the pose before it: each is its own world);
-        3. (`PREFETCH`: cuts offered for a later search; see `search_planes`)
-        4. the cuts of later planes, and what trails them."""
+        1. what trails it (run beside the pose before it: each is its own world; dropped at once if that fails);
+        2. (`PREFETCH`: cuts offered for a later search, which will need them; see `search_planes`)
+        3. what leads a later plane (needed only if the planes before it fail);
+        4. what trails a later plane."""
         first, jobs = self.first_unknown(), []
         for j in range(min(self.limit() + 1, self.n)):
             if (j, CUT) not in self.launched:
@@ -210,7 +210,7 @@ class _Plan:
             for k, n in enumerate(self.poses):
                 if (j, n) in self.launched or not self.needed(j, n):
                     continue
-                urgency = (0 if k == lead else 2) if j == first else (1 if k == lead else SPECULATIVE)
+                urgency = (0 if j == first else SPECULATIVE) + (k != lead)
                 jobs.append((urgency, j, k, n))
         return [(u, j, n) for u, j, _, n in sorted(jobs)]
 
