@@ -50,6 +50,8 @@ class StepPool:
         self.workers = max(1, int(workers or default_workers()))
         self._executor: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
+        self._inflight = 0  # calls sent and not finished (running or queued)
+        self._count_lock = threading.Lock()
 
     @property
     def parallel(self) -> bool:
@@ -68,14 +70,35 @@ class StepPool:
         """Start the workers now, in the background (the futures give each worker's pid once it is up)."""
         if not self.parallel:
             return []
-        return [self._pool().submit(os.getpid) for _ in range(self.workers)]
+        return [self.send(os.getpid) for _ in range(self.workers)]
+
+    def send(self, fn: Callable, *args) -> Future:
+        """Queue `fn(*args)` for the workers, counted until it finishes (`idle`)."""
+        with self._count_lock:
+            self._inflight += 1
+        try:
+            future = self._pool().submit(fn, *args)
+        except BaseException:
+            self._finished(None)
+            raise
+        future.add_done_callback(self._finished)
+        return future
+
+    def _finished(self, _: Future | None) -> None:
+        with self._count_lock:
+            self._inflight -= 1
+
+    def idle(self) -> int:
+        """Workers with nothing to do now: neither running nor queued calls for them."""
+        with self._count_lock:
+            return max(0, self.workers - self._inflight)
 
     def call(self, fn: Callable, kwargs: dict, on_sent: Callable[[], None] | None = None) -> tuple[object, float]:
         """Run `fn(**kwargs)` in a worker; returns (result, seconds in the worker). Log lines are re-emitted
         on the current Prefect run logger (or the stdlib logger outside a run). `on_sent()` is called once the
         call is queued for the workers."""
         target = f"{fn.__module__}:{fn.__name__}"
-        future = self._pool().submit(_run, target, kwargs)
+        future = self.send(_run, target, kwargs)
         if on_sent is not None:
             on_sent()
         result, lines, seconds = future.result()
@@ -171,13 +194,20 @@ def width() -> int:
     return pool.workers if pool is not None and pool.parallel else 1
 
 
+def idle() -> int:
+    """Workers of the open pool with nothing to do now (0 without a parallel pool): a caller with work that may
+    not be needed sends it only to an idle worker, so it never queues before more urgent calls."""
+    pool = _POOL.get()
+    return pool.idle() if pool is not None and pool.parallel else 0
+
+
 def submit(fn: Callable, kwargs: dict) -> Job:
     """Run the module-level function `fn(**kwargs)` in a worker when a parallel pool is open (returns at
     once), else here and now. The caller waits on `Job.result()` (or on `Job.future` with
     `concurrent.futures.wait`)."""
     pool = _POOL.get()
     if pool is not None and pool.parallel:
-        return Job(pool._pool().submit(_run, f"{fn.__module__}:{fn.__name__}", kwargs))
+        return Job(pool.send(_run, f"{fn.__module__}:{fn.__name__}", kwargs))
     return Job(value=fn(**kwargs))
 
 

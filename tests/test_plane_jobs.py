@@ -192,3 +192,31 @@ def test_a_search_with_offers_chooses_as_without(level):
         assert started[0] is not None  # a spare worker took the first offer
     finally:
         PREFETCH.clear()
+
+
+def test_with_no_idle_worker_nothing_speculative_is_sent(level):
+    """`idle` says no worker is free: only the jobs the answer waits for are sent (no later plane's cut, no
+    offered cut), and the answer is the serial one."""
+    outer, kids = level
+    order = _order(level)
+    test = TwoPoses(fail_first=(order[0],), fail_second=(order[1],))
+    serial = _search(level, test, parallel=False)
+    calls = [plane_call(outer, kids, c.rank, c.direction, centroid_of(kids), MM, BUDGET)
+             for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None][5:6]
+    sent = []
+
+    def counted(fn, kwargs):
+        sent.append((fn.__name__, kwargs.get("rank"), kwargs.get("pose")))
+        return submit(fn, kwargs)
+
+    PREFETCH.offer("other", lambda: calls)
+    try:
+        args = (outer, kids, DIRECTIONS, centroid_of(kids), MM, BUDGET, 8)
+        with step_workers(2):
+            found = search_planes(*args, accept=test, submit=counted, window=2, idle=lambda: 0)
+        _same(serial, found)
+        assert PREFETCH.claim(plane_key(calls[0])) is None  # never started
+        tried = [a.rank for a in serial.attempts if not a.reason.startswith("skipped")]
+        assert [r for name, r, _ in sent if name == "cut_plane"] == tried  # no plane past the chosen one
+    finally:
+        PREFETCH.clear()

@@ -44,7 +44,7 @@ from nestcraft.tasks.stability.assembly import (
 )
 from nestcraft.tasks.viewpoint.entropy import area_centroid
 from nestcraft.tolerances import TOL
-from nestcraft.workers import Job, fans_out, run_logger, submit, width
+from nestcraft.workers import Job, fans_out, idle, run_logger, submit, width
 
 ON_TABLE_MM = 0.5  # a piece whose lowest point is this close to the table stands on it
 
@@ -153,6 +153,7 @@ def open_level(
     paper_mm: float | None = None,
     submit: Callable[[Callable, dict], Job] | None = None,
     window: int = 1,
+    idle: Callable[[], int] | None = None,
 ) -> LevelCut:
     """Cut `outer` around `children` along the best view (from `start`) that cuts validly and stands.
 
@@ -163,8 +164,8 @@ def open_level(
     cavities' smallest gap (`paper.cavity_gap_mm`; None: a share of the clearance). Raises NestingError
     listing every attempt when no plane in `max_attempts` cuts works. There is no wall-clock budget: it would make
     the chosen plane depend on how busy the machine is, and a build must not (same inputs, same PDF).
-    `submit` and `window` try up to `window` planes at once in worker processes (`search_planes`); the chosen
-    plane is the same as one by one.
+    `submit`, `window` and `idle` run up to `window` jobs (a plane's cut, a pose of its test) at once in worker
+    processes (`search_planes`); the chosen plane is the same as one by one.
     """
     t0 = time.perf_counter()
     ground = min([float(np.asarray(outer[0])[:, 2].min())]
@@ -178,7 +179,7 @@ def open_level(
     try:
         found = search_planes((OV, OF), planes.kids, planes.directions, planes.point_for, mm_per_unit, face_budget,
                               max_attempts, tol, start=start, precheck=planes.precheck, accept=stands, submit=submit,
-                              window=window,
+                              window=window, idle=idle,
                               min_gap_mm=None if paper_mm is None else cavity_gap_mm(paper_mm))
     except NestingError as exc:
         why = child_names(exc.args[0], list(children))
@@ -289,7 +290,7 @@ def cut_level_step(name: str, outer_ref: str, child_refs: dict[str, str], subtre
     support = {g: mesh(r) for g, r in (support_refs or {}).items()}
     level = open_level(outer, kids, densities, directions, mm_per_unit, face_budget, name=name, start=start,
                        max_attempts=max_attempts, stability=stability, grammage=grammage_gsm, support=support,
-                       paper_mm=paper_mm, submit=submit if width() > 1 else None, window=width())
+                       paper_mm=paper_mm, submit=submit if width() > 1 else None, window=width(), idle=idle)
     refs, created = {}, []
     for p in level.cut.pieces:
         refs[p.name], new = store.put_mesh("piece", p.vertices, p.faces, source=p.source,

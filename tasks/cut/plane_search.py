@@ -128,6 +128,7 @@ PREFETCH = Prefetch()
 
 
 CUT = "cut"  # a plane's geometry phase, before its poses
+IDLE_POLL_S = 0.05  # how often a search with speculative work waiting looks for an idle worker
 SPECULATIVE = 3  # the urgency of what leads a later plane (`_Plan.ready`): an offered cut (`PREFETCH`) goes first
 
 
@@ -257,6 +258,7 @@ def search_planes(
     min_gap_mm: float | None = None,
     submit: Callable[[Callable, dict], Job] | None = None,
     window: int = 1,
+    idle: Callable[[], int] | None = None,
 ) -> PlaneSearch:
     """Cut along the first plane, in the order of `candidates`, that gives a valid and accepted cut; at most
     `max_attempts` planes are cut. `point` is the planes' point, or a function of the normal giving it (see
@@ -265,6 +267,9 @@ def search_planes(
     `accept` is a `Posed` test (each pose a job) or a plain function (one job). `submit(fn, kwargs)` runs a
     job (`nestcraft.workers.submit`: in a worker process, so `accept` must then be picklable); up to `window`
     run at once, and offered cuts (`PREFETCH`) are taken and started. Without it, each runs here, one by one.
+    `idle()` (`nestcraft.workers.idle`) says how many workers have nothing to do: speculative jobs (a later
+    plane's, an offered cut) are sent only to an idle one, so that they never queue before a more urgent job
+    of this search or of another step; None sends them whenever the window has room.
 
     Raises NestingError listing every reason when no attempted plane works.
     """
@@ -305,9 +310,13 @@ def search_planes(
                 if token is not None and not plan.needed(*key) and os.path.exists(token):
                     os.remove(token)
             spare = [job for job in spare if not job.done()]
+            blocked = False  # speculative work waits for an idle worker
             while sum(plan.needed(*key) for key in plan.running) + len(spare) < width:
                 nxt = next(iter(plan.ready()), None)
                 if nxt is None or nxt[0] >= SPECULATIVE:  # an offered cut goes before this search's guesses
+                    if tokens is not None and idle is not None and idle() <= 0:
+                        blocked = True
+                        break
                     ahead = PREFETCH.start(submit) if tokens is not None else None
                     if ahead is not None:
                         spare.append(ahead)
@@ -319,7 +328,7 @@ def search_planes(
                 raise RuntimeError("plane search: nothing runs and the answer is not known")  # a bug, not input
             if not any(job.done() for job, _ in plan.running.values()):
                 wait([job.future for job, _ in [*plan.running.values(), *((s, None) for s in spare)]],
-                     return_when=FIRST_COMPLETED)
+                     timeout=IDLE_POLL_S if blocked else None, return_when=FIRST_COMPLETED)
             for key in [key for key, (job, _) in plan.running.items() if job.done()]:
                 job, _ = plan.running.pop(key)
                 plan.finished(*key, job.result())
