@@ -18,6 +18,7 @@ import xarray as xr
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, MeshError
+from nestcraft.geometry.measure import face_cross
 from nestcraft.geometry.solids import to_manifold
 from nestcraft.geometry.topology import unique_edges, weld
 from nestcraft.hashing import file_digest
@@ -335,8 +336,7 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not diag > 0:
         raise MeshError("mesh is degenerate (all vertices coincide)", source)
-    tri = vertices[faces]
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area2 = np.linalg.norm(face_cross(vertices, faces), axis=1)  # geometry's cross: np.cross's bits, faster
     degenerate = np.flatnonzero(area2 <= (TOL.weld_frac * diag) ** 2)
     if len(degenerate) == len(faces):
         raise MeshError(f"mesh is degenerate: all {len(faces)} faces have zero area (collinear or coincident "
