@@ -29,28 +29,52 @@ def cell_key(i, j):
 
 
 class Snapshot:
-    """The placer's items and grid as arrays, for one placer state (rebuilt after `add`)."""
+    """The placer's items and grid as arrays, for one placer state (rebuilt after `add`).
 
-    def __init__(self, placer: Placer) -> None:
+    `earlier`: the snapshot of an earlier state of the same placer (items are only ever appended), whose arrays
+    are extended by the new items instead of being rebuilt: the same arrays, with the grid merged in the order a
+    stable sort of all cell keys gives (the reaches, kept per box, are not carried over: a page's boxes rarely
+    repeat between its free-space searches)."""
+
+    def __init__(self, placer: Placer, earlier: Snapshot | None = None) -> None:
         self.count = len(placer.items)
-        items = np.array([row[:8] for row in placer.items], float).reshape(-1, 8)
-        self.cols = tuple(np.ascontiguousarray(items[:, k]) for k in range(8))  # ox oy oux ouy ovx ovy oa ob
-        self.leader = np.array([row[8] for row in placer.items], bool)
+        start = earlier.count if earlier is not None else 0
+        items = np.array([row[:8] for row in placer.items[start:]], float).reshape(-1, 8)
+        leader = np.array([row[8] for row in placer.items[start:]], bool)
+        keys = np.asarray(placer.cell_keys[earlier.cells if earlier is not None else 0:], np.int64)
+        members = np.asarray(placer.cell_items[earlier.cells if earlier is not None else 0:], np.int64)
+        self.cells = len(placer.cell_keys)
+        new_cols = tuple(np.ascontiguousarray(items[:, k]) for k in range(8))
+        if earlier is None:
+            self.cols = new_cols  # ox oy oux ouy ovx ovy oa ob
+            self.leader = leader
+        else:
+            self.cols = tuple(np.concatenate([old, new]) for old, new in zip(earlier.cols, new_cols, strict=True))
+            self.leader = np.concatenate([earlier.leader, leader])
         self.extent = self.cols[6] + self.cols[7]  # a + b: no reach of an item along any axis is longer
-        keys = np.asarray(placer.cell_keys, np.int64)
-        members = np.asarray(placer.cell_items, np.int64)
-        order = np.argsort(keys, kind="stable")
-        self.grid = keys[order], members[order]  # every item's cells
         boxes = ~self.leader[members]
-        order = np.argsort(keys[boxes], kind="stable")
-        self.box_grid = keys[boxes][order], members[boxes][order]  # the label boxes' cells only
+        self.grid = _merged(earlier.grid if earlier is not None else None, keys, members)  # every item's cells
+        self.box_grid = _merged(earlier.box_grid if earlier is not None else None, keys[boxes],
+                                members[boxes])  # the label boxes' cells only
         self.reaches: dict[tuple[float, ...], tuple[np.ndarray, ...]] = {}  # _item_reaches by box size and axes
+
+
+def _merged(grid: tuple[np.ndarray, np.ndarray] | None, keys: np.ndarray, members: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted cell keys, their items): `grid` (already sorted) with the rows (keys, members) added after it, as
+    a stable sort of all the rows in order orders them (a key's earlier rows first)."""
+    order = np.argsort(keys, kind="stable")
+    keys, members = keys[order], members[order]
+    if grid is None:
+        return keys, members
+    at = np.searchsorted(grid[0], keys, "right")
+    return np.insert(grid[0], at, keys), np.insert(grid[1], at, members)
 
 
 def _snapshot(placer: Placer) -> Snapshot:
     snap = placer.snapshot
     if snap is None or snap.count != len(placer.items):
-        snap = placer.snapshot = Snapshot(placer)
+        snap = placer.snapshot = Snapshot(placer, snap)
     return snap
 
 
@@ -156,13 +180,13 @@ def _item_reaches(snap: Snapshot, ux: float, uy: float, vx: float, vy: float, a:
     kept in the snapshot."""
     key = (ux, uy, vx, vy, a, b, gap)
     if key not in snap.reaches:
-        snap.reaches[key] = _reaches(snap, ux, uy, vx, vy, a, b, gap)
+        snap.reaches[key] = _reaches(snap.cols, ux, uy, vx, vy, a, b, gap)
     return snap.reaches[key]
 
 
-def _reaches(snap: Snapshot, ux: float, uy: float, vx: float, vy: float, a: float, b: float,
+def _reaches(cols: tuple[np.ndarray, ...], ux: float, uy: float, vx: float, vy: float, a: float, b: float,
              gap: float) -> tuple[np.ndarray, ...]:
-    oux, ouy, ovx, ovy, oa, ob = (snap.cols[k] for k in (2, 3, 4, 5, 6, 7))
+    oux, ouy, ovx, ovy, oa, ob = (cols[k] for k in (2, 3, 4, 5, 6, 7))
     reach = a + b + oa + ob + gap
     sq = np.array([r ** 2 for r in reach.tolist()])  # Python's float ** (C pow), as `_hits`
     own_u = a * abs(ux * ux + uy * uy) + b * abs(ux * vx + uy * vy)
