@@ -4,8 +4,7 @@
 (`_revert_flips`) passes on the accepted step's face cross products instead of recomputing them;
 `sample_surface` gathers only the drawn faces' corners; `_one_sided` takes a candidate face's corners from
 `_NearFaces.triangles`; `closest_faces` may be given `np.abs(points).max()` and the face normals; the fit's
-step test (`_guarded`) takes the accepted positions' measures from the previous step and, after a halving,
-measures again only the faces of the halved vertices. The replaced versions are kept
+step test (`_guarded`) takes the accepted positions' measures from the previous step. The replaced versions are kept
 here and compared with `np.array_equal` (the papermesh must not move by a single bit: a change "by chance"
 broke Colin27's brain cut in session 11).
 """
@@ -334,14 +333,6 @@ def _guarded_before(old, new, F, floor, min_edge=0.0, si_old=None):
     idx = np.unique(F[bad_faces(new)])
     new[idx] = old[idx]
     return new, None
-
-
-def test_face_measures_of_a_subset_are_the_rows_of_the_whole():
-    V, F = _blob(3, 13)
-    V[F[5, 1]] = V[F[5, 0]]  # a degenerate face: NaN angles become 0 the same way
-    rows = np.random.default_rng(14).choice(len(F), 97, replace=False)
-    for whole, part in zip(face_measures(V, F), face_measures(V, F[rows]), strict=True):
-        assert np.array_equal(whole[rows], part)
 
 
 GUARD_CASES = [("noise", 0.01), ("noise", 0.3), ("noise", 1.5), ("noise", 8.0), ("shrink", 0.9)]
