@@ -114,7 +114,6 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                     store_url=store.url)
             for g in levels
         })
-        texture_check.result()
         views: dict[str, dict] = {}
         cuts: dict[str, dict] = {}
         for g in levels:  # parents first: an inner level is tested standing in its opened parent; a level's cut
@@ -136,7 +135,9 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                 offer_cuts(h, store.url, fitted["refs"][h], {c: fitted["refs"][c] for c in children[h]},
                            views[h]["ref"], fitted["refs"][g], entry.view_start(h), entry.options.cut_attempts,
                            mm_per_unit, entry.face_budget(h), entry.options.paper_thickness_mm)
+            texture_check.result()  # raises before a cut is recorded (joined here, not before: it must not delay it)
             cuts[g] = journal.collect(cut_job)
+        texture_check.result()
         colours = {g: next(s.colour for s in entry.structures if s.group_name == g and s.role == "shell")
                    for g in groups}
         piece_refs = {}  # what is unfolded: every piece of a cut level, every other level whole

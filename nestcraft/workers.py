@@ -314,6 +314,10 @@ def _run(target: str, kwargs: dict) -> tuple[object, list[tuple[int, str]], floa
     from nestcraft.progress import TRACE, trace
 
     label = str(kwargs.get("name") or kwargs.get("pieces") or "")
+    if "rank" in kwargs:  # a plane search's jobs: the view, and the job's token (plane index and phase)
+        label = f"{label} view {kwargs['rank']}".strip()
+    if kwargs.get("token"):
+        label = f"{label} {os.path.basename(kwargs['token'])}".strip()
     if TRACE:
         trace("work:start", name, label)
     t0 = time.perf_counter()
