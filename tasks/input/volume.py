@@ -316,9 +316,11 @@ def genus0_report(vertices: np.ndarray, faces: np.ndarray, components: int | Non
     passes that count gets the report (a try that fails it goes to `topology`, as does one whose report
     says otherwise). `components`: `face_components`' count of this surface when the caller has it."""
     faces = np.asarray(faces, np.int64)
+    twice_chi = 2 * int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(vertices)))) - len(faces)
+    if twice_chi <= 0 or twice_chi % 4:  # 4 c for no c >= 1 (a handle on one piece: <= 0), so not counted
+        return None
     count = face_components(faces, len(vertices))[0] if components is None else components
-    used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(vertices))))
-    if count == 0 or 2 * used - len(faces) != 4 * count:
+    if twice_chi != 4 * count:
         return None
     report = mesh_report(vertices, faces)
     if report.closed_manifold and report.consistently_oriented and report.genus == 0:
