@@ -152,11 +152,11 @@ def non_manifold_vertices(
     graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nF, 3 * nF))
     _, label = connected_components(graph, directed=False)
     vert = F.ravel()
-    lo = np.full(n_vertices, np.iinfo(np.int64).max)
-    hi = np.full(n_vertices, -1)
-    np.minimum.at(lo, vert, label)
-    np.maximum.at(hi, vert, label)
-    return (hi >= 0) & (lo != hi)
+    some = np.zeros(n_vertices, label.dtype)
+    some[vert] = label  # one corner's fan label per vertex (which one does not matter)
+    out = np.zeros(n_vertices, bool)
+    out[vert[label != some[vert]]] = True  # a corner in another fan: more than one fan at that vertex
+    return out
 
 
 def _slot_pairs(edge_of_corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
