@@ -327,7 +327,7 @@ class Placer:
         self.grid: dict[tuple[int, int], list[int]] = {}
         self.cell_keys: list[int] = []  # the grid as (obstacles.cell_key, item) rows, for `free_many`
         self.cell_items: list[int] = []
-        self.snapshot = None  # obstacles.Snapshot of the items, rebuilt after `add`
+        self.snapshot = None  # obstacles.Snapshot of the items, extended by the items `add`ed since when next used
         self.ranges: list[tuple[int, int, int, int]] = []  # per item, its first and last grid cell in x and y
         self.last_hit = -1  # the item `_hits` found last (tried first: neighbouring tries meet the same one)
         self.reaches: dict[tuple[float, ...], dict[int, tuple]] = {}  # `_box_hits`' per-item terms by box
