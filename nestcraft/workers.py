@@ -243,7 +243,7 @@ def wait_queued(runs: list[tuple[str, Callable[[], bool]]]) -> None:
     with _SENT_CHANGED:
         while not all(run_id in _SENT or ended() for run_id, ended in runs):
             _SENT_CHANGED.wait(0.01)  # a run may end without notice (cached): look again soon
-        _SENT.difference_update(run_id for run_id, _ in runs)
+    # (a run stays noted until its result is taken, `pop_seconds`: a run may be waited for more than once)
 
 
 def pop_seconds(run_id: str) -> float | None:

@@ -61,3 +61,36 @@ def test_a_failure_rolls_back_the_calls_still_running(prefect_harness, tmp_path,
     with pytest.raises(NestingError, match="bad cannot be nested"):
         _overlapping(store_url, workers, fail=True)
     assert [r for r in Store(store_url).refs() if r.startswith("probe/")] == []  # the slow call's artifact too
+
+
+@flow(name="journal-submit-order-probe")
+def _ordered(store_url: str, labels: list[str]) -> list[str]:
+    """Submit one write per label with 2 workers; the order in which their bodies were queued for the workers."""
+    from nestcraft import workers
+
+    sent: list[str] = []
+    real = workers.StepPool.send
+
+    def noted(self, fn, *args):
+        if args and isinstance(args[-1], dict) and "name" in args[-1]:
+            sent.append(args[-1]["name"])
+        return real(self, fn, *args)
+
+    workers.StepPool.send = noted
+    try:
+        journal = Journal(Store(store_url))
+        with step_workers(2):
+            journal.collect_all(journal.submit_all(write_after, {
+                name: dict(name=name, seconds=0.0, store_url=store_url) for name in labels}))
+    finally:
+        workers.StepPool.send = real
+    return sent
+
+
+def test_the_first_items_are_queued_in_order(prefect_harness, tmp_path):
+    """The first item of each worker starts in the flow's order (the largest first, on different workers);
+    Prefect's threads would send them in any order."""
+    labels = [f"item-{k}" for k in range(6)]
+    for round_ in range(3):
+        sent = _ordered(str(tmp_path / f"store-{round_}.zarr"), labels)
+        assert sorted(sent) == labels and sent[:2] == labels[:2]
