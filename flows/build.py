@@ -277,7 +277,7 @@ def check_textures_inside(store_url: str, checks: list, back: float, mm_per_unit
         caster, V, F = casters[g]
         points = store.get(surface_ref)["vertices"].values.astype(float)
         points = points[::max(1, len(points) // CHECK_POINTS)]
-        outside = _outside_mm(caster, V, F, points) * mm_per_unit
+        outside = _outside_mm(caster, V, F, points, beyond=back / mm_per_unit) * mm_per_unit
         share = float(np.mean(outside > back))
         if share > OUTSIDE_SHARE:
             raise NestingError(
@@ -290,14 +290,17 @@ CHECK_POINTS = 20_000
 OUTSIDE_SHARE = 0.01  # a texture may poke past its papermesh's cut corners by more than back_mm here and there
 
 
-def _outside_mm(caster: Caster, V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(P,) how far (model mm) each point lies outside the closed papermesh (V, F); 0 inside."""
+def _outside_mm(caster: Caster, V: np.ndarray, F: np.ndarray, points: np.ndarray, beyond: float = 0.0) -> np.ndarray:
+    """(P,) how far (model units) each point lies outside the closed papermesh (V, F); 0 inside. Only points
+    farther than `beyond` from the surface are told inside from outside (the others keep their distance, at
+    most `beyond`, either way): the check counts only what lies farther out."""
     dirs = np.tile([0.0, 0.0, 1.0], (len(points), 1))
     hit, depth = cast(caster, points, dirs, 0.0, np.inf)
     maybe = ~(hit & (depth == 0.0))  # a ray whose first hit leaves the solid started inside it
     out = np.zeros(len(points))
     if maybe.any():
         out[maybe] = point_mesh_distance(points[maybe], V, F)[0]
-        inner = winding_number(points[maybe], V, F) > 0.5  # grazing rays: the winding number decides
-        out[np.flatnonzero(maybe)[inner]] = 0.0
+        far = np.flatnonzero(maybe)[out[maybe] > beyond]
+        inner = winding_number(points[far], V, F) > 0.5  # grazing rays: the winding number decides
+        out[far[inner]] = 0.0
     return out
