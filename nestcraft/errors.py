@@ -51,3 +51,8 @@ class UnfoldError(NestcraftError):
 
 class ResourceError(NestcraftError):
     """An input that would need more memory than the machine gives nestcraft (refused before allocating)."""
+
+
+class Stopped(Exception):  # noqa: N818 - control flow, not an error of the input
+    """A computation ended by its caller's `stop` callback: its result is no longer wanted (a plane search
+    dropped the plane). Not a NestcraftError: it says nothing about the input."""

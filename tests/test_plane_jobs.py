@@ -220,3 +220,24 @@ def test_with_no_idle_worker_nothing_speculative_is_sent(level):
         assert [r for name, r, _ in sent if name == "cut_plane"] == tried  # no plane past the chosen one
     finally:
         PREFETCH.clear()
+
+
+def test_a_cut_stops_between_its_stages(level):
+    """`cut_level(stop=...)` asks between its stages: a stop that never fires changes nothing, one that fires
+    ends the cut with `Stopped` at the next stage (a dropped plane frees its worker within a stage)."""
+    from nestcraft.errors import Stopped
+    from nestcraft.tasks.cut.envelope import cut_level
+
+    outer, kids = level
+    c = next(c for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None)
+    args = (*outer, kids, c.direction, centroid_of(kids), MM, BUDGET)
+    asked = []
+    plain = cut_level(*args)
+    quiet = cut_level(*args, stop=lambda: asked.append(1) and False)
+    assert len(asked) >= 3  # the cavities, each section inserted, each repaired, the pieces
+    for p, q in zip(plain.pieces, quiet.pieces, strict=True):
+        assert np.array_equal(p.vertices, q.vertices) and np.array_equal(p.faces, q.faces)
+    calls = []
+    with pytest.raises(Stopped):
+        cut_level(*args, stop=lambda: calls.append(1) or len(calls) >= 2)
+    assert len(calls) == 2

@@ -19,10 +19,9 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from nestcraft.errors import BudgetError, MeshError, NestingError
+from nestcraft.errors import BudgetError, MeshError, NestingError, Stopped
 from nestcraft.tasks.cut.envelope import CutResult, cut_level
 from nestcraft.tasks.cut.even_planes import even_first
-from nestcraft.tasks.stability.assembly import Stopped
 from nestcraft.tolerances import TOL
 
 DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the same plane
@@ -114,39 +113,33 @@ def cut_plane(outer: tuple[np.ndarray, np.ndarray], children: list[tuple[np.ndar
               min_gap_mm: float | None = None, token: str | None = None) -> Outcome:
     """The geometry of one attempt: cut along one plane (with convex cavities if that fails, and with shared
     cavities at the paper's gap if that fails too). A module-level function of plain arguments, so a worker
-    process can run it. With a `token` (a file's path), each phase starts only while that file exists: the
-    search removes it when the plane is no longer needed, and the attempt ends as DROPPED."""
+    process can run it. With a `token` (a file's path), the cut runs only while that file exists (asked
+    between its stages, `cut_level(stop=...)`): the search removes it when the plane is no longer needed, and
+    the attempt ends as DROPPED."""
     t0 = time.perf_counter()
-
-    def dropped() -> bool:
-        return token is not None and not os.path.exists(token)
-
-    if dropped():
+    stop = (lambda: not os.path.exists(token)) if token is not None else None
+    if stop is not None and stop():
         return Outcome(None, CutAttempt(rank, DROPPED))
-    try:
-        result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, min_gap_mm=min_gap_mm)
-    except (NestingError, BudgetError, MeshError) as exc:
-        if getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's own cut
-            return Outcome(None, CutAttempt(rank, str(exc), time.perf_counter() - t0))
-        if dropped():
+    tries = [dict(), dict(hull_cavities=True)]
+    if min_gap_mm is not None and len(children) > 1:  # cavities at the paper's gap, close ones shared
+        tries.append(dict(hull_cavities=True, shared_cavities=True))
+    whys = ["", "; with convex cavities: ", "; with shared cavities: "]
+    why = ""
+    for k, extra in enumerate(tries):
+        if k and stop is not None and stop():
             return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
-        try:  # the same plane with convex cavities, which part cleanly
-            result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, hull_cavities=True,
-                               min_gap_mm=min_gap_mm)
-        except (NestingError, BudgetError, MeshError) as hull_exc:
-            why = f"{exc}; with convex cavities: {hull_exc}"
-            result = None
-            if min_gap_mm is not None and len(children) > 1:  # cavities at the paper's gap, close ones shared
-                if dropped():
-                    return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
-                try:
-                    result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol,
-                                       hull_cavities=True, min_gap_mm=min_gap_mm, shared_cavities=True)
-                except (NestingError, BudgetError, MeshError) as shared_exc:
-                    why += f"; with shared cavities: {shared_exc}"
-            if result is None:
-                return Outcome(None, CutAttempt(rank, why, time.perf_counter() - t0))
-    return Outcome(result, CutAttempt(rank, "ok", time.perf_counter() - t0))
+        try:
+            result = cut_level(*outer, children, normal, point, mm_per_unit, face_budget, tol, min_gap_mm=min_gap_mm,
+                               stop=stop, **extra)
+        except Stopped:
+            return Outcome(None, CutAttempt(rank, DROPPED, time.perf_counter() - t0))
+        except (NestingError, BudgetError, MeshError) as exc:
+            why += whys[k] + str(exc)
+            if k == 0 and getattr(exc, "outer_cut", False):  # convex cavities would not change the outer's cut
+                break
+            continue
+        return Outcome(result, CutAttempt(rank, "ok", time.perf_counter() - t0))
+    return Outcome(None, CutAttempt(rank, why, time.perf_counter() - t0))
 
 
 @dataclass(frozen=True)

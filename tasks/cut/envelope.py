@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import manifold3d as m3d
@@ -54,7 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from nestcraft.errors import BudgetError, MeshError, NestingError
+from nestcraft.errors import BudgetError, MeshError, NestingError, Stopped
 from nestcraft.geometry.distance import closest_on_triangles
 from nestcraft.geometry.measure import face_normals, triangle_angles
 from nestcraft.geometry.solids import to_manifold
@@ -339,6 +340,7 @@ def cut_level(
     hull_cavities: bool = False,
     min_gap_mm: float | None = None,
     shared_cavities: bool = False,
+    stop: Callable[[], bool] | None = None,
 ) -> CutResult:
     """Cut a nested level by the plane through `point` with `normal` into valid papermesh pieces.
 
@@ -358,6 +360,9 @@ def cut_level(
         (`grow_cavities` halves such gaps otherwise), and give siblings whose cavities then come closer than the
         parent's two walls one cavity (`shared_cavity`)
     tol : tolerances (angle, edge, clearance, mean error as the outer's repair fidelity, cavity fidelity)
+    stop : asked between the cut's stages (cavities, each section inserted and repaired, the pieces): once it
+        says True the cut ends with `Stopped` (a plane search no longer needs this plane). It never changes a
+        result: a cut either runs as without it or gives none
 
     Returns
     -------
@@ -391,7 +396,12 @@ def cut_level(
             raise NestingError(f"the plane misses child {k}: it lies wholly on the {side} side and would be sealed "
                                f"in one piece", "cut")
     shared = shared_cavities and min_gap_mm is not None
+    def asked() -> None:
+        if stop is not None and stop():
+            raise Stopped("the caller no longer needs this cut")
+
     gaps, cavities = level_cavities(OV, OF, kids, mm_per_unit, tol, hull_cavities, min_gap_mm, floored=shared)
+    asked()
     groups = [[k] for k in range(len(kids))]
     if shared:  # siblings too close for the parent's walls between their cavities share one
         groups, cavities = share_cavities((OV, OF), kids, gaps, cavities,
@@ -419,9 +429,13 @@ def cut_level(
     # every section is inserted (which raises) before any is repaired (which does not), so the first error is
     # the one cutting them one after the other gives, and a surface that misses the limits spares the repair
     # of those after it
-    inserted = [insert_section(ref, name) for ref, name in zip(refs, names, strict=True)]
+    inserted = []
+    for ref, name in zip(refs, names, strict=True):
+        asked()
+        inserted.append(insert_section(ref, name))
     sections = []
     for name, ins in zip(names, inserted, strict=True):
+        asked()
         s = repair_section(ins)
         if s.min_angle_deg < tol.min_angle_deg or s.min_edge * mm_per_unit < tol.min_edge_mm:
             raise BudgetError(f"the repaired cut of the {name} reached min angle {s.min_angle_deg:.2f} deg and min "
@@ -430,6 +444,7 @@ def cut_level(
         sections.append(s)
         notes.append(f"{name}: {s.snapped} vertices snapped to the plane, {s.log['flips']} flips, "
                      f"{s.log['collapses']} collapses, {s.log['moves']} moves")
+    asked()
     V, side_faces, cap_T = _assemble(sections, refs, p0, mm_per_unit, tol, [0] + [grp[0] + 1 for grp in groups])
     pieces = _pieces(V, side_faces, cap_T)
     _validate(pieces, kids, n, c, mm_per_unit, tol)

@@ -40,7 +40,7 @@ from typing import Literal
 
 import numpy as np
 
-from nestcraft.errors import InputError, MeshError, NestingError
+from nestcraft.errors import InputError, MeshError, NestingError, Stopped
 from nestcraft.tasks.stability.convex_parts import slab_parts, vhacd_parts
 from nestcraft.tasks.stability.physics import (
     hulls_obj_text,
@@ -162,10 +162,6 @@ class AssemblyResult:
     @property
     def failures(self) -> tuple[str, ...]:
         return self.assembled.failures + self.opened.failures
-
-
-class Stopped(Exception):  # noqa: N818 - control flow, not an error of the input
-    """A check ended by its `stop` callback: its result is no longer wanted (nothing about the bodies)."""
 
 
 def _validate(bodies: list[Body]) -> None:
