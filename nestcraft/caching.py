@@ -41,7 +41,7 @@ from nestcraft.progress import report
 from nestcraft.records import PrefectEncoded, read_record, write_record
 from nestcraft.results import StepRecord
 from nestcraft.settings import results_dir
-from nestcraft.workers import parallel, pop_seconds, run_step, wait_queued, width
+from nestcraft.workers import parallel, pop_seconds, run_step, wait_queued
 
 __all__ = ["Journal", "Step", "StepRecord", "call_cached", "code_version", "result_refs", "result_storage",
            "step_key", "step_task"]
@@ -451,16 +451,16 @@ class Journal:
         return pending
 
     def submit_all(self, step_fn, calls: dict[str, dict]) -> dict[str, Pending]:
-        """`submit` for each `label: kwargs` of independent items. The first ones, one per worker, are queued
-        for the workers in the order of `calls` (each waits until the one before is queued, or has ended), so
-        that the first (by the flow's order, the largest) items start together on different workers;
-        Prefect's threads would otherwise send them in any order."""
+        """`submit` for each `label: kwargs` of independent items, queued for the workers in the order of
+        `calls` (each waits until the one before is queued, or has ended: a cached one never queues), so that
+        the workers take them in that order, the flow's largest first; Prefect's threads would otherwise
+        send them in any order, and a large item left for last keeps one worker busy while the other idles."""
         if self.direct or not parallel():
             return {label: self._now(step_fn, label, kwargs) for label, kwargs in calls.items()}
         out: dict[str, Pending] = {}
-        for k, (label, kwargs) in enumerate(calls.items()):
-            if 0 < k < width():
-                self.queued([list(out.values())[-1]])
+        for label, kwargs in calls.items():
+            if out:
+                self.queued([out[next(reversed(out))]])
             out[label] = self.submit(step_fn, label, **kwargs)
         return out
 

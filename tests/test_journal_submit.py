@@ -87,10 +87,9 @@ def _ordered(store_url: str, labels: list[str]) -> list[str]:
     return sent
 
 
-def test_the_first_items_are_queued_in_order(prefect_harness, tmp_path):
-    """The first item of each worker starts in the flow's order (the largest first, on different workers);
-    Prefect's threads would send them in any order."""
+def test_the_items_are_queued_in_order(prefect_harness, tmp_path):
+    """The items are queued for the workers in the flow's order (the largest first); Prefect's threads would
+    send them in any order."""
     labels = [f"item-{k}" for k in range(6)]
     for round_ in range(3):
-        sent = _ordered(str(tmp_path / f"store-{round_}.zarr"), labels)
-        assert sorted(sent) == labels and sent[:2] == labels[:2]
+        assert _ordered(str(tmp_path / f"store-{round_}.zarr"), labels) == labels
