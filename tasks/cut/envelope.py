@@ -13,7 +13,7 @@ manifold3d (boolean and `split_by_plane`) gives the reference volumes the pieces
 
 A small child's papermesh is coarse (8 to 40 faces) and its cavity hugs it within a fraction of a
 millimetre, so the repair often cannot clean the slivers the plane leaves there: every change to so coarse
-a surface moves it by millimetres, into the child. When a plane fails, `attempts.try_plane` cuts it again
+a surface moves it by millimetres, into the child. When a plane fails, `attempts.cut_plane` cuts it again
 with convex cavities: each child's convex hull, grown by the gap, where that hull has valid faces and
 clears the outer and the other cavities. A convex cavity has larger, better-shaped faces to cut (hulls of
 these children keep angles of 15 to 20 degrees), fills the child's hollows, and lets it lift straight out.
