@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib.util
 import json
 import os
 import subprocess
@@ -31,33 +30,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
+from print_before_after import export_base, use_base  # noqa: E402  (imports no print module either)
 from profile_steps import _cpu, say  # noqa: E402  (imports no print module: the base ones load first)
 
 MODULES = ("obstacles", "labels", "free_space", "codes", "packing", "layout")  # dependencies first
 REFERENCE_SIZE_MM = 100.0  # flows/unfold.py's model extent when no size is given
-
-
-def export_base(rev: str, folder: Path) -> None:
-    """The modules of `rev` into `folder` (one missing at `rev` is left out)."""
-    for mod in MODULES:
-        r = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:tasks/print/{mod}.py"], capture_output=True,
-                           text=True, check=False)
-        if r.returncode == 0:
-            (folder / f"{mod}.py").write_text(r.stdout)
-
-
-def use_base(folder: Path) -> None:
-    """Load the modules in `folder` under their package names, before anything imports them."""
-    import nestcraft.tasks.print  # noqa: F401  (the package itself is unchanged)
-
-    for mod in MODULES:
-        path = folder / f"{mod}.py"
-        if path.exists():
-            name = f"nestcraft.tasks.print.{mod}"
-            spec = importlib.util.spec_from_file_location(name, path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module
-            spec.loader.exec_module(module)
 
 
 def net_digest(net) -> str:
@@ -94,7 +71,7 @@ def child(args: argparse.Namespace) -> None:
     import xarray  # noqa: F401
 
     if args.base_dir:
-        use_base(Path(args.base_dir))
+        use_base(Path(args.base_dir), MODULES)
     from print_before_after import label_digest
 
     from nestcraft.net import net_from_dataset
@@ -136,7 +113,7 @@ def main() -> None:
     if args.size_mm is not None:
         extra += ["--size-mm", str(args.size_mm)]
     with tempfile.TemporaryDirectory() as base_dir:
-        export_base(args.base, Path(base_dir))
+        export_base(args.base, Path(base_dir), MODULES)
         for k in range(args.rounds):
             for side in (("before", "after") if k % 2 == 0 else ("after", "before")):
                 cmd = [sys.executable, __file__, "--child", *extra] + (["--base-dir", base_dir] if side == "before"

@@ -14,24 +14,18 @@ CPU of the rounds, before and after, and whether every run gave the same ref.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PHASES = ("read", "prepare", "digest", "put")
-LAUNCH = """import runpy, sys
-sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in getattr(f, "__module__", "")
-                    and "editable" not in getattr(f, "__name__", "")]
-sys.path.insert(0, {snapshot!r})
-sys.argv = sys.argv[1:]
-runpy.run_path(sys.argv[0], run_name="__main__")
-"""
+sys.path.insert(0, str(ROOT / "bench"))
+
+from load_before_after import LAUNCH, snapshot  # noqa: E402  (REV's packages, and a script run against them)
 
 
 def say(line: str) -> None:
@@ -75,18 +69,6 @@ def side(entry_path: str, only: set[str], store_dir: str) -> None:
         c4 = _cpu()
         cpu = dict(zip(PHASES, (c1 - c0, c2 - c1, c3 - c2, c4 - c3), strict=True))
         say(json.dumps({"name": s.name, "cpu": cpu, "ref": ref, "notes": notes, "faces": len(surface.faces)}))
-
-
-def snapshot(rev: str, into: Path) -> Path:
-    """REV's nestcraft, tasks and flows under `into`, laid out as the package imports them."""
-    raw = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "nestcraft", "tasks", "flows"],
-                         check=True, capture_output=True).stdout
-    with tarfile.open(fileobj=io.BytesIO(raw)) as tar:
-        tar.extractall(into / "x", filter="data")
-    (into / "x" / "nestcraft").rename(into / "nestcraft")
-    (into / "x" / "tasks").rename(into / "nestcraft" / "tasks")
-    (into / "x" / "flows").rename(into / "nestcraft" / "flows")
-    return into
 
 
 def run_side(cmd: list[str], tmp: Path) -> dict[str, dict]:

@@ -36,20 +36,21 @@ MODULES = ("obstacles", "labels", "free_space", "codes", "sheet", "textures", "g
 
 
 
-def export_base(rev: str, folder: Path) -> None:
+def export_base(rev: str, folder: Path, modules: tuple[str, ...] = MODULES) -> None:
     """The print modules of `rev` into `folder` (a module missing at `rev` is left out)."""
-    for mod in MODULES:
+    for mod in modules:
         r = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:tasks/print/{mod}.py"], capture_output=True,
                            text=True, check=False)
         if r.returncode == 0:
             (folder / f"{mod}.py").write_text(r.stdout)
 
 
-def use_base(folder: Path) -> None:
-    """Load the print modules in `folder` under their package names, before anything imports them."""
+def use_base(folder: Path, modules: tuple[str, ...] = MODULES) -> None:
+    """Load the print modules in `folder` under their package names (dependencies first), before anything
+    imports them."""
     import nestcraft.tasks.print  # noqa: F401  (the package itself is unchanged)
 
-    for mod in MODULES:
+    for mod in modules:
         path = folder / f"{mod}.py"
         if not path.exists():
             continue

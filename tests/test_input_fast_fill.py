@@ -9,21 +9,7 @@ import pytest
 from scipy import ndimage as ndi
 
 from nestcraft.tasks.input import morphology as morph
-
-
-def _slices_then_3d(mask: np.ndarray) -> np.ndarray:
-    """The slice fill as specified, with scipy: each axis's slices filled in-plane, then a 3-D fill."""
-    out = mask.copy()
-    for axis in range(3):
-        structure = np.zeros((3, 3, 3), bool)
-        index = [slice(None)] * 3
-        index[axis] = 1
-        structure[tuple(index)] = ndi.generate_binary_structure(2, 1)
-        widths = [(0, 0)] * 3
-        widths[axis] = (1, 1)
-        filled = ndi.binary_fill_holes(np.pad(out, widths), structure=structure)
-        out = filled[tuple(slice(1, -1) if a == axis else slice(None) for a in range(3))]
-    return ndi.binary_fill_holes(out)
+from tests.test_input_morphology import _scipy_fill  # the slice fill as specified, with scipy
 
 
 def _masks():
@@ -52,4 +38,4 @@ def _masks():
 def test_slice_fill_needs_no_3d_fill_after_it(name, mask):
     filled = morph.fill_holes(mask, "slices")
     np.testing.assert_array_equal(ndi.binary_fill_holes(filled), filled, err_msg=name)
-    np.testing.assert_array_equal(filled, _slices_then_3d(mask), err_msg=name)
+    np.testing.assert_array_equal(filled, _scipy_fill(mask, "slices"), err_msg=name)

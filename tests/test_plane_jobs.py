@@ -25,18 +25,14 @@ from nestcraft.tasks.cut.plane_search import (
     plane_key,
     search_planes,
 )
-from nestcraft.tasks.papermesh.approximate import approximate
-from nestcraft.workers import step_workers, submit, width
-from tests.test_cut import MM, bumpy, centroid_of, ellipsoid
-from tests.test_plane_search import BUDGET, DIRECTIONS
+from nestcraft.workers import step_workers, submit
+from tests.test_cut import MM, centroid_of
+from tests.test_plane_search import BUDGET, DIRECTIONS, _same, _search, two_children_level
 
 
 @pytest.fixture(scope="module")
 def level():
-    """A coarse outer around two children (as in test_plane_search): every plane cuts in a second or two."""
-    a = approximate(*bumpy((1.0, 0.9, 1.1)), BUDGET, MM)
-    kids = [ellipsoid((0.32, 0.36, 0.42), (-0.42, 0.0, 0.0)), ellipsoid((0.3, 0.34, 0.4), (0.42, 0.05, 0.0))]
-    return (a.vertices, a.faces), kids
+    return two_children_level()
 
 
 @dataclass(frozen=True)
@@ -75,23 +71,6 @@ class TwoPoses:
 
 def _order(level):
     return [tuple(c.direction) for c in candidates(DIRECTIONS, level[1], centroid_of(level[1])) if c.skip is None]
-
-
-def _search(level, accept, parallel, max_attempts=8):
-    outer, kids = level
-    args = (outer, kids, DIRECTIONS, centroid_of(kids), MM, BUDGET, max_attempts)
-    if not parallel:
-        return search_planes(*args, accept=accept)
-    with step_workers(2):
-        assert width() == 2
-        return search_planes(*args, accept=accept, submit=submit, window=width())
-
-
-def _same(a, b):
-    assert [(x.rank, x.reason) for x in a.attempts] == [(x.rank, x.reason) for x in b.attempts]
-    assert a.kept == b.kept
-    for p, q in zip(a.result.pieces, b.result.pieces, strict=True):
-        assert p.name == q.name and np.array_equal(p.vertices, q.vertices) and np.array_equal(p.faces, q.faces)
 
 
 def test_poses_in_parallel_choose_the_serial_cut(level):

@@ -38,11 +38,16 @@ class Reject:
         return (f"rejected (test): {np.round(n, 3).tolist()}" if hit else None), len(result.pieces)
 
 
-@pytest.fixture(scope="module")
-def level():
+def two_children_level():
+    """A coarse outer around two children: every plane cuts in a second or two."""
     a = approximate(*bumpy((1.0, 0.9, 1.1)), BUDGET, MM)
     kids = [ellipsoid((0.32, 0.36, 0.42), (-0.42, 0.0, 0.0)), ellipsoid((0.3, 0.34, 0.4), (0.42, 0.05, 0.0))]
     return (a.vertices, a.faces), kids
+
+
+@pytest.fixture(scope="module")
+def level():
+    return two_children_level()
 
 
 def _search(level, accept, max_attempts=8, parallel=False):

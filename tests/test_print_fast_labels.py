@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from nestcraft.tasks.print import labels
-from nestcraft.tasks.print.labels import CLEAR_MM, Label, Placer, _inward, _nearest_in, frame, ink_box
+from nestcraft.tasks.print.labels import CLEAR_MM, Placer, _inward, _nearest_in, frame, ink_box
+from tests.test_print_fast_snapshot import _label
 
 
 def _former_feasible(region: np.ndarray, a: float, b: float, angle_deg: float, clear: float) -> np.ndarray:
@@ -76,16 +77,6 @@ def test_feasible_polygons_and_candidates_are_the_former_ones():
                 assert labels._ordered(fixed, target) == _former_candidates(want, target)
                 assert labels._candidates(want, target) == _former_candidates(want, target)
     assert seen[True] > 100 and seen[False] > 100  # both answers are exercised
-
-
-def _label(rng, k: int) -> Label:
-    x, y = rng.uniform(0.0, 60.0, 2)
-    leader = None
-    if k % 3 == 0:
-        end = rng.uniform(-10.0, 70.0, 2)
-        leader = ((float(x) + 1.0, float(y)), (float(end[0]), float(end[1])))
-    return Label(str(rng.integers(1, 9999)), float(x), float(y), float(rng.choice([0.0, rng.uniform(-90, 90)])),
-                 float(rng.uniform(4.0, 10.0)), leader=leader)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

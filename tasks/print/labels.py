@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from itertools import chain
@@ -337,6 +338,20 @@ class Placer:
         return [(i, j) for i in range(math.floor((cx - r) / CELL_MM), math.floor((cx + r) / CELL_MM) + 1)
                 for j in cols]
 
+    def _near(self, cx: float, cy: float, r: float, get) -> Iterator:
+        """The item lists of the grid cells within `r` of (cx, cy) (`get`: the grid's `get`), the item that hit
+        last first when it is in a cell they reach (neighbouring tries meet the same one)."""
+        floor = math.floor
+        i0, i1 = floor((cx - r) / CELL_MM), floor((cx + r) / CELL_MM)
+        j0, j1 = floor((cy - r) / CELL_MM), floor((cy + r) / CELL_MM)
+        hint = self.last_hit
+        first = []
+        if hint >= 0:
+            h0, h1, g0, g1 = self.ranges[hint]
+            if h0 <= i1 and i0 <= h1 and g0 <= j1 and j0 <= g1:
+                first = [[hint]]
+        return chain(first, (get((i, j), ()) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)))
+
     def _hits(self, c, u, v, a: float, b: float, leader: bool) -> bool:
         """Whether an oriented box comes within GAP_MM of a placed box or leader (a leader: of a box).
 
@@ -349,16 +364,8 @@ class Placer:
         items, active, get = self.items, self.active, self.grid.get
         ab = a + b
         r = ab + GAP_MM
-        i0, i1 = math.floor((cx - r) / CELL_MM), math.floor((cx + r) / CELL_MM)
-        j0, j1 = math.floor((cy - r) / CELL_MM), math.floor((cy + r) / CELL_MM)
         seen = set()
-        hint = self.last_hit  # the item that hit last is tried first when it is in a cell this box reaches
-        if hint >= 0:
-            h0, h1, g0, g1 = self.ranges[hint]
-            first = [[hint]] if h0 <= i1 and i0 <= h1 and g0 <= j1 and j0 <= g1 else []
-        else:
-            first = []
-        for ks in chain(first, (get((i, j), ()) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1))):
+        for ks in self._near(cx, cy, r, get):
             for k in ks:
                 if k in seen or not active[k]:
                     continue
@@ -397,22 +404,13 @@ class Placer:
         own_v = a * abs(vx * ux + vy * uy) + b * abs(vx * vx + vy * vy)
         ab = a + b
         r = ab + GAP_MM
-        items, active, get, ranges = self.items, self.active, self.grid.get, self.ranges
+        items, active, get, near_cells = self.items, self.active, self.grid.get, self._near
         near = self.reaches.setdefault((ux, uy, vx, vy, a, b), {})  # item -> (ox, oy, squared reach)
         full: dict[int, tuple] = self.reaches.setdefault((ux, uy, vx, vy, a, b, 1), {})  # item -> axes' terms
-        floor = math.floor
 
         def hits(cx: float, cy: float) -> bool:
-            i0, i1 = floor((cx - r) / CELL_MM), floor((cx + r) / CELL_MM)
-            j0, j1 = floor((cy - r) / CELL_MM), floor((cy + r) / CELL_MM)
             seen = set()
-            hint = self.last_hit
-            if hint >= 0:
-                h0, h1, g0, g1 = ranges[hint]
-                first = [[hint]] if h0 <= i1 and i0 <= h1 and g0 <= j1 and j0 <= g1 else []
-            else:
-                first = []
-            for ks in chain(first, (get((i, j), ()) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1))):
+            for ks in near_cells(cx, cy, r, get):
                 for k in ks:
                     if k in seen or not active[k]:
                         continue

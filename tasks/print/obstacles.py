@@ -142,6 +142,15 @@ def _hit_pairs(snap: Snapshot, active: np.ndarray, pq: np.ndarray, pk: np.ndarra
     return pq[~apart]
 
 
+def _start(placer: Placer, n: int) -> tuple[np.ndarray, Snapshot | None, np.ndarray | None]:
+    """A batch test's start: N answers, all no hit yet, and the placer's snapshot and active flags (None,
+    None when there is nothing to test: no box, or no placed item)."""
+    hit = np.zeros(n, bool)
+    if n == 0 or not placer.items:
+        return hit, None, None
+    return hit, _snapshot(placer), np.asarray(placer.active, bool)
+
+
 def boxes_hit(placer: Placer, cx: np.ndarray, cy: np.ndarray, ux: np.ndarray, uy: np.ndarray, vx: np.ndarray,
               vy: np.ndarray, a: np.ndarray, b: np.ndarray, leader: bool, gap: float, cell: float,
               first: tuple[np.ndarray, ...] = ()) -> np.ndarray:
@@ -152,12 +161,9 @@ def boxes_hit(placer: Placer, cx: np.ndarray, cy: np.ndarray, ux: np.ndarray, uy
     default the centres; a leader's ends), where most boxes of a crowded page are taken, then the boxes
     still free meet all of their cells' obstacles: a hit in either is a hit of `_hits`, which visits those
     cells too."""
-    n = len(cx)
-    hit = np.zeros(n, bool)
-    if n == 0 or not placer.items:
+    hit, snap, active = _start(placer, len(cx))
+    if snap is None:
         return hit
-    snap = _snapshot(placer)
-    active = np.asarray(placer.active, bool)
     query = (cx, cy, ux, uy, vx, vy, a, b, a + b)
     grid = snap.box_grid if leader else snap.grid
     for points in first or (np.column_stack([cx, cy]),):
@@ -205,12 +211,9 @@ def same_boxes_hit(placer: Placer, cx: np.ndarray, cy: np.ndarray, axes: list[tu
     """(N,) bool: `Placer._hits` of label boxes of one size (half extents a, b) at centres cx, cy, box i on
     the axes `axes[which[i]]` ((u, v) unit vectors, as `labels.frame`). With one size and a few axes, the
     terms of each test that do not depend on the box's centre are found once per item and axes."""
-    n = len(cx)
-    hit = np.zeros(n, bool)
-    if n == 0 or not placer.items:
+    hit, snap, active = _start(placer, len(cx))
+    if snap is None:
         return hit
-    snap = _snapshot(placer)
-    active = np.asarray(placer.active, bool)
     ox, oy, oux, ouy, ovx, ovy = snap.cols[:6]
     r = float(a) + float(b) + gap
     for k, (u, v) in enumerate(axes):
