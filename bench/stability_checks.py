@@ -1,14 +1,14 @@
 """Per-check figures of the stability step on a built store: steps simulated, CPU seconds and verdict of every
 `check_stability` call that `bench/profile_steps.py --steps cut` makes (both poses of every plane attempt).
 
-    .venv/bin/python bench/stability_checks.py STORE [--only head,brain] [--full] [--former REV] [--stop-early]
+    .venv/bin/python bench/stability_checks.py STORE [--only head,brain] [--full] [--former REV]
 
 `--full` turns the early rest stop off (every check runs all its steps), so a before/after pair can be taken in
 one run; the verdict lines must then match. `--former REV` runs the stability modules as committed at REV
 (`git show`, loaded in their place), for a before/after pair of back-to-back runs; `--former-cut REV` the cut
-modules too (geometry, plane search and step), so the whole cut step's CPU can be compared. `--stop-early` has the
-plane search's checks skip the opened pose when the assembled one fails (`check_assembly(stop_early=True)`),
-`--opened-first` with the opened pose simulated first. Prints one row per check and the totals.
+modules too (geometry, plane search and step), so the whole cut step's CPU can be compared. The plane search
+simulates each pose on its own, the opened one first, a failing one stopped once it failed (`fail_fast`).
+Prints one row per check and the totals.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def _cpu() -> float:
 
 
 def main() -> None:
-    flags = {"--full", "--stop-early", "--opened-first"}
+    flags = {"--full"}
     full = "--full" in sys.argv
     argv = [a for a in sys.argv[1:] if a not in flags]
     if "--former" in argv:
@@ -62,19 +62,10 @@ def main() -> None:
         del argv[at : at + 2]
     import profile_steps
 
+    import nestcraft.tasks.cut.level_cut as level_cut
     from nestcraft.tasks.stability import assembly
 
     original = assembly.check_stability
-    if "--stop-early" in sys.argv:
-        whole = assembly.check_assembly
-        first = "opened" if "--opened-first" in sys.argv else "assembled"
-
-        def early(*args, **kwargs):
-            return whole(*args, stop_early=True, first=first, **kwargs)
-
-        import nestcraft.tasks.cut.level_cut as level_cut
-
-        level_cut.check_assembly = early
 
     def logged(*args, **kwargs):
         if full and "rest_s" in original.__code__.co_varnames:
@@ -86,7 +77,7 @@ def main() -> None:
         profile_steps.say("check", *ROWS[-1][:5], f"{ROWS[-1][3]:.2f}", "; ".join(res.failures)[:200])
         return res
 
-    assembly.check_stability = logged
+    assembly.check_stability = level_cut.check_stability = logged  # the cut step's poses call it directly
     sys.argv = [sys.argv[0], argv[0], "--steps", "cut", *argv[1:]]
     profile_steps.main()
     steps = sum(r[1] for r in ROWS)
