@@ -1,7 +1,7 @@
 """Which plane opens a level: the ranked views are tried in order until one cuts validly and is accepted.
 
 `candidates` walks the viewpoint ranking as the search visits it: planes that cut every child evenly first
-(`even_first`), duplicates (d and -d give one plane) and the first `start` distinct planes passed over, and
+(`even_planes.even_first`), duplicates (d and -d give one plane) and the first `start` distinct planes passed over, and
 a `precheck` that rejects a plane before cutting. `try_plane` is one attempt: the cut with its fallbacks
 (convex cavities, then shared cavities) and the `accept` test after (the stability check).
 Its two phases run on their own too, so that worker processes can share an attempt: `cut_plane` (the
@@ -21,7 +21,7 @@ import numpy as np
 
 from nestcraft.errors import BudgetError, MeshError, NestingError, Stopped
 from nestcraft.tasks.cut.envelope import CutResult, cut_level
-from nestcraft.tasks.cut.even_planes import even_first
+from nestcraft.tasks.cut.even_planes import even_order
 from nestcraft.tolerances import TOL
 
 DUPLICATE_PLANE_DEG = 5.0  # directions closer than this (up to sign) give the same plane
@@ -79,13 +79,19 @@ class Posed(Protocol):
 
 def candidates(ranking_directions: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
                point: np.ndarray | Callable[[np.ndarray], np.ndarray], start: int = 0,
-               precheck: Callable[[np.ndarray], str | None] | None = None) -> list[Candidate]:
+               precheck: Callable[[np.ndarray], str | None] | None = None, limit: int | None = None
+               ) -> list[Candidate]:
     """Every direction of the ranking in the order the search visits it, each marked cut or passed over:
     even cuts first (unless `start` asks for a given view), a zero direction, one whose plane matches an
     already seen one (within DUPLICATE_PLANE_DEG, up to sign), the first `start` distinct planes, and what
-    `precheck(normal)` rejects are passed over."""
+    `precheck(normal)` rejects are passed over. With a `limit` the walk ends at the `limit`-th plane to cut (a
+    search stops there): the directions after it are not judged, which is most of the work (placing each plane,
+    its prechecks) when the first planes of the ranking cut."""
+    if limit is not None and limit <= 0:
+        return []
     D = np.asarray(ranking_directions, float).reshape(-1, 3)
-    order = even_first(D, children, point) if start == 0 and len(children) > 1 else range(len(D))
+    order = even_order(D, children, point) if start == 0 and len(children) > 1 else range(len(D))
+    cuts = 0
     cos_dup = np.cos(np.radians(DUPLICATE_PLANE_DEG))
     out: list[Candidate] = []
     seen: list[tuple[int, np.ndarray]] = []
@@ -105,6 +111,9 @@ def candidates(ranking_directions: np.ndarray, children: list[tuple[np.ndarray, 
             continue
         why = precheck(d) if precheck is not None else None
         out.append(Candidate(int(i), d, f"skipped: {why}" if why else None))
+        cuts += not why
+        if limit is not None and cuts >= limit:
+            break
     return out
 
 

@@ -8,7 +8,7 @@ towards the back cut all five children at 33 % or more; the cut along one of the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -30,8 +30,18 @@ def even_first(D: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
     once). A child cut near its tip rests in a shallow bowl of the bottom piece once the lid is lifted, and
     tilts or rolls out of it (Colin27's thalamus at 180 mm: 15 % of it in the bowl, tilted 12 to 24 degrees;
     the best planes cut all five children at 33 % or more)."""
+    return list(even_order(D, children, point, share))
+
+
+def even_order(D: np.ndarray, children: list[tuple[np.ndarray, np.ndarray]],
+               point: np.ndarray | Callable[[np.ndarray], np.ndarray], share: float = EVEN_SHARE) -> Iterator[int]:
+    """`even_first`'s order, each direction judged only when the walk reaches it: a search that has found its
+    planes among the first directions never judges the rest (each judgement places the plane, `point(d)`)."""
     later = []
-    for d in D:
+    for i, d in enumerate(D):
         s = cut_shares(children, d, point(d) if callable(point) else point) if np.linalg.norm(d) > 0 else 0.0
-        later.append(0.0 < s < share)
-    return sorted(range(len(D)), key=lambda i: later[i])
+        if 0.0 < s < share:
+            later.append(i)
+        else:
+            yield i
+    yield from later

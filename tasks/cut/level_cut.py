@@ -20,7 +20,7 @@ import dataclasses
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -202,9 +202,15 @@ class LevelPlanes:
     directions: np.ndarray
     ground: float  # table height, model units
     on_table: float  # ON_TABLE_MM in model units
+    _points: dict = field(default_factory=dict, repr=False, compare=False)  # point_for's, by direction
 
     def point_for(self, n: np.ndarray) -> np.ndarray:
-        return plane_point(self.kids, n, self.point)
+        """`plane_point` of the plane with normal `n` (placed once per direction: the order, the precheck and
+        the cut all ask)."""
+        key = np.asarray(n, float).tobytes()
+        if key not in self._points:
+            self._points[key] = plane_point(self.kids, n, self.point)
+        return self._points[key]
 
     def precheck(self, n: np.ndarray) -> str | None:
         """Why a plane is passed over before cutting: it misses a child, or the top piece reaches the table."""
@@ -220,9 +226,9 @@ class LevelPlanes:
     def calls(self, start: int, max_attempts: int, mm_per_unit: float, face_budget: int, tol=TOL,
               min_gap_mm: float | None = None) -> list[dict]:
         """The `cut_plane` calls of the planes the search cuts, in its order (`plane_search.plane_call`)."""
-        visits = candidates(self.directions, self.kids, self.point_for, start, self.precheck)
+        visits = candidates(self.directions, self.kids, self.point_for, start, self.precheck, limit=max_attempts)
         return [plane_call(self.outer, self.kids, c.rank, c.direction, self.point_for(c.direction), mm_per_unit,
-                           face_budget, tol, min_gap_mm) for c in visits if c.skip is None][:max(0, max_attempts)]
+                           face_budget, tol, min_gap_mm) for c in visits if c.skip is None]
 
 
 def level_planes(outer: tuple[np.ndarray, np.ndarray], children: dict[str, tuple[np.ndarray, np.ndarray]],

@@ -273,10 +273,8 @@ def search_planes(
 
     Raises NestingError listing every reason when no attempted plane works.
     """
-    visits = candidates(ranking_directions, children, point, start, precheck)
-    cut_at = [k for k, c in enumerate(visits) if c.skip is None][:max(0, max_attempts)]
-    if len(cut_at) == max_attempts:  # the search stops after its last allowed cut
-        visits = visits[: cut_at[-1] + 1] if cut_at else []
+    visits = candidates(ranking_directions, children, point, start, precheck, limit=max(0, max_attempts))
+    cut_at = [k for k, c in enumerate(visits) if c.skip is None]  # the walk ends at the last allowed cut
 
     test = accept if accept is None or isinstance(accept, Posed) else Whole(accept)
     width = max(1, int(window)) if submit is not None else 1
