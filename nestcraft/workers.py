@@ -29,6 +29,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from contextvars import ContextVar
 
+from nestcraft.api_server import yield_to_work
+
 # Imported once by the fork server, so each worker starts with them loaded (no GL context, no Prefect run;
 # dask.array is what xarray imports at its first Dataset: 0.5 s of CPU that each worker would pay again).
 PRELOAD = ["numpy", "trimesh", "xarray", "dask.array", "zarr", "prefect", "nestcraft.flows.build"]
@@ -118,7 +120,9 @@ class StepPool:
 @contextmanager
 def step_workers(workers: int | None = None) -> Iterator[StepPool]:
     """The pool for the step calls made inside the block: an open one (e.g. opened by the CLI to start its
-    workers during Prefect's start-up) is reused, else one of `workers` processes is opened and closed."""
+    workers during Prefect's start-up) is reused, else one of `workers` processes is opened and closed. The
+    ephemeral API server, started by then, runs behind the block's work (`api_server.yield_to_work`)."""
+    yield_to_work()
     current = _POOL.get()
     if current is not None and (workers is None or workers == current.workers):
         yield current
