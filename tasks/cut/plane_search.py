@@ -190,6 +190,16 @@ class _Plan:
     def first_unknown(self) -> int:
         return next((j for j in range(self.n) if not self.known(j)), self.n)
 
+    def reserved(self) -> int:
+        """Workers kept free for the plane the answer waits for: while its cut runs, one for each of its poses
+        after the first (the cut's own worker takes that one), so that all its poses start together the moment
+        the cut ends, instead of one waiting behind a speculative job that started in the meantime (Colin27's
+        head: its 3 s assembled pose waited 1 s behind an offered cut of the brain)."""
+        first = self.first_unknown()
+        if first >= self.n or (first, CUT) not in self.running:
+            return 0
+        return max(0, sum((first, n) not in self.launched for n in self.poses) - 1)
+
     def ready(self) -> list[tuple[int, int, str]]:
         """The jobs that may start as (urgency, plane, phase), most urgent first. A job *leads* its plane when
         it is the plane's cut or its first pose not yet known to stand; a later pose *trails* (it counts only
@@ -309,9 +319,11 @@ def search_planes(
                     os.remove(token)
             spare = [job for job in spare if not job.done()]
             blocked = False  # speculative work waits for an idle worker
-            while sum(plan.needed(*key) for key in plan.running) + len(spare) < width:
+            while (busy := sum(plan.needed(*key) for key in plan.running) + len(spare)) < width:
                 nxt = next(iter(plan.ready()), None)
                 if nxt is None or nxt[0] >= SPECULATIVE:  # an offered cut goes before this search's guesses
+                    if busy + plan.reserved() >= width:  # kept for the poses of the cut that runs: no guess
+                        break
                     if tokens is not None and idle is not None and idle() <= 0:
                         blocked = True
                         break
