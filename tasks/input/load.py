@@ -1,7 +1,8 @@
 """Input step (paper step a): read a structure from a mesh file or a segmentation volume, check it, store it.
 
-Meshes (STL, OBJ, PLY, OFF, GLB) are read with trimesh, welded, and checked: components, holes, non-manifold
-edges, genus, volume, self-intersections. Small holes are closed (and reported); a mesh with large holes,
+Meshes (STL, OBJ, PLY, OFF, GLB) are read with trimesh (plain OFF, PLY and binary STL files by
+`geometry.mesh_io`, which gives trimesh's arrays without importing it), welded, and checked: components, holes,
+non-manifold edges, genus, volume, self-intersections. Small holes are closed (and reported); a mesh with large holes,
 non-manifold edges, NaN coordinates or no faces is refused with an error naming the file and the problem.
 """
 
@@ -11,15 +12,14 @@ import dataclasses
 import hashlib
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-import xarray as xr
 
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, MeshError
-from nestcraft.geometry.measure import face_cross
-from nestcraft.geometry.solids import to_manifold
+from nestcraft.geometry.measure import face_cross, signed_volume
+from nestcraft.geometry.mesh_io import read_plain_mesh
 from nestcraft.geometry.topology import unique_edges, weld
 from nestcraft.hashing import file_digest
 from nestcraft.meshcheck import MeshReport, mesh_report
@@ -28,6 +28,9 @@ from nestcraft.tasks.input import known_reports
 from nestcraft.tasks.input.sniff import check_binary_stl, check_not_other_format, check_off_counts
 from nestcraft.tolerances import TOL
 from nestcraft.workers import run_logger
+
+if TYPE_CHECKING:  # trimesh and xarray load at first use: a plain mesh file needs no trimesh at all
+    import xarray as xr
 
 MESH_SUFFIXES = {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".gii", ".gii.gz", ".fif"}
 SMALL_HOLE_FRAC = 0.15  # a hole is "small" (closed automatically) if its perimeter is under 15 % of the diagonal
@@ -88,11 +91,19 @@ def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndar
 
 
 def _read_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
-    """STL/OBJ/PLY/OFF/GLB via trimesh, without processing (no welding, no reordering)."""
+    """STL/OBJ/PLY/OFF/GLB via trimesh, without processing (no welding, no reordering); a plain OFF, PLY or
+    binary STL by `read_plain_mesh`, which gives the same arrays without importing trimesh."""
     if suffix == ".stl":
         check_binary_stl(path)
     if suffix == ".off":
         check_off_counts(path)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # corrupt files make numpy and trimesh warn before they raise
+        plain = read_plain_mesh(path, suffix)
+    if plain is not None:
+        return plain
+    import trimesh
+
     try:
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # corrupt files make numpy and trimesh warn before they raise
@@ -262,6 +273,8 @@ def flat_base(vertices: np.ndarray, faces: np.ndarray, height_mm: float, source:
     """The closed surface cut by the horizontal plane `height_mm` above its lowest point, the part above
     kept and capped flat (manifold3d, double precision): a base for the model to stand on, e.g. for a
     head that ends in a rounded neck."""
+    from nestcraft.geometry.solids import to_manifold  # manifold3d: only for a flat base
+
     V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
     solid = to_manifold(V, F, f"{source} (flat base)", double=True)
     z0 = float(V[:, 2].min()) + height_mm
@@ -380,7 +393,14 @@ def _prepare(vertices: np.ndarray, faces: np.ndarray, source: str, allow_open: b
 
 
 def _orient_outward(vertices: np.ndarray, faces: np.ndarray, repairs: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Consistent winding (trimesh's repair), then outward if closed; what was done goes into `repairs`."""
+    """Consistent winding (trimesh's repair), then outward if closed; what was done goes into `repairs`.
+
+    A mesh that needs neither (`_needs_no_orienting`: the usual case) is returned as it is without building
+    a trimesh.Trimesh, which is what trimesh would return for it."""
+    if _needs_no_orienting(vertices, faces):
+        return np.array(vertices, float), np.array(faces, np.int64)
+    import trimesh
+
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
@@ -394,12 +414,43 @@ def _orient_outward(vertices: np.ndarray, faces: np.ndarray, repairs: list[str])
     return vertices, faces
 
 
+def _needs_no_orienting(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether trimesh would find the mesh consistently wound and, if watertight, of positive volume (so
+    `_orient_outward` changes nothing); False when unsure, and trimesh decides.
+
+    trimesh's tests (`graph.is_watertight`): watertight when every edge is used by exactly two faces; the
+    winding consistent when every edge used by exactly two faces runs one way in one and the other way in
+    the other. A volume within rounding of zero, or an edge from a vertex to itself, is left to trimesh."""
+    if len(faces) == 0:
+        return False
+    edges = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    if (edges[:, 0] == edges[:, 1]).any():
+        return False
+    forward = edges[:, 0] < edges[:, 1]
+    key = np.where(forward, edges[:, 0], edges[:, 1]) * np.int64(len(vertices)) + np.where(
+        forward, edges[:, 1], edges[:, 0])
+    order = np.argsort(key, kind="stable")
+    key, forward = key[order], forward[order]
+    first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    counts = np.diff(np.r_[first, len(key)])
+    pairs = first[counts == 2]
+    if (forward[pairs] == forward[pairs + 1]).any():  # an edge run the same way by both its faces
+        return False
+    if not (counts == 2).all():  # not watertight: trimesh leaves a consistent open mesh as it is
+        return True
+    volume = signed_volume(vertices, faces)
+    scale = float(np.ptp(vertices, axis=0).max()) ** 3
+    return bool(volume > 1e-9 * scale)
+
+
 def surface_dataset(surface: LoadedSurface, name: str, source_sha256: str) -> xr.Dataset:
     """The `surface` artifact: vertices, faces and the check report as attributes.
 
     Content-addressed: the source is recorded by its bytes' hash, not its path, so moving a catalog
     folder changes nothing downstream.
     """
+    import xarray as xr
+
     return xr.Dataset(
         {
             "vertices": (("vertex", "xyz"), surface.vertices.astype(np.float64)),

@@ -22,7 +22,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 from fpdf import FPDF
 from fpdf.drawing import DeviceRGB, PaintedPath
 from fpdf.enums import PathPaintRule
@@ -525,6 +524,8 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
         info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs),
                          ink_legend=ink_legend if texture_refs else None, parents=parents, guide=guide)
         data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
+    import xarray as xr  # at first use: `write_pdf` alone needs no xarray
+
     ds = xr.Dataset({"pdf": (("byte",), data)},
                     attrs={"name": title, "net": net_ref, "pages": info.pages, "sheets": info.sheets,
                            "guide_pages": info.guide_pages,
