@@ -83,6 +83,30 @@ def decode_ids(image: np.ndarray) -> np.ndarray:
     return np.where(background, 0, np.where(valid & (ids > 0), ids, -1))
 
 
+_RG = np.arange(1 << 16)
+_CODE_B = _check_byte(_RG & 255, _RG >> 8).astype(np.uint8)  # per R | G << 8: the blue byte of a valid code
+_CODE_B[0] = 0  # R = G = 0 is the background only when B is 0 too (black, as cleared)
+
+
+def count_ids(images: np.ndarray, n_faces: int) -> np.ndarray:
+    """(N, n_faces + 1) int64 pixels per face id (column 0: background) of code images (N, H, W, 3) uint8.
+
+    The counts of `decode_ids` (blended pixels and ids past `n_faces` left out), from two 64 K-entry tables
+    indexed by R | G << 8 (the valid blue byte; the bin) instead of per-pixel int64 arithmetic, all images in
+    one `bincount`.
+    """
+    n = len(images)
+    flat = np.ascontiguousarray(images).reshape(n, -1, 3)
+    rg = flat[..., 0].astype(np.uint16)
+    rg |= flat[..., 1].astype(np.uint16) << 8
+    bins = np.minimum(_RG, n_faces + 1)  # id -> its column; ids past n_faces -> the dropped column n_faces + 1
+    column = bins[rg]
+    column[_CODE_B[rg] != flat[..., 2]] = n_faces + 1  # blended (or unknown) codes
+    column += (np.arange(n) * (n_faces + 2))[:, None]
+    counts = np.bincount(column.ravel(), minlength=n * (n_faces + 2)).reshape(n, n_faces + 2)
+    return counts[:, :-1]
+
+
 def _face_id_scene(vertices: np.ndarray, faces: np.ndarray):
     import pyrender
     import trimesh
@@ -96,6 +120,31 @@ def _face_id_scene(vertices: np.ndarray, faces: np.ndarray):
     scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1.0, 1.0, 1.0])
     scene.add(pyrender.Mesh.from_trimesh(mesh, smooth=False))
     return scene
+
+
+def _read_colour(renderer) -> tuple[np.ndarray, None]:
+    """pyrender's `Renderer._read_main_framebuffer` (0.1.45) for an RGB render, without the depth buffer
+    (its resolve, read-back and linearisation: a fifth of a face-id render's CPU): the same colour pixels."""
+    from OpenGL import GL
+
+    width, height = renderer._main_fb_dims
+    GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, renderer._main_fb_ms)
+    GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, renderer._main_fb)
+    GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+    GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, renderer._main_fb)
+    buf = GL.glReadPixels(0, 0, width, height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+    return np.flip(np.frombuffer(buf, dtype=np.uint8).reshape((height, width, 3)), axis=0), None
+
+
+def colour_renderer(size: int):
+    """A pyrender offscreen renderer of `size` x `size` RGB images whose renders return (colour, None): the
+    depth buffer is never read (only this module's renderers are changed, not pyrender's class)."""
+    import pyrender
+
+    renderer = pyrender.OffscreenRenderer(size, size)
+    inner = renderer._renderer
+    inner._read_main_framebuffer = lambda scene, flags: _read_colour(inner)
+    return renderer
 
 
 def face_areas_per_view(vertices: np.ndarray, faces: np.ndarray, directions: np.ndarray, size: int = 256
@@ -120,13 +169,11 @@ def face_areas_per_view(vertices: np.ndarray, faces: np.ndarray, directions: np.
         key = (threading.get_ident(), size)  # an EGL context is current in the thread that made it
         renderer = _RENDERERS.get(key)
         if renderer is None:
-            renderer = _RENDERERS[key] = pyrender.OffscreenRenderer(size, size)
+            renderer = _RENDERERS[key] = colour_renderer(size)
         for k, d in enumerate(np.asarray(directions, float)):
             scene.set_pose(camera, look_at(centre + distance * d, centre))
             colour, _ = renderer.render(scene, flags=pyrender.RenderFlags.FLAT)
-            ids = decode_ids(colour)
-            ids = ids[(ids >= 0) & (ids <= len(faces))]
-            counts[k] = np.bincount(ids, minlength=len(faces) + 1)
+            counts[k] = count_ids(colour[None], len(faces))[0]
     return counts
 
 
