@@ -192,6 +192,7 @@ class RayField:
         self.directions = np.asarray(directions, float)
         self._starts: dict[float, np.ndarray] = {}
         self._directions32: np.ndarray | None = None
+        self._rows: np.ndarray | None = None
 
     def start(self, start: float) -> np.ndarray:
         """(P, 3) float64 origins moved `start` mm along their rays: o + start * d."""
@@ -199,10 +200,17 @@ class RayField:
             self._starts[start] = self.origins + start * self.directions
         return self._starts[start]
 
+    def rows(self) -> np.ndarray:
+        """(P, 3) float64 directions, C order: a ray's direction contiguous (a column-major field, as
+        `inflation_rays` gives, copied once, not per cast's gather of the hit rows)."""
+        if self._rows is None:
+            self._rows = np.ascontiguousarray(self.directions)
+        return self._rows
+
     def directions32(self) -> np.ndarray:
         """(P, 3) float32 directions, C order (as Embree takes them)."""
         if self._directions32 is None:
-            self._directions32 = np.ascontiguousarray(self.directions, np.float32)
+            self._directions32 = self.rows().astype(np.float32)
         return self._directions32
 
 
@@ -222,7 +230,7 @@ def cast(caster: Caster, origins: np.ndarray | RayField, directions: np.ndarray 
     leaving = np.zeros(len(face), bool)
     # row-major operands, as ever: einsum's sums (and so the sign of a grazing hit) depend on the layout
     leaving[on] = np.einsum("pj,pj->p", np.ascontiguousarray(caster.normals.take(face.take(on), axis=0)),
-                            np.ascontiguousarray(d.take(on, axis=0))) > 0
+                            np.ascontiguousarray(field.rows().take(on, axis=0))) > 0
     depth = np.where(leaving, start, start + t)
     hit &= depth <= stop
     return hit, np.where(hit, depth, np.nan).astype(np.float32)
