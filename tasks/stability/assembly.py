@@ -611,16 +611,29 @@ def _run(pb, client, ids, steps, gravity, rest_from: int | None = None, rest_ste
             pb.setGravity(*(gravity * min(1.0, (step + 1) / ramp)).tolist(), physicsClientId=client)
         pb.stepSimulation(physicsClientId=client)
         if step < SUPPORT_STEPS:
-            for k, b in enumerate(ids[:-1]):
-                for c in pb.getContactPoints(bodyA=b, physicsClientId=client):
-                    mine = c[1] == b  # the normal points from body B to body A
-                    if (c[7][2] if mine else -c[7][2]) > 0:  # the other body pushes this one up
-                        force[k, index[c[2] if mine else c[1]]] += c[9]
+            _add_support(force, index, ids, pb.getContactPoints(physicsClientId=client))
     pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
     if simulated < steps and failed_at is None:
         pos, quat = _extrapolate(pos, quat, window, simulated, steps)
     support = np.where(force.max(axis=1) > 0, force.argmax(axis=1), -1)
     return pos, quat, support, simulated, failed_at
+
+
+def _add_support(force: np.ndarray, index: dict[int, int], ids: list[int], contacts: tuple) -> None:
+    """Add one step's upward contact forces to `force` (B, B+1): row k sums the normal forces of the contacts
+    in which another body (column) pushes body k up.
+
+    `contacts` is the world's whole list (one `getContactPoints` query a step): pybullet lists a body's own
+    query in the same order, with the body as A (the normal, from B to A, negated when it was B), so each
+    row is summed in the same order, hence bitwise the same as from one query per body.
+    """
+    for k, b in enumerate(ids[:-1]):
+        for c in contacts:
+            if c[1] == b:
+                if c[7][2] > 0:  # the normal points from body B to body A: the other body pushes this one up
+                    force[k, index[c[2]]] += c[9]
+            elif c[2] == b and c[7][2] < 0:
+                force[k, index[c[1]]] += c[9]
 
 
 def _quiet(pos: np.ndarray, quat: np.ndarray) -> bool:

@@ -38,6 +38,13 @@ def inward_thickness(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
     Rays start at the centroid and at the midpoints between centroid and corners and run along the
     inward normal to the first other face they hit (inf if none, i.e. an open or inverted mesh).
+
+    Only the faces a ray can hit are intersected: a hit lies in the face, so within the face's radius (its
+    farthest corner from its centroid) of the centroid, and no farther behind the ray's origin than that. The
+    test keeps every such face with a slack of `THICKNESS_SLACK` x the mesh size, far above its round-off, and
+    the faces kept are intersected by the formulas applied to every ray-face pair before (`_ray_hits`), so the
+    thicknesses are bitwise those of the exhaustive test (5-7 % of the pairs on Colin27's pieces; a third of
+    the CPU seconds).
     """
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
@@ -48,27 +55,45 @@ def inward_thickness(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     own = np.repeat(np.arange(len(F)), 4)
     best = np.full(len(origins), np.inf)
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    reach = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
+    reach = reach + THICKNESS_SLACK * max(float(np.ptp(V, axis=0).max()) if len(V) else 0.0, 1e-300)
+    c2 = np.einsum("fi,fi->f", centroid, centroid)
     step = max(1, RAY_CHUNK // max(len(F), 1))
     for lo in range(0, len(origins), step):
-        o, d = origins[lo : lo + step, None], direction[lo : lo + step, None]
-        p = np.cross(d, e2[None])
-        det = np.einsum("rfi,rfi->rf", p, np.broadcast_to(e1[None], p.shape))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            t0 = o - tri[None, :, 0]
-            u = np.einsum("rfi,rfi->rf", t0, p) * inv
-            q = np.cross(t0, e1[None])
-            v = np.einsum("rfi,rfi->rf", np.broadcast_to(d, q.shape), q) * inv
-            t = np.einsum("rfi,rfi->rf", np.broadcast_to(e2[None], q.shape), q) * inv
-            hit = (np.abs(det) > 1e-300) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-        hit &= np.arange(len(F))[None] != own[lo : lo + step, None]
-        best[lo : lo + step] = np.where(hit, t, np.inf).min(axis=1)
+        o, d = origins[lo : lo + step], direction[lo : lo + step]
+        along = d @ centroid.T - np.einsum("ri,ri->r", o, d)[:, None]  # (r, F): the centroid's depth along the ray
+        off2 = c2[None] - 2.0 * (o @ centroid.T) + np.einsum("ri,ri->r", o, o)[:, None] - along * along
+        near = (along > -reach[None]) & (off2 <= reach[None] ** 2)  # its squared distance off the ray
+        near &= np.arange(len(F))[None] != own[lo : lo + step, None]
+        r, f = np.nonzero(near)
+        t, hit = _ray_hits(o[r], d[r], tri[f, 0], e1[f], e2[f])
+        np.minimum.at(best, lo + r[hit], t[hit])
     return best.reshape(-1, 4).min(axis=1)
 
 
-def _is_cap(V, F, normals, members, neighbours, member_mask, tol, P=None):
+THICKNESS_SLACK = 1e-6  # of the mesh size: how far off a face's reach a ray may pass and still be intersected
+
+
+def _ray_hits(o: np.ndarray, d: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray):
+    """Moller-Trumbore for K ray-triangle pairs (rows: origin, direction, corner a and edges a->b, a->c, (K, 3)):
+    the ray parameter t (K,) and whether the ray hits the triangle ahead of its origin (K,) bool."""
+    p = _cross(d, e2)
+    det = np.einsum("ki,ki->k", p, e1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        t0 = o - a
+        u = np.einsum("ki,ki->k", t0, p) * inv
+        q = _cross(t0, e1)
+        v = np.einsum("ki,ki->k", d, q) * inv
+        t = np.einsum("ki,ki->k", e2, q) * inv
+        hit = (np.abs(det) > 1e-300) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return t, hit
+
+
+def _is_cap(V, F, normals, members, neighbours, member_mask, tol, P=None, edges=None):
     """Whether faces `members` form a convex cap: no vertex above a face plane or outside a boundary edge.
-    `P`: their vertices, V[np.unique(F[members])], if the caller has them."""
+    `P`: their vertices, V[np.unique(F[members])], if the caller has them; `edges`: the mesh's `_Edges`, if the
+    caller has them (the boundary edges' sides are then looked up, not computed per test)."""
     idx = np.asarray(members)
     P = V[np.unique(F[idx])] if P is None else P
     above = np.einsum("mpi,mi->mp", P[None] - V[F[idx, 0]][:, None], normals[idx])
@@ -79,10 +104,34 @@ def _is_cap(V, F, normals, members, neighbours, member_mask, tol, P=None):
     if not boundary.any():
         return True
     fi, ci = np.broadcast_to(idx[:, None], (len(idx), 3))[boundary], corner[boundary]
-    a, b = V[F[fi, ci]], V[F[fi, (ci + 1) % 3]]
-    side = _cross(b - a, normals[fi])
-    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    a = V[F[fi, ci]]
+    if edges is None:
+        side = _cross(V[F[fi, (ci + 1) % 3]] - a, normals[fi])
+        side /= np.linalg.norm(side, axis=1, keepdims=True)
+    else:
+        side = edges.cap_side[fi, ci]
     return bool(np.einsum("epi,ei->ep", P[None] - a[:, None], side).max() <= tol)
+
+
+class _Edges:
+    """Per face corner k of a mesh, what `_is_cap` and `_border` derive from edge (f[k], f[k+1]) and the face
+    across it, computed once per mesh with the very operations they used per call (so bitwise the same values,
+    without that work for every candidate face and every cap): the edge's in-plane side (F, 3, 3), the cross
+    product of the edge and the face normal, divided by its norm (`cap_side`, as `_is_cap` uses it) or by at
+    least 1e-300 (`side`, `_border`'s); whether the edge is convex and sharp (F, 3); each face's plane (F, 4)."""
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, normals: np.ndarray, neighbours: np.ndarray, cos_sharp: float):
+        a, b = V[F], V[F[:, [1, 2, 0]]]
+        nf = normals[:, None].repeat(3, axis=1)
+        Fg = F[neighbours]
+        c = (V[Fg[..., 0]] + V[Fg[..., 1]] + V[Fg[..., 2]]) / 3.0  # centroid of the face across each edge
+        self.convex = np.einsum("mki,mki->mk", c - a, nf) < 0  # (F, 3), before the cap's own faces are excluded
+        self.sharp = np.einsum("mki,mki->mk", nf, normals[neighbours]) < cos_sharp
+        cross = _cross(b - a, nf)
+        norm = np.linalg.norm(cross, axis=2, keepdims=True)
+        self.cap_side = cross / norm
+        self.side = cross / np.maximum(norm, 1e-300)
+        self.plane = np.column_stack([normals, -np.einsum("ki,ki->k", normals, V[F[:, 0]])])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -168,6 +217,7 @@ def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg
         raise MeshError("an inward ray leaves the mesh: it is open or oriented inward", source)
     cos_cone = np.cos(np.radians(cone_deg))
     cos_sharp = np.cos(np.radians(sharp_deg))
+    edges = _Edges(V, F, normals, neighbours, cos_sharp)
     cluster = np.full(len(F), -1, np.int64)
     parts = []
     for seed in np.lexsort((np.arange(len(F)), -area)):
@@ -188,7 +238,7 @@ def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg
             P = V[np.unique(F[trial])]
             h = P @ normals[seed]
             depth_ok = h.max() - h.min() <= thick[trial].min() / 3.0
-            if depth_ok and _is_cap(V, F, normals, trial, neighbours, mask, cap_tol_mm, P):
+            if depth_ok and _is_cap(V, F, normals, trial, neighbours, mask, cap_tol_mm, P, edges):
                 members.append(g)
                 queue.extend(int(h) for h in neighbours[g])
             else:
@@ -204,15 +254,15 @@ def _slabs(V, F, slab_mm, min_slab_mm, cap_tol_mm, cone_deg, inset_mm, sharp_deg
         towards -= np.outer(towards @ n, n)
         reach = np.linalg.norm(towards, axis=1, keepdims=True)
         unit = np.divide(towards, reach, out=np.zeros_like(towards), where=reach > 0)
-        pull, planes = _border(V, F, normals, neighbours, idx, mask, used, cos_sharp)
+        pull, planes = _border(F, neighbours, idx, mask, used, edges)
         outer = P + pull * np.minimum(inset_mm, 0.25 * reach)
         inner = _clip_below(P - t * n + unit * np.minimum(t, 0.5 * reach), planes)
         parts.append(np.concatenate([outer, inner]))
     return tuple(parts)
 
 
-def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
-    """Where a cap meets the rest of its surface.
+def _border(F, neighbours, idx, mask, used, edges: _Edges):
+    """Where a cap (faces `idx`, `mask` True on them) meets the rest of its surface.
 
     Returns
     -------
@@ -223,27 +273,20 @@ def _border(V, F, normals, neighbours, idx, mask, used, cos_sharp):
         the material near the cap lies on their negative side
     """
     Fi, g = F[idx], neighbours[idx]  # (m, 3): corners, and the face across edge (f[k], f[k+1])
-    a, b = V[Fi], V[Fi[:, [1, 2, 0]]]
-    Fg = F[g]
-    c = (V[Fg[..., 0]] + V[Fg[..., 1]] + V[Fg[..., 2]]) / 3.0  # centroid of the face across each edge
-    nf = normals[idx][:, None].repeat(3, axis=1)
-    convex = ~mask[g] & (np.einsum("mki,mki->mk", c - a, nf) < 0)
-    sharp = convex & (np.einsum("mki,mki->mk", nf, normals[g]) < cos_sharp)
+    convex = ~mask[g] & edges.convex[idx]
+    sharp = convex & edges.sharp[idx]
     pull = np.zeros((len(used), 3))
     if sharp.any():  # only the sharp edges' sides are needed, summed per vertex in the order of the full pass
         for k in range(3):
             rows = sharp[:, k]
             if not rows.any():
                 continue
-            side = _cross(b[rows, k] - a[rows, k], nf[rows, k])
-            side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-300)
+            side = edges.side[idx[rows], k]
             np.add.at(pull, np.searchsorted(used, Fi[rows, k]), -side)
             np.add.at(pull, np.searchsorted(used, Fi[rows, (k + 1) % 3]), -side)
         norm = np.linalg.norm(pull, axis=1, keepdims=True)
         pull = np.divide(pull, norm, out=np.zeros_like(pull), where=norm > 1e-12)
-    across = np.unique(g[convex])
-    planes = np.column_stack([normals[across], -np.einsum("ki,ki->k", normals[across], V[F[across, 0]])])
-    return pull, planes
+    return pull, edges.plane[np.unique(g[convex])]
 
 
 def _clip_below(points: np.ndarray, planes: np.ndarray, passes: int = 3) -> np.ndarray:

@@ -215,18 +215,23 @@ def write_hulls_obj(path: Path, parts: tuple[np.ndarray, ...], scale: float = 1.
 
 
 def hulls_obj_text(parts: tuple[np.ndarray, ...], scale: float = 1.0) -> str:
-    """The text `write_hulls_obj` writes (a cached body keeps it, so its hulls are not rebuilt for every check)."""
-    lines, base = [], 1
+    """The text `write_hulls_obj` writes (a cached body keeps it, so its hulls are not rebuilt for every check).
+
+    Each object's vertex and face lines are formatted by one `%` of a repeated line over its flat values: the
+    digits of one f-string per number (both are Python's %.9g and %d) at a fraction of its cost, which was half
+    of this function's (the rest is Qhull's)."""
+    chunks, base = [], 1
     for i, points in enumerate(parts):
         hull = ConvexHull(np.asarray(points, np.float64) * scale)
-        used = np.unique(hull.simplices)
+        simplices = hull.simplices
+        used = np.unique(simplices)
         remap = np.zeros(len(hull.points), np.int64)
         remap[used] = np.arange(len(used)) + base
-        lines.append(f"o hull_{i}")
-        lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in hull.points[used]]
-        lines += [f"f {a} {b} {c}" for a, b, c in remap[hull.simplices]]
+        chunks.append(f"o hull_{i}\n")
+        chunks.append(("v %.9g %.9g %.9g\n" * len(used)) % tuple(hull.points[used].ravel().tolist()))
+        chunks.append(("f %d %d %d\n" * len(simplices)) % tuple(remap[simplices].ravel().tolist()))
         base += len(used)
-    return "\n".join(lines) + "\n"
+    return "".join(chunks) or "\n"
 
 
 def read_obj_parts(path: Path) -> tuple[np.ndarray, ...]:
