@@ -4,7 +4,8 @@ Reads like the paper's Figure 2: load structures, detect the hierarchy, approxim
 papermesh, fit inner papermeshes inside their parents, rank the views of each level's children, cut each
 level with children along the best view whose pieces stand (stability test inside the cut step, which
 falls back down the ranking), unfold every piece into one patch with tabs, lay the patches out on pages,
-project each textured group's structures onto the printed pixels of its pieces and colour them in their
+plan each sheet once (its lines and placed labels, which the PDF, the SVG sheets and the filter previews
+draw), project each textured group's structures onto the printed pixels of its pieces and colour them in their
 inks (step g), print the duplex PDF, then export the PDF, SVG sheets, net, meshes and previews. Each step's
 result is a JSON dict of store refs, so Prefect's cache (keyed by content hash) skips whatever did not
 change. The independent items of a step (loads, approximations, view rankings, unfolds, the textured groups'
@@ -42,6 +43,7 @@ from nestcraft.tasks.print.export import export_papermeshes, export_previews, ex
 from nestcraft.tasks.print.filter_previews import export_filter_previews, filter_previews_job
 from nestcraft.tasks.print.layout import layout_pieces
 from nestcraft.tasks.print.pdf import print_pdf
+from nestcraft.tasks.print.plans import plan_sheets
 from nestcraft.tasks.projection.rays import Caster, back_mm, cast
 from nestcraft.tasks.projection.step import colour_textures, group_of, merge_projections, project_textures
 from nestcraft.tasks.unfold.unfolder import unfold_papermesh
@@ -160,8 +162,10 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                           model_extent=entry.options.size_mm, seed=entry.options.seed, store_url=store.url,
                           margin_mm=entry.options.margin_mm)
         # Step g, per piece of a textured group (a cut group's pieces in parallel workers): rays from every
-        # printed pixel (hit, depth); then inks per group.
-        projected = journal.map(project_textures, {
+        # printed pixel (hit, depth); then inks per group. The sheets are planned once (lines, placed labels)
+        # beside them, after them in the workers' queue: the PDF, the SVG sheets and the filter previews draw
+        # from those plans.
+        projection_jobs = journal.submit_all(project_textures, {
             p: dict(net_ref=net["ref"], mm_per_unit=mm_per_unit, store_url=store.url, dpi=entry.options.dpi,
                     bleed_mm=entry.options.bleed_mm, frames={g: [papermeshes[g]["ref"], fitted["refs"][g]]},
                     textures={g: [{"name": s.name, "ref": surfaces[s.name]["ref"], "mode": s.projection_mode,
@@ -169,6 +173,9 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
                     pieces=[p])
             for g, ss in textured.items() for p in piece_refs if group_of(p) == g
         })
+        journal.queued(projection_jobs.values())
+        plan_job = journal.submit(plan_sheets, entry.name, net_ref=net["ref"], store_url=store.url)
+        projected = journal.collect_all(projection_jobs)
         raw = {g: merge_projections([projected[p] for p in piece_refs if group_of(p) == g]) for g in textured}
         tex = journal.map(colour_textures, {
             g: dict(projection_refs=raw[g]["refs"], inks={s.name: s.ink for s in ss}, store_url=store.url)
@@ -177,16 +184,19 @@ def _build(entry_path: str, out_dir: str | None, store_url: str | None, override
         tex_refs = {p: r for g in textured for p, r in tex[g]["refs"].items()} or None
         piece_colours = {p: colours[p.split("/")[0]] for p in piece_refs}
         inks = {s.name: s.ink for ss in textured.values() for s in ss}
+        plans = journal.collect(plan_job)
         pdf_job = journal.submit(print_pdf, entry.name, net_ref=net["ref"], title=entry.title, store_url=store.url,
                                  colours=piece_colours, texture_refs=tex_refs,
                                  ink_legend={g: [[s.name, s.ink] for s in ss] for g, ss in textured.items()} or None,
-                                 parents=tree["parents"], guide=entry.options.guide)
+                                 parents=tree["parents"], guide=entry.options.guide, plans_ref=plans["ref"])
         # The SVG sheets and the filter previews need the net and the textures only: drawn beside the PDF
         # (which goes first: the longest).
         journal.queued([pdf_job])
-        sheets = submit(sheets_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs))
+        sheets = submit(sheets_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs,
+                                         plans_ref=plans["ref"]))
         filters = [submit(filter_previews_job, dict(store_url=store.url, net_ref=net["ref"], texture_refs=tex_refs,
-                                                    inks=inks, colours=piece_colours, part=part))
+                                                    inks=inks, colours=piece_colours, part=part,
+                                                    plans_ref=plans["ref"]))
                    for part in ("sheets", "model")]
         pdf = journal.collect(pdf_job)
         drawn = {"previews": previews.result(), "sheets": sheets.result(),

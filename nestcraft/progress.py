@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 _reporter: Callable[[str, str, str], None] | None = None
 
-BUILD_STEPS = ("load", "hierarchy", "approximate", "fit", "viewpoint", "cut", "unfold", "layout", "project",
+BUILD_STEPS = ("load", "hierarchy", "approximate", "fit", "viewpoint", "cut", "unfold", "layout", "plan", "project",
                "colour", "pdf")
 UNFOLD_STEPS = ("load", "approximate", "unfold", "layout", "pdf")
 

@@ -89,7 +89,7 @@ def test_first_build_runs_every_step_and_nests(model):
                                   ("approximate", "skin"), ("approximate", "core"), ("fit", "all groups"),
                                   ("viewpoint", "skin"), ("cut", "skin"), ("unfold", "skin/top"),
                                   ("unfold", "skin/bottom"), ("unfold", "core"), ("layout", "nested"),
-                                  ("pdf", "nested")])
+                                  ("plan", "nested"), ("pdf", "nested")])
     assert first.parents == {"skin": None, "core": "skin"}
     assert (root / "out" / "nested.pdf").read_bytes().startswith(b"%PDF")
     net = Net.load(root / "out" / "nested.net.json")
@@ -145,7 +145,7 @@ def test_forcing_the_second_view_reruns_only_the_cut_and_what_follows(model, tmp
     build_model(str(entry), str(tmp_path / "first"), store_url)  # the first build's artifacts are all in the store
     result = build_model(str(changed), str(tmp_path / "out"), store_url)
     ran = _ran(result)
-    assert ("cut", "skin") in ran and {step for step, _ in ran} <= {"cut", "unfold", "layout", "pdf"}
+    assert ("cut", "skin") in ran and {step for step, _ in ran} <= {"cut", "unfold", "layout", "plan", "pdf"}
     assert ("unfold", "core") not in ran
     assert result.levels["skin"]["view_rank"] != first.levels["skin"]["view_rank"]
     assert result.levels["skin"]["attempts"][0]["reason"].startswith("skipped: start")
@@ -166,7 +166,7 @@ def test_changing_clearance_reruns_fit_and_what_follows(model, tmp_path):
     result = build_model(str(changed), str(tmp_path / "out"), store_url)
     ran = _ran(result)
     assert ("fit", "all groups") in ran
-    assert {step for step, _ in ran} <= {"fit", "viewpoint", "cut", "unfold", "layout", "pdf"}
+    assert {step for step, _ in ran} <= {"fit", "viewpoint", "cut", "unfold", "layout", "plan", "pdf"}
     assert not any(step in ("load", "approximate") for step, _ in ran)
 
 
@@ -185,7 +185,7 @@ def test_changing_one_budget_reruns_that_group_and_fit(model, tmp_path):
     result = build_model(str(changed), str(tmp_path / "out"), store_url)
     assert _ran(result) == sorted([("approximate", "core"), ("fit", "all groups"), ("viewpoint", "skin"),
                                    ("cut", "skin"), ("unfold", "skin/top"), ("unfold", "skin/bottom"),
-                                   ("unfold", "core"), ("layout", "nested"), ("pdf", "nested")])
+                                   ("unfold", "core"), ("layout", "nested"), ("plan", "nested"), ("pdf", "nested")])
 
 
 @pytest.mark.slow
@@ -195,7 +195,8 @@ def test_changing_one_groups_min_edge_reruns_its_approximation_and_what_follows(
     result = build_model(str(changed), str(tmp_path / "out"), store_url)
     ran = _ran(result)
     assert ("approximate", "core") in ran and ("approximate", "skin") not in ran
-    assert {step for step, _ in ran} <= {"approximate", "fit", "viewpoint", "cut", "unfold", "layout", "pdf"}
+    assert {step for step, _ in ran} <= {"approximate", "fit", "viewpoint", "cut", "unfold", "layout", "plan",
+                                         "pdf"}
     stats = next(r.result["stats"] for r in result.records if r.step == "approximate" and r.label == "core")
     before = next(r.result["stats"] for r in first.records if r.step == "approximate" and r.label == "core")
     # the option reached it: 5 mm edges cap the core below its 60-face budget, its own 2.5 mm lift the cap (a

@@ -103,9 +103,9 @@ def test_step_counter_says_which_step_of_how_many():
     counter("done:cached", "load", "core")
     counter("start", "pdf", "nested")  # steps a build does not need are passed over
     counter("done:ran", "pdf", "nested")
-    assert lines[0].startswith("[1/11] load: 2 items, 1 ran, 1 cached, ") and len(lines) == 1
+    assert lines[0].startswith("[1/12] load: 2 items, 1 ran, 1 cached, ") and len(lines) == 1
     counter.close()
-    assert lines[1].startswith("[11/11] pdf: 1 item, 1 ran, 0 cached, ")
+    assert lines[1].startswith("[12/12] pdf: 1 item, 1 ran, 0 cached, ")
     assert seen[:4] == [(1, 1, 0), (1, 2, 0), (1, 2, 1), (1, 2, 2)]
 
 
@@ -120,7 +120,7 @@ def test_step_counter_ends_overlapping_steps_once_all_their_items_have():
     for g in ("skin", "core"):
         counter("start", "approximate", g)
     counter("done:ran", "hierarchy", "all groups")
-    assert [ln.split(":")[0] for ln in lines] == ["[2/11] hierarchy"]
+    assert [ln.split(":")[0] for ln in lines] == ["[2/12] hierarchy"]
     counter("done:ran", "approximate", "skin")
     counter("done:ran", "approximate", "core")
     for g in ("skin", "core"):
@@ -128,13 +128,13 @@ def test_step_counter_ends_overlapping_steps_once_all_their_items_have():
     counter("done:ran", "viewpoint", "skin")
     counter("start", "cut", "skin")  # the core's views still running
     counter("done:ran", "cut", "skin")
-    assert [ln.split(":")[0] for ln in lines] == ["[2/11] hierarchy", "[3/11] approximate"]
+    assert [ln.split(":")[0] for ln in lines] == ["[2/12] hierarchy", "[3/12] approximate"]
     counter("done:cached", "viewpoint", "core")
     counter("start", "cut", "core")
     counter("done:ran", "cut", "core")
-    assert lines[-1].startswith("[5/11] viewpoint: 2 items, 1 ran, 1 cached, ")
+    assert lines[-1].startswith("[5/12] viewpoint: 2 items, 1 ran, 1 cached, ")
     counter.close()
-    assert lines[-1].startswith("[6/11] cut: 2 items, 2 ran, 0 cached, ") and len(lines) == 4
+    assert lines[-1].startswith("[6/12] cut: 2 items, 2 ran, 0 cached, ") and len(lines) == 4
 
 
 @pytest.mark.slow
@@ -144,13 +144,13 @@ def test_cli_build_prints_one_line_per_step_and_writes_build_log(tmp_path, prefe
     res = _cli(["build", str(entry), "--out", str(out), "--store", str(tmp_path / "store.zarr"), "-j", "1"])
     assert res.exit_code == 0, res.output
     steps = [ln for ln in res.output.splitlines() if ln.startswith("[")]
-    assert [ln.split(":")[0] for ln in steps] == ["[1/11] load", "[2/11] hierarchy", "[3/11] approximate",
-                                                  "[4/11] fit", "[5/11] viewpoint", "[6/11] cut", "[7/11] unfold",
-                                                  "[8/11] layout", "[11/11] pdf"]
-    assert steps[6].startswith("[7/11] unfold: 3 items, 3 ran, 0 cached, ")
+    assert [ln.split(":")[0] for ln in steps] == ["[1/12] load", "[2/12] hierarchy", "[3/12] approximate",
+                                                  "[4/12] fit", "[5/12] viewpoint", "[6/12] cut", "[7/12] unfold",
+                                                  "[8/12] layout", "[9/12] plan", "[12/12] pdf"]
+    assert steps[6].startswith("[7/12] unfold: 3 items, 3 ran, 0 cached, ")
     log = (out / "build.log").read_text().splitlines()
     assert log[0].startswith("nestcraft ") and "nested @ " in log[0]
-    assert sum(" ran " in ln for ln in log[1:-1]) == 13 and log[-1].startswith("13 steps, 13 ran, 0 cached")
+    assert sum(" ran " in ln for ln in log[1:-1]) == 14 and log[-1].startswith("14 steps, 14 ran, 0 cached")
 
 
 def test_build_passes_paper_size_and_margin_overrides_to_the_flow(tmp_path, monkeypatch):

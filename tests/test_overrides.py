@@ -36,7 +36,7 @@ def test_a_paper_override_reruns_only_the_layout_and_the_pdf(built):
     root, entry, store, first = built
     assert {"load", "approximate", "unfold", "layout", "pdf"} <= _ran(first)
     a3 = build_model(str(entry), str(root / "a3"), store, workers=1, overrides={"paper": "A3"})
-    assert _ran(a3) == {"layout", "pdf"}
+    assert _ran(a3) == {"layout", "plan", "pdf"}
     assert (root / "a3" / "pebble.pdf").read_bytes() != (root / "out" / "pebble.pdf").read_bytes()
     doc = Store(store).manifests()["pebble"]
     assert doc["out_dir"] == str(root / "a3") and doc["fingerprint"].count("+") == 1  # not the catalog's build

@@ -76,7 +76,7 @@ def test_one_worker_runs_in_process_and_two_run_every_step_in_workers(builds):
 def _fn_name(step: str) -> str:
     return {"load": "load_structure", "hierarchy": "detect_hierarchy", "approximate": "approximate_group",
             "fit": "fit_nesting", "viewpoint": "rank_level_views", "cut": "cut_level_step",
-            "unfold": "unfold_papermesh", "layout": "layout_pieces", "pdf": "print_pdf"}[step]
+            "unfold": "unfold_papermesh", "layout": "layout_pieces", "plan": "plan_sheets", "pdf": "print_pdf"}[step]
 
 
 def test_task_runs_are_named_after_their_item():

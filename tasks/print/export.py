@@ -196,15 +196,18 @@ def write_bytes(path: Path, data: bytes) -> Path:
 
 
 def sheet_svgs(store: Store, net_ref: str, texture_refs: Mapping[str, str] | None = None,
-               stem: str = "sheet") -> dict[str, bytes]:
-    """The SVG sheets' bytes by file name (`<stem>-<n>.svg`), textures layer included when given."""
+               stem: str = "sheet", plans_ref: str | None = None) -> dict[str, bytes]:
+    """The SVG sheets' bytes by file name (`<stem>-<n>.svg`), textures layer included when given; drawn from
+    the net's stored sheet plans when `plans_ref` is given (`plans.plan_sheets`), else planned here."""
     from nestcraft.net import net_from_dataset
+    from nestcraft.tasks.print.plans import load_plans
     from nestcraft.tasks.print.svg import sheet_svgs as svg_texts
     from nestcraft.tasks.print.textures import load_images
 
     net = net_from_dataset(store.get(net_ref))
     images = load_images(store, texture_refs) if texture_refs else None
-    return {f"{stem}-{page + 1}.svg": text.encode("utf-8") for page, text in enumerate(svg_texts(net, None, images))}
+    texts = svg_texts(net, None, images, load_plans(store, plans_ref))
+    return {f"{stem}-{page + 1}.svg": text.encode("utf-8") for page, text in enumerate(texts)}
 
 
 def sheets_job(store_url: str, **kwargs) -> dict[str, bytes]:

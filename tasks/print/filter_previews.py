@@ -21,7 +21,7 @@ from PIL import Image, ImageDraw
 from nestcraft.net import Net, Piece, net_from_dataset
 from nestcraft.tasks.print.export import replace_outputs, write_bytes
 from nestcraft.tasks.print.pdf import CUT, PALETTE, TAB_FRONT
-from nestcraft.tasks.print.sheet import sheet_plan
+from nestcraft.tasks.print.sheet import SheetPlan, sheet_plan
 from nestcraft.tasks.print.textures import PieceImage, load_images, png_bytes, sample
 from nestcraft.tasks.projection.colour import FILTER_OF_INK, FILTERS, filter_view
 
@@ -46,12 +46,14 @@ def _rgb255(c) -> tuple[int, int, int]:
 
 
 def sheet_image(net: Net, page: int, images: Mapping[str, PieceImage] | None = None, dpi: float = PREVIEW_DPI,
-                colours: Mapping[str, str] | None = None) -> np.ndarray:
+                colours: Mapping[str, str] | None = None, plan: SheetPlan | None = None) -> np.ndarray:
     """(H, W, 3) uint8 raster of the front of layout page `page` at `dpi`: fills, textures, tabs, cut lines.
 
     Pixel (row, col) covers x in [col, col + 1) * 25.4 / dpi mm (y likewise), the texture rasters' grid.
+    `plan`: the page's stored plan (`plans.plan_sheets`), whose lines are these; else planned here.
     """
-    plan = sheet_plan(net, page, labels=False)  # no text is drawn here: the labels' placement is not needed
+    if plan is None:
+        plan = sheet_plan(net, page, labels=False)  # no text is drawn here: the labels' placement is not needed
     k = dpi / 25.4
     W, H = int(round(plan.width * k)), int(round(plan.height * k))
 
@@ -187,13 +189,15 @@ def filters_for(inks: Mapping[str, str] | None) -> list[str]:
 
 def filter_preview_pngs(net: Net, images: Mapping[str, PieceImage], filters: Sequence[str],
                         colours: Mapping[str, str] | None = None, dpi: float = PREVIEW_DPI,
-                        part: str | None = None) -> dict[str, bytes]:
+                        part: str | None = None, plans: Sequence[SheetPlan] | None = None) -> dict[str, bytes]:
     """PNG bytes by file name: `sheet-<n>.png` per layout page and `model.png`, each followed by
-    `<stem>-<filter>.png` per filter (`part` "sheets" or "model": only those, e.g. in two workers)."""
+    `<stem>-<filter>.png` per filter (`part` "sheets" or "model": only those, e.g. in two workers; `plans`: the
+    net's stored sheet plans, else each page is planned here)."""
     out = {}
     views = []
     if part in (None, "sheets"):
-        views += [(f"sheet-{page + 1}", lambda page=page: sheet_image(net, page, images, dpi, colours))
+        views += [(f"sheet-{page + 1}", lambda page=page: sheet_image(net, page, images, dpi, colours,
+                                                                               None if plans is None else plans[page]))
                   for page in range(len(net.pages))]
     if part in (None, "model"):
         views.append(("model", lambda: model_image(net, images, colours)))
@@ -213,12 +217,16 @@ def write_filter_previews(net: Net, images: Mapping[str, PieceImage], folder: Pa
 
 def filter_pngs(store, net_ref: str, texture_refs: Mapping[str, str] | None, *,
                 inks: Mapping[str, str] | None = None, colours: Mapping[str, str] | None = None,
-                dpi: float = PREVIEW_DPI, part: str | None = None) -> dict[str, bytes]:
-    """`filter_preview_pngs` of a build's net and textures (none without textures)."""
+                dpi: float = PREVIEW_DPI, part: str | None = None, plans_ref: str | None = None) -> dict[str, bytes]:
+    """`filter_preview_pngs` of a build's net and textures (none without textures; `plans_ref`: the net's
+    stored sheet plans, `plans.plan_sheets`)."""
     if not texture_refs:
         return {}
+    from nestcraft.tasks.print.plans import load_plans
+
     net = net_from_dataset(store.get(net_ref))
-    return filter_preview_pngs(net, load_images(store, texture_refs), filters_for(inks), colours, dpi, part)
+    plans = load_plans(store, plans_ref) if part in (None, "sheets") else None
+    return filter_preview_pngs(net, load_images(store, texture_refs), filters_for(inks), colours, dpi, part, plans)
 
 
 def filter_previews_job(store_url: str, net_ref: str, texture_refs: Mapping[str, str] | None, **kwargs

@@ -70,8 +70,9 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
               legend: bool = True, margin_mm: float | None = None,
               images: Mapping[str, PieceImage] | None = None,
               ink_legend: Mapping[str, Sequence[Sequence[str]]] | None = None,
-              parents: Mapping[str, str | None] | None = None, guide: bool = False) -> PdfInfo:
-    """Write the duplex PDF of `net` to `path`.
+              parents: Mapping[str, str | None] | None = None, guide: bool = False,
+              plans: Sequence[SheetPlan] | None = None) -> PdfInfo:
+    """Write the duplex PDF of `net` to `path` (from `plans`, the net's sheet plans, when given: stored ones).
 
     textures : optional piece name -> (F, 3) RGB per face (floats in [0, 1] or integers 0-255) for the front.
     legend : begin with the instruction sheet (two pages, or four when the legend continues on a page of its
@@ -92,7 +93,7 @@ def write_pdf(net: Net, path: str | Path, title: str, textures: Mapping[str, np.
     margin_mm = net.margin_mm if margin_mm is None else margin_mm
     colours = _face_colours(net, textures or {})
     inks = _ink_rows(ink_legend)
-    plans = sheet_plans(net)
+    plans = sheet_plans(net) if plans is None else list(plans)
     if note := legibility_note(plans, net.size_mm):  # numbers under the 2 mm floor: say so, and what size would do
         run_logger().warning("%s: %s", title, note)
     pdf = _document(title)
@@ -501,15 +502,18 @@ def _legend(pdf: FPDF, plans: list[SheetPlan], inks: list[tuple[str, str, str]] 
 def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] | None = None,
               texture_refs: dict[str, str] | None = None,
               ink_legend: dict[str, list[tuple[str, str]]] | None = None,
-              parents: dict[str, str | None] | None = None, guide: bool = False) -> dict:
+              parents: dict[str, str | None] | None = None, guide: bool = False,
+              plans_ref: str | None = None) -> dict:
     """Write the duplex PDF of a laid-out net and store its bytes (same net, same bytes).
 
     `colours` maps piece names to '#rrggbb' fills of their faces: recolouring re-runs only this step.
     `texture_refs` maps piece names to projected texture images (`colour_textures` refs) for the fronts.
     `ink_legend` maps groups to their [(texture structure, ink)] for the legend page's filter table (only
     with `texture_refs`). `parents` (level -> enclosing level) and `guide`: the assembly guide pages (see
-    `write_pdf`).
+    `write_pdf`). `plans_ref`: the net's stored sheet plans (`plans.plan_sheets`), else they are planned here.
     """
+    from nestcraft.tasks.print.plans import load_plans
+
     logger = run_logger()
     store = Store(store_url)
     net = net_from_dataset(store.get(net_ref))
@@ -522,7 +526,8 @@ def print_pdf(net_ref: str, title: str, store_url: str, colours: dict[str, str] 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "net.pdf"
         info = write_pdf(net, path, title, textures=textures, images=load_images(store, texture_refs),
-                         ink_legend=ink_legend if texture_refs else None, parents=parents, guide=guide)
+                         ink_legend=ink_legend if texture_refs else None, parents=parents, guide=guide,
+                         plans=load_plans(store, plans_ref))
         data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
     import xarray as xr  # at first use: `write_pdf` alone needs no xarray
 

@@ -14,7 +14,7 @@ the PDF's clip). Without images the document is exactly the untextured one.
 from __future__ import annotations
 
 import base64
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
@@ -138,8 +138,9 @@ def write_svgs(net: Net, directory: str | Path, stem: str = "sheet", margin_mm: 
     return paths
 
 
-def sheet_svgs(net: Net, margin_mm: float | None = None,
-               images: Mapping[str, PieceImage] | None = None) -> list[str]:
+def sheet_svgs(net: Net, margin_mm: float | None = None, images: Mapping[str, PieceImage] | None = None,
+               plans: Sequence[SheetPlan] | None = None) -> list[str]:
     """`sheet_svg` of every page, the pages planned together (`sheet_plans`: the net rounded as saved, its
-    codes and split groups found once, not once per page)."""
-    return [sheet_svg(net, page, margin_mm, images, plan) for page, plan in enumerate(sheet_plans(net))]
+    codes and split groups found once, not once per page), or drawn from the given `plans` (stored ones)."""
+    plans = sheet_plans(net) if plans is None else plans
+    return [sheet_svg(net, page, margin_mm, images, plan) for page, plan in enumerate(plans)]
