@@ -297,8 +297,7 @@ def unfold(
         if 2 * margin_mm >= min(sheet.width_mm, sheet.height_mm):
             fail(NestcraftError(f"--margin-mm {margin_mm:g} leaves no printable area on {sheet.name} "
                                  f"({sheet.width_mm:g} x {sheet.height_mm:g} mm)"))
-    if faces is not None:  # check_faces imports the catalog schema (pydantic, yaml): only for a budget
-        check_faces(faces, str(mesh))
+    check_faces(faces, str(mesh))
     if not mesh.exists():
         fail(NestcraftError("file not found", str(mesh)))
     if mesh.is_dir():

@@ -86,10 +86,10 @@ def check_size(option: str, value: float | None, where: str | None = None) -> No
 
 def check_faces(faces: int | None, where: str) -> None:
     """A face budget between 4 and MAX_FACES (a larger one cannot be unfolded or cut by hand)."""
+    if faces is None:  # before the import: the catalog schema (pydantic, yaml) costs a command without --faces
+        return
     from nestcraft.catalog import MAX_FACES
 
-    if faces is None:
-        return
     if faces < 4:
         fail(NestcraftError(f"face budget {faces} is below 4, the smallest closed triangle mesh", where))
     if faces > MAX_FACES:
