@@ -86,5 +86,9 @@ def filter_view(rgb: np.ndarray, colour: str) -> np.ndarray:
 
 
 def to_uint8(rgb: np.ndarray) -> np.ndarray:
-    """RGB in [0, 1] to uint8, rounded (deterministic)."""
-    return np.rint(np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8)
+    """RGB in [0, 1] to uint8, rounded (deterministic); in one float temporary (the same float32 or float64
+    steps as `rint(clip(rgb) * 255)`: a Python float scalar keeps the array's dtype)."""
+    out = np.clip(rgb, 0.0, 1.0)
+    np.multiply(out, 255.0, out=out)
+    np.rint(out, out=out)
+    return out.astype(np.uint8)

@@ -112,6 +112,18 @@ def colour_piece(hit: np.ndarray, depth: np.ndarray, inks: Sequence[str], ranges
     return to_uint8(mix_inks(hit, depth, inks, ranges, base))
 
 
+def fill_covered(image: np.ndarray, covered: np.ndarray, rgb: np.ndarray) -> None:
+    """Write the covered pixels' colours `rgb` (P, 3), in row-major order, into `image` (H, W, 3) where
+    `covered` (H, W) is nonzero: what `image[covered.astype(bool)] = rgb` writes, a channel at a time by flat
+    index (a boolean mask over two of three axes is the slow path)."""
+    on = np.flatnonzero(covered)
+    flat = image.reshape(-1, 3)
+    if len(on) != len(rgb):
+        raise ValueError(f"{len(on)} covered pixels but {len(rgb)} colours")
+    for c in range(3):
+        flat[on, c] = rgb[:, c]
+
+
 def _raster_attrs(r: Raster) -> dict:
     return {"x0": r.x0, "y0": r.y0, "px": r.px, "shape": list(r.shape)}
 
@@ -214,7 +226,7 @@ def colour_textures(projection_refs: dict[str, str], inks: dict[str, str], store
         names = [s["name"] for s in ds.attrs["textures"]]
         rgb = colour_piece(ds["hit"].values, ds["depth"].values, [inks[n] for n in names], [ranges[n] for n in names])
         image = np.full(ds["covered"].shape + (3,), 255, np.uint8)  # white where nothing is covered
-        image[ds["covered"].values.astype(bool)] = rgb
+        fill_covered(image, ds["covered"].values, rgb)
         out = xr.Dataset({"rgb": (("y", "x", "rgb"), image),
                           "covered": ds["covered"]},
                          attrs={"piece": piece, "projection": projection_refs[piece],
