@@ -206,3 +206,29 @@ def test_support_forces_from_one_query_equal_those_of_one_query_per_body():
     assert one.tobytes() == each.tobytes()
     assert as_b > 0  # a dynamic body was B in the world's list: the negated-normal branch was taken
     assert one[0].argmax() == 1 and one[1].argmax() == 2 and one[0, 1] > 0 and one[1, 2] > 0
+
+
+def test_clipping_ends_after_a_pass_that_changes_nothing_with_the_points_of_all_passes():
+    """Random points against random planes (some clipped in the first pass only, some needing every pass, some never
+    clipped, with signed zeros among the coordinates): bitwise the points of the three full passes."""
+
+    def three_passes(points, planes):
+        q = points.copy()
+        for _ in range(3):
+            for n, d in zip(planes[:, :3], planes[:, 3], strict=True):
+                q -= np.maximum(q @ n + d, 0.0)[:, None] * n
+        return q
+
+    rng = np.random.default_rng(7)
+    moved = still = 0
+    for trial in range(300):
+        n = rng.normal(size=(int(rng.integers(1, 6)), 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        planes = np.column_stack([n, rng.normal(size=len(n)) - (10.0 if trial % 3 == 0 else 0.0)])  # a third: no clip
+        points = rng.normal(size=(8, 3))
+        points[rng.random(points.shape) < 0.2] = -0.0
+        got = convex_parts._clip_below(points, planes)
+        assert got.tobytes() == three_passes(points, planes).tobytes()
+        moved += not np.array_equal(got, points)
+        still += np.array_equal(got, points)  # unclipped (a pass may still turn a -0.0 into 0.0: q - 0 * n, n < 0)
+    assert moved > 50 and still > 50

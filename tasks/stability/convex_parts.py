@@ -290,12 +290,18 @@ def _border(F, neighbours, idx, mask, used, edges: _Edges):
 
 
 def _clip_below(points: np.ndarray, planes: np.ndarray, passes: int = 3) -> np.ndarray:
-    """Move points onto the negative side of every plane (n . x + d <= 0) by repeated projection."""
+    """Move points onto the negative side of every plane (n . x + d <= 0) by repeated projection.
+
+    A pass that leaves every bit of the points as it was ends the projection: each later pass would repeat it
+    on the same points (most caps need no clipping: the first pass is then the only one)."""
     q = points.copy()
     for _ in range(passes):
+        before = q.tobytes()
         for n, d in zip(planes[:, :3], planes[:, 3], strict=True):
             excess = np.maximum(q @ n + d, 0.0)
             q -= excess[:, None] * n
+        if q.tobytes() == before:
+            break
     return q
 
 
