@@ -18,12 +18,16 @@ import pytest  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 SPREAD = {"test_shipped_catalog.py", "test_unfold.py"}  # independent items, sent to any worker one by one
+# Modules sharing a per-process cache, kept on one worker (test_plane_search._coarse_outer: 2.8 CPU s each)
+TOGETHER = dict.fromkeys(["test_plane_search.py", "test_plane_jobs.py", "test_plane_reserve.py",
+                          "test_cut_fast_stop.py"], "plane-search")
 
 
 def pytest_collection_modifyitems(config, items):
     """Schedule for `pytest -n auto --dist loadgroup` (infra/test.sh): every module but the SPREAD ones stays
-    on one worker (its module fixtures, often a build, are set up once), and the modules holding slow tests
-    are sent first, the shipped-catalog builds before all, so no long test starts last beside an idle worker.
+    on one worker (its module fixtures, often a build, are set up once; the TOGETHER modules share a worker and
+    a cache), and the modules holding slow tests are sent first, the shipped-catalog builds before all, so no
+    long test starts last beside an idle worker.
     A module's tests stay together and in their order (a module fixture is set up once per run of them)."""
     rank: dict[str, int] = {}
     for item in items:
@@ -31,7 +35,7 @@ def pytest_collection_modifyitems(config, items):
         slow = item.get_closest_marker("slow") is not None
         rank[name] = min(rank.get(name, 2), 0 if name == "test_shipped_catalog.py" else 1 if slow else 2)
         if name not in SPREAD:
-            item.add_marker(pytest.mark.xdist_group(name))
+            item.add_marker(pytest.mark.xdist_group(TOGETHER.get(name, name)))
     order = {id(item): k for k, item in enumerate(items)}
     first = {}
     for item in items:

@@ -16,7 +16,8 @@ import pytest
 
 from nestcraft.tasks.cut.attempts import DROPPED, candidates, try_plane
 from nestcraft.tasks.stability.assembly import Stopped, check_assembly, check_stability
-from tests.test_cut import MM, bumpy, centroid_of, ellipsoid
+from tests.test_cut import MM, centroid_of, ellipsoid
+from tests.test_plane_search import BUDGET, coarse_outer
 from tests.test_stability import hollow_box, inner_box
 
 
@@ -73,13 +74,11 @@ class Plain:
 
 @pytest.fixture(scope="module")
 def plane():
-    from nestcraft.tasks.papermesh.approximate import approximate
-
-    a = approximate(*bumpy((1.0, 0.9, 1.1)), 80, MM)
+    V, F = coarse_outer()  # approximate(*bumpy((1.0, 0.9, 1.1)), 80, MM), shared with the plane-search tests
     kids = [ellipsoid((0.32, 0.36, 0.42), (-0.42, 0.0, 0.0))]
     c = next(c for c in candidates([[0.0, 0.0, 1.0]], kids, centroid_of(kids)) if c.skip is None)
-    return dict(outer=(a.vertices, a.faces), children=kids, rank=c.rank, normal=c.direction,
-                point=centroid_of(kids), mm_per_unit=MM, face_budget=80)
+    return dict(outer=(V, F), children=kids, rank=c.rank, normal=c.direction,
+                point=centroid_of(kids), mm_per_unit=MM, face_budget=BUDGET)
 
 
 def test_a_dropped_planes_stability_test_stops(plane, tmp_path):

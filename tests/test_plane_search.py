@@ -7,6 +7,7 @@ chosen cut, the attempts listed before it and the error when none works must equ
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import pytest
@@ -38,11 +39,25 @@ class Reject:
         return (f"rejected (test): {np.round(n, 3).tolist()}" if hit else None), len(result.pieces)
 
 
+@cache
+def _coarse_outer() -> tuple[np.ndarray, np.ndarray]:
+    """The 80-face papermesh of the bumpy outer, computed once per process (2.8 CPU s): test_plane_jobs,
+    test_plane_reserve and test_cut_fast_stop cut the same one, and conftest keeps them on one xdist worker."""
+    a = approximate(*bumpy((1.0, 0.9, 1.1)), BUDGET, MM)
+    return a.vertices, a.faces
+
+
+def coarse_outer() -> tuple[np.ndarray, np.ndarray]:
+    """(V, F) of `_coarse_outer`, fresh copies (no test sees another's changes)."""
+    V, F = _coarse_outer()
+    return V.copy(), F.copy()
+
+
 def two_children_level():
     """A coarse outer around two children: every plane cuts in a second or two."""
-    a = approximate(*bumpy((1.0, 0.9, 1.1)), BUDGET, MM)
+    V, F = coarse_outer()
     kids = [ellipsoid((0.32, 0.36, 0.42), (-0.42, 0.0, 0.0)), ellipsoid((0.3, 0.34, 0.4), (0.42, 0.05, 0.0))]
-    return (a.vertices, a.faces), kids
+    return (V, F), kids
 
 
 @pytest.fixture(scope="module")
