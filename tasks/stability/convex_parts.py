@@ -57,13 +57,14 @@ def inward_thickness(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     reach = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
     reach = reach + THICKNESS_SLACK * max(float(np.ptp(V, axis=0).max()) if len(V) else 0.0, 1e-300)
-    c2 = np.einsum("fi,fi->f", centroid, centroid)
     step = max(1, RAY_CHUNK // max(len(F), 1))
     for lo in range(0, len(origins), step):
         o, d = origins[lo : lo + step], direction[lo : lo + step]
-        along = d @ centroid.T - np.einsum("ri,ri->r", o, d)[:, None]  # (r, F): the centroid's depth along the ray
-        off2 = c2[None] - 2.0 * (o @ centroid.T) + np.einsum("ri,ri->r", o, o)[:, None] - along * along
-        near = (along > -reach[None]) & (off2 <= reach[None] ** 2)  # its squared distance off the ray
+        # (r, F) by coordinates, not matrix products: OpenBLAS would thread these and its threads would spin on
+        w = [centroid[None, :, k] - o[:, None, k] for k in range(3)]  # from each ray's origin to each centroid
+        along = w[0] * d[:, None, 0] + w[1] * d[:, None, 1] + w[2] * d[:, None, 2]  # the centroid's depth on the ray
+        off2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] - along * along  # its squared distance off the ray
+        near = (along > -reach[None]) & (off2 <= reach[None] ** 2)
         near &= np.arange(len(F))[None] != own[lo : lo + step, None]
         r, f = np.nonzero(near)
         t, hit = _ray_hits(o[r], d[r], tri[f, 0], e1[f], e2[f])
