@@ -10,8 +10,10 @@ process, with the stability modules as committed at REV (`--former`, `stability_
 they are, and writes each call's CPU seconds (user + sys) and result. `--cold` empties the process-wide hull
 cache before every call (a worker that meets the bodies first); without it the cache fills as in the search.
 `pairs` alternates `replay` processes, former and current, `--repeat` times each, and prints per call the best
-CPU seconds of each side and whether every result equals the recorded one (`StabilityResult` equality: verdict,
-bodies' figures and reasons, steps; wall time excluded). The machine is shared: compare the best of several.
+CPU seconds of each side, in all and outside pybullet's `stepSimulation` (the hulls, the world, the sampling: what
+a change that keeps the physics can save), and whether every result equals the recorded one (`StabilityResult`
+equality: verdict, bodies' figures and reasons, steps; wall time excluded). The machine is shared: compare the
+best of several.
 """
 
 from __future__ import annotations
@@ -72,8 +74,21 @@ def _replay(calls_path: str, out: str, former: str, cold: bool, only: list[int] 
         import stability_checks
 
         stability_checks._load_former(former)
+    import pybullet
+
     from nestcraft.tasks.stability import assembly
 
+    stepping = [0.0]
+    step = pybullet.stepSimulation
+
+    def timed_step(*args, **kwargs):
+        c0 = _cpu()
+        try:
+            return step(*args, **kwargs)
+        finally:
+            stepping[0] += _cpu() - c0
+
+    pybullet.stepSimulation = timed_step
     calls = pickle.loads(Path(calls_path).read_bytes())
     rows = []
     for i, (args, kwargs, _) in enumerate(calls):
@@ -83,9 +98,10 @@ def _replay(calls_path: str, out: str, former: str, cold: bool, only: list[int] 
             assembly._HULLS.clear()
             for name in ("_SHAPES", "_WORLD_CACHE"):  # caches a newer version may keep
                 getattr(assembly, name, {}).clear()
+        stepping[0] = 0.0
         c0 = _cpu()
         res = assembly.check_stability(*args, **kwargs)
-        rows.append((i, _cpu() - c0, res))
+        rows.append((i, _cpu() - c0, stepping[0], res))
     Path(out).write_bytes(pickle.dumps(rows))
 
 
@@ -94,6 +110,7 @@ def _pairs(calls_path: str, former: str, repeat: int, cold: bool, only: str) -> 
     tmp = Path(calls_path).with_suffix(".replay")
     tmp.mkdir(exist_ok=True)
     best: dict[str, dict[int, float]] = {"former": {}, "now": {}}
+    outside: dict[str, dict[int, float]] = {"former": {}, "now": {}}
     same: dict[str, bool] = {"former": True, "now": True}
     for r in range(repeat):
         for side in ("former", "now"):
@@ -103,22 +120,22 @@ def _pairs(calls_path: str, former: str, repeat: int, cold: bool, only: str) -> 
             cmd += ["--cold"] if cold else []
             cmd += ["--only", only] if only else []
             subprocess.run(cmd, check=True)
-            for i, cpu, res in pickle.loads(out.read_bytes()):
+            for i, cpu, stepping, res in pickle.loads(out.read_bytes()):
                 best[side][i] = min(cpu, best[side].get(i, cpu))
+                outside[side][i] = min(cpu - stepping, outside[side].get(i, cpu))
                 if res != calls[i][2]:
                     same[side] = False
                     say(f"  {side} run {r}: check {i} DIFFERS from the recorded result")
-    say(f"check  {'level (its bodies)':28s} pose      verdict      steps  cpu_s {former[:10]} -> now "
-        f"(best of {repeat})")
-    total = [0.0, 0.0]
+    say(f"check  {'level (its bodies)':28s} pose      verdict      steps  cpu_s {former[:10]} -> now, "
+        f"outside stepping (best of {repeat})")
+    total = [0.0, 0.0, 0.0, 0.0]
     for i in sorted(best["now"]):
         args, kwargs, res = calls[i]
-        a, b = best["former"][i], best["now"][i]
-        total[0] += a
-        total[1] += b
-        say(f"{i:5d}  {_label(args, kwargs, res)}  {a:6.3f} -> {b:6.3f}")
-    say(f"total {total[0]:.2f} -> {total[1]:.2f} CPU s; results equal to the recorded ones: former {same['former']}, "
-        f"now {same['now']}")
+        a, b, c, d = best["former"][i], best["now"][i], outside["former"][i], outside["now"][i]
+        total = [t + x for t, x in zip(total, (a, b, c, d), strict=True)]
+        say(f"{i:5d}  {_label(args, kwargs, res)}  {a:6.3f} -> {b:6.3f},  {c:6.3f} -> {d:6.3f}")
+    say(f"total {total[0]:.2f} -> {total[1]:.2f} CPU s, outside stepping {total[2]:.2f} -> {total[3]:.2f}; results "
+        f"equal to the recorded ones: former {same['former']}, now {same['now']}")
 
 
 def main() -> None:
