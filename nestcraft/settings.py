@@ -2,7 +2,11 @@
 
 Prefect runs on its embedded ephemeral server by default (no set-up). Its server telemetry tries to reach
 the internet and its 20 s start-up timeout is too short on a 2-core machine, so both are changed here unless
-the user set them. Everything can be overridden from the environment.
+the user set them. OpenBLAS runs one thread per process: the parallel work goes to worker processes (one per
+core), whose BLAS threads would only contend with each other, and a product's result then cannot depend on how
+many cores the machine has (Colin27: every output byte-identical with 1 thread and with the default). Everything
+can be overridden from the environment; it holds for processes that import nestcraft before numpy (the CLI, the
+workers).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ PREFECT_DEFAULTS = {
     "DO_NOT_TRACK": "1",
     "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
     "PYOPENGL_PLATFORM": "egl",
+    "OPENBLAS_NUM_THREADS": "1",
 }
 
 
