@@ -33,6 +33,7 @@ def ref_counts(image: np.ndarray, n_faces: int) -> np.ndarray:
 
 
 _PYRENDER: dict[int, pyrender.OffscreenRenderer] = {}  # never deleted: pyrender's EGL delete ends the display
+_KEPT: list = []  # the test's own colour renderers, kept alive for the same reason (later tests render in this process)
 
 
 def pyrender_renderer(size: int) -> pyrender.OffscreenRenderer:
@@ -83,6 +84,7 @@ def test_count_ids_equals_decode(n_faces):
 def test_colour_renderer_gives_pyrenders_pixels():
     V, F = icosphere(2, 5.0)
     ours, theirs = colour_renderer(96), pyrender_renderer(96)
+    _KEPT.append(ours)  # never deleted: deleting a pyrender renderer terminates the process's EGL display
     scenes, cameras = [], []
     for _ in range(2):  # a scene's meshes are bound to one context: one scene per renderer
         scenes.append(entropy._face_id_scene(V, F))

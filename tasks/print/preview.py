@@ -16,6 +16,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 _LOCK = threading.Lock()
 _RENDERER: dict[tuple[int, tuple[int, int]], object] = {}
+_LOST: list = []  # renderers whose EGL context was lost
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,7 @@ def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimut
     """
     import pyrender
     import trimesh
+    from OpenGL.error import GLError
 
     if len(meshes) > 1 and all(m.alpha >= 1.0 for m in meshes):
         meshes = [merged(meshes)]  # one draw call, in list order: the same meshes give the same picture
@@ -128,7 +130,12 @@ def render(meshes: list[PreviewMesh], size: tuple[int, int] = (800, 600), azimut
         renderer = _RENDERER.get(key)
         if renderer is None:
             renderer = _RENDERER[key] = pyrender.OffscreenRenderer(*size)
-        colour, _ = renderer.render(scene)
+        try:
+            colour, _ = renderer.render(scene)
+        except GLError:  # its context was lost: deleting any pyrender renderer terminates the process's display
+            _LOST.append(_RENDERER.pop(key))  # kept, never deleted (that would terminate the new display too)
+            renderer = _RENDERER[key] = pyrender.OffscreenRenderer(*size)
+            colour, _ = renderer.render(scene)  # the failed call stopped at making its context current
     return np.asarray(colour[..., :3], dtype=np.uint8)
 
 
