@@ -52,7 +52,7 @@ def report(rows: list[tuple[float, int, str, str, str]]) -> None:
     for t, pid, event, step, label in rows:
         if event == "work:start":
             open_[(pid, step, label)] = t
-        elif event == "work:end":
+        elif event == "work:end" and (pid, step, label) in open_:  # a job stopped before its start was traced
             work.setdefault(pid, []).append((open_.pop((pid, step, label)), t, step, label))
     flow: dict[tuple[str, str], list[float]] = {}
     for t, pid, _event, step, label in rows:
