@@ -8,6 +8,7 @@ search would not have run (after an earlier pose failed) must not change the ans
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -55,10 +56,13 @@ class TwoPoses:
     fail_first: tuple = ()
     fail_second: tuple = ()
     raise_second: tuple = ()
+    second_s: float = 0.0  # seconds the second pose takes (a slow pose leaves the other worker spare meanwhile)
     poses: ClassVar[tuple[str, ...]] = ("first", "second")
 
     def pose(self, result, name, stop=None) -> Said:
         n = result.plane.normal
+        if name == "second" and self.second_s:
+            time.sleep(self.second_s)
         if name == "second" and _hit(n, self.raise_second):
             raise MeshError("second pose cannot be built (test)", "plane")
         bad = self.fail_first if name == "first" else self.fail_second
@@ -160,8 +164,8 @@ def test_a_search_with_offers_chooses_as_without(level):
     offered first."""
     outer, kids = level
     order = _order(level)
-    test = TwoPoses(fail_first=(order[0], order[1]))
-    serial = _search(level, test, parallel=False)
+    test = TwoPoses(fail_first=(order[0], order[1]), second_s=1.0)  # the chosen plane's second pose holds one
+    serial = _search(level, test, parallel=False)  # worker for a second: the other is spare, whatever the load
     calls = [plane_call(outer, kids, c.rank, c.direction, centroid_of(kids), MM, BUDGET)
              for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None][4:6]
     PREFETCH.offer("other", lambda: calls)
