@@ -54,13 +54,20 @@ def base_steps(rev: str, folder: Path):
     return importlib.import_module("projection_base.step")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def pair_args(doc: str, rounds: int) -> argparse.ArgumentParser:
+    """The arguments of a before/after projection bench: a built store (a copy), the store it was built on,
+    the entry, the 'before' revision and the rounds."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("store")
     ap.add_argument("--orig", required=True, help="the store the build ran on")
     ap.add_argument("--entry", default="catalog/colin27.yaml")
     ap.add_argument("--base", default="HEAD", help="git revision of the 'before' side")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=rounds)
+    return ap
+
+
+def main() -> None:
+    ap = pair_args(__doc__, rounds=3)
     ap.add_argument("--fresh", action="store_true", help="each projection item in a new process")
     ap.add_argument("--child", nargs=2, metavar=("SIDE", "PIECE"), help=argparse.SUPPRESS)
     args = ap.parse_args()

@@ -13,7 +13,6 @@ built store (read only). CPU is user + sys of this process (Embree's build threa
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 import time
@@ -26,7 +25,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from print_stage import _records, inputs  # noqa: E402
 from profile_steps import say  # noqa: E402
-from projection_before_after import base_steps  # noqa: E402
+from projection_before_after import base_steps, pair_args  # noqa: E402
 
 from nestcraft.net import net_from_dataset  # noqa: E402
 from nestcraft.store import Store  # noqa: E402
@@ -73,12 +72,7 @@ def stages(step, piece, specs: list[dict], surfaces: dict, kw: dict, back: float
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("store")
-    ap.add_argument("--orig", required=True, help="the store the build ran on")
-    ap.add_argument("--entry", default="catalog/colin27.yaml")
-    ap.add_argument("--base", default="HEAD", help="git revision of the 'before' side")
-    ap.add_argument("--rounds", type=int, default=5)
+    ap = pair_args(__doc__, rounds=5)
     ap.add_argument("--pieces", nargs="*", help="net pieces (default: every textured one)")
     args = ap.parse_args()
     store = Store(args.store)

@@ -73,6 +73,22 @@ class TwoPoses:
         return (f"unstable (test): {failed}" if failed else None), tuple(done)
 
 
+def offered_calls(level, which: slice) -> list[dict]:
+    """`plane_call`s of the level's planes to cut, `which` of them: cuts to offer as another level's."""
+    outer, kids = level
+    return [plane_call(outer, kids, c.rank, c.direction, centroid_of(kids), MM, BUDGET)
+            for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None][which]
+
+
+def counting_submit(sent: list):
+    """`workers.submit` that notes each job sent as (function, plane rank, pose)."""
+    def counted(fn, kwargs):
+        sent.append((fn.__name__, kwargs.get("rank"), kwargs.get("pose")))
+        return submit(fn, kwargs)
+
+    return counted
+
+
 def _order(level):
     return [tuple(c.direction) for c in candidates(DIRECTIONS, level[1], centroid_of(level[1])) if c.skip is None]
 
@@ -184,14 +200,9 @@ def test_with_no_idle_worker_nothing_speculative_is_sent(level):
     order = _order(level)
     test = TwoPoses(fail_first=(order[0],), fail_second=(order[1],))
     serial = _search(level, test, parallel=False)
-    calls = [plane_call(outer, kids, c.rank, c.direction, centroid_of(kids), MM, BUDGET)
-             for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None][5:6]
+    calls = offered_calls(level, slice(5, 6))
     sent = []
-
-    def counted(fn, kwargs):
-        sent.append((fn.__name__, kwargs.get("rank"), kwargs.get("pose")))
-        return submit(fn, kwargs)
-
+    counted = counting_submit(sent)
     PREFETCH.offer("other", lambda: calls)
     try:
         args = (outer, kids, DIRECTIONS, centroid_of(kids), MM, BUDGET, 8)

@@ -7,11 +7,10 @@ worker takes a guess and the plane's second pose waits behind it.
 
 from __future__ import annotations
 
-from nestcraft.tasks.cut.attempts import candidates
-from nestcraft.tasks.cut.plane_search import CUT, PREFETCH, _Plan, plane_call, search_planes
-from nestcraft.workers import step_workers, submit
+from nestcraft.tasks.cut.plane_search import CUT, PREFETCH, _Plan, search_planes
+from nestcraft.workers import step_workers
 from tests.test_cut import MM, centroid_of
-from tests.test_plane_jobs import TwoPoses
+from tests.test_plane_jobs import TwoPoses, counting_submit, offered_calls
 from tests.test_plane_search import BUDGET, DIRECTIONS, _same, _search, two_children_level
 
 
@@ -29,14 +28,9 @@ def test_nothing_speculative_is_sent_while_the_awaited_cut_runs():
     outer, kids = level
     test = TwoPoses()  # the first plane stands: its cut, then its two poses decide
     serial = _search(level, test, parallel=False)
-    offered = [plane_call(outer, kids, c.rank, c.direction, centroid_of(kids), MM, BUDGET)
-               for c in candidates(DIRECTIONS, kids, centroid_of(kids)) if c.skip is None][4:6]
+    offered = offered_calls(level, slice(4, 6))
     sent = []
-
-    def counted(fn, kwargs):
-        sent.append((fn.__name__, kwargs.get("rank"), kwargs.get("pose")))
-        return submit(fn, kwargs)
-
+    counted = counting_submit(sent)
     PREFETCH.offer("inner level", lambda: offered)
     try:
         with step_workers(2):
