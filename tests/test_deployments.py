@@ -18,6 +18,7 @@ from .tiny_catalog import write_mesh_pebble
 pytestmark = pytest.mark.slow  # a server, a served process, a worker and five small builds (~4 min)
 
 ROOT = Path(__file__).resolve().parents[1]
+CANCELLED_TRIES = 3  # triggers of the on-change run that another run's slot may cancel
 INTERVAL_S = 45  # the on-change schedule this test serves (the deployments' default is 120 s)
 
 
@@ -101,6 +102,25 @@ def _pause(api: str, deployment_id) -> None:
     raise AssertionError("a scheduled on-change run never finished")
 
 
+def _run_on_change_alone(api: str, deployment_id):
+    """Trigger the on-change deployment once no other run of it holds its single slot. The scheduler service
+    may have computed an auto-scheduled run just before the pause and inserted it just after (the pause
+    deletes only what exists), and such a run takes the slot: the trigger is then cancelled by the
+    deployment's CANCEL_NEW limit, which is the deployment doing its job; the test triggers again."""
+    from prefect.client.orchestration import get_client
+
+    for _ in range(CANCELLED_TRIES):
+        with _client(api), get_client(sync_client=True) as client:
+            for r in _runs(api, "catalog-on-change"):
+                if r.auto_scheduled and r.state and r.state.is_scheduled():
+                    client.delete_flow_run(r.id)
+        _pause(api, deployment_id)
+        run = _run_deployment(api, "catalog-on-change/served-catalog-on-change")
+        if not (run.state.is_cancelled() and "concurrency limit" in (run.state.message or "")):
+            return run
+    raise AssertionError(f"the on-change run was cancelled {CANCELLED_TRIES} times for its concurrency limit")
+
+
 def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_path):
     """The served on-change deployment carries the interval schedule; its runs are triggered here rather than
     waited for (Prefect's scheduler timing is Prefect's, and on a loaded CI machine it drifts by minutes)."""
@@ -122,13 +142,13 @@ def test_served_deployments_build_and_rebuild_only_the_edited_entry(api, tmp_pat
         assert run.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
         for name in ("alpha", "beta"):
             assert (out / name / f"{name}.pdf").exists()
-        quiet = _run_deployment(api, "catalog-on-change/served-catalog-on-change")
+        quiet = _run_on_change_alone(api, deployment.id)
         assert quiet.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
         assert _rows(api, quiet.id) == []  # nothing changed: nothing rebuilt
         edited = time.time()
         time.sleep(1)
         write_mesh_pebble(catalog, "beta", scale=(22.0, 15.0, 12.0))  # one source file's bytes change
-        changed = _run_deployment(api, "catalog-on-change/served-catalog-on-change")
+        changed = _run_on_change_alone(api, deployment.id)
         assert changed.state.is_completed(), (tmp_path / "serve.log").read_text()[-3000:]
         rows = _rows(api, changed.id)
         assert [row["entry"] for row in rows] == ["beta"]  # alpha was never rebuilt

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from datetime import UTC, datetime
 
 import numpy as np
@@ -84,6 +85,7 @@ def test_without_a_server_the_steps_run_directly_and_share_the_flows_cache(unfol
     assert (tmp_path / "direct.net.json").read_bytes() == (unfolded[0] / "bunny.net.json").read_bytes()
 
 
+SETTLE_TRIES = 120  # half-second polls of the API: a minute on a loaded machine
 OCTA = next(p for p in TAKAHASHI if p.name == "octa-008.off")
 NO_PREFECT = ("import atexit, sys\n"
               "atexit.register(lambda: print('prefect loaded:', 'prefect' in sys.modules))\n"  # after the app's hooks
@@ -130,11 +132,20 @@ def _task_runs(item: str, since: datetime) -> dict[str, tuple[tuple[str, str], .
         TaskRunFilterName,
     )
 
+    from tests.shared_prefect import drain_client_workers
+
     names = [f"{step}[{item}]" for step in ("load", "unfold", "layout", "pdf")]
+    drain_client_workers()  # the task runs' states travel as events, which the server records after the flow ends
     with get_client(sync_client=True) as client:
-        flows = client.read_flow_runs(flow_run_filter=FlowRunFilter(start_time=FlowRunFilterStartTime(after_=since)))
-        runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[f.id for f in flows])),
-                                     task_run_filter=TaskRunFilter(name=TaskRunFilterName(any_=names)))
+        for _ in range(SETTLE_TRIES):  # until the server has recorded every final state, or give up and show them
+            flows = client.read_flow_runs(
+                flow_run_filter=FlowRunFilter(start_time=FlowRunFilterStartTime(after_=since)))
+            runs = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[f.id for f in flows])),
+                task_run_filter=TaskRunFilter(name=TaskRunFilterName(any_=names)))
+            if all(run.state is not None and run.state.is_final() for run in runs):
+                break
+            time.sleep(0.5)
     out: dict[str, list[tuple[str, str]]] = {}
     for run in runs:
         out.setdefault(str(run.flow_run_id), []).append((run.name, run.state.name))
