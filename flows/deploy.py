@@ -22,6 +22,7 @@ from nestcraft.settings import default_store
 from nestcraft.store import absolute_url
 
 DASK_VARIABLE = "nestcraft-dask-address"
+PATIENT_NANNY = "nestcraft.flows.dask_nanny.PatientNanny"  # the local cluster's nanny, by import path
 CHANGE_INTERVAL_S = 120  # the rebuild-on-change check: a changed source is rebuilt within about 2 minutes
 
 
@@ -34,7 +35,8 @@ def dask_runner(address: str | None = None, n_workers: int = 2):
     if address:
         return DaskTaskRunner(address=address)
     return DaskTaskRunner(cluster_kwargs={"n_workers": n_workers, "threads_per_worker": 1, "processes": True,
-                                          "dashboard_address": None})
+                                          "dashboard_address": None, "worker_class": PATIENT_NANNY})
+
 
 
 def catalog_on_dask(address: str | None = None, n_workers: int = 2):

@@ -11,12 +11,15 @@ from pathlib import Path
 
 import pytest
 
+from nestcraft.flows.deploy import PATIENT_NANNY
+
 from .prefect_server import prefect_server
 from .tiny_catalog import write_pebble
 
 pytestmark = pytest.mark.slow  # a Prefect server, a Dask cluster and a dozen catalog builds (~3 min)
 
 OUTPUTS = ("{name}.pdf", "{name}.net.json", "papermeshes/pebble.ply", "preview.png")  # its one group: pebble
+CLOSE_TIMEOUT_S = 120  # closing the local Dask cluster, at most
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +40,7 @@ def cluster(tmp_path_factory, api):
     os.chdir(elsewhere)  # the workers' processes start here
     try:
         dask = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                            env={"PREFECT_HOME": str(home), "PREFECT_API_URL": api})
+                            worker_class=PATIENT_NANNY, env={"PREFECT_HOME": str(home), "PREFECT_API_URL": api})
     finally:
         os.chdir(here)
     client = Client(dask)
@@ -45,11 +48,11 @@ def cluster(tmp_path_factory, api):
         yield dask, client, elsewhere, home
     finally:
         client.close()
-        try:
-            dask.close()
-        except TimeoutError:  # distributed's nanny waits a fixed 5 s for a worker process to exit (a loaded
-            with contextlib.suppress(TimeoutError):  # machine can take longer): close what is left once more
-                dask.close()
+        # A nanny waits a fixed 9 s for its worker process to be joined and then raises TimeoutError (a loaded
+        # machine can take longer), but closes regardless. The cluster then stays 'closing', and a second
+        # close() would wait for that status to change forever (it hung the suite once): close once, bounded.
+        with contextlib.suppress(TimeoutError):
+            dask.close(timeout=CLOSE_TIMEOUT_S)
         if saved is not None:
             os.environ["NESTCRAFT_RESULTS"] = saved
 
