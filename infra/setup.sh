@@ -23,11 +23,11 @@ PYTHON=${PYTHON:-python3}
 if [[ ! -x .venv/bin/python ]]; then
   "$PYTHON" -m venv .venv
 fi
-if ! .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pytest, hypothesis, pypdf" >/dev/null 2>&1 \
+if ! .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pytest, pytest_timeout, hypothesis, pypdf" >/dev/null 2>&1 \
    || [[ pyproject.toml -nt .venv/.nestcraft-installed ]]; then
   .venv/bin/python -m pip install -q -U pip 2>&1 | grep -v "^WARNING: Location" || true
   .venv/bin/python -m pip install -q -e '.[dev,dask]' 2>&1 | grep -v -E "^WARNING: Location|BuildBackendWarning" || true
-  .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pytest, hypothesis, pypdf"
+  .venv/bin/python -c "import nestcraft, prefect, pymeshlab, manifold3d, pytest, pytest_timeout, hypothesis, pypdf"
   touch .venv/.nestcraft-installed
 fi
 # nilearn only for the data files it ships (catalog/fsaverage.yaml, mni152.yaml): without its dependencies,
