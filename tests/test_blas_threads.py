@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+# what OpenBLAS reads for its thread count (a Dask nanny sets OMP_NUM_THREADS=1 in its own process's environment)
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 PROBE = """
 import ctypes, glob, os, sys
 {first}
@@ -24,7 +26,7 @@ print(ctypes.CDLL(libs[0]).scipy_openblas_get_num_threads64_())
 
 
 def _threads(env: dict, first: str = "import nestcraft") -> str:
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"} | env
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES} | env
     out = subprocess.run([sys.executable, "-c", PROBE.format(first=first)], env=env, capture_output=True, text=True,
                          check=True)
     return out.stdout.strip()

@@ -23,12 +23,15 @@ def test_the_catalog_flows_local_cluster_closes_its_workers_with_the_longer_allo
         return await kill(self, timeout=timeout, **rest)
 
     monkeypatch.setattr(Nanny, "kill", recording_kill)
+    environ = dict(os.environ)  # a nanny sets OMP_NUM_THREADS=1 and others in this process before it spawns
     cluster = LocalCluster(**{**kwargs, "n_workers": 1})
     try:
         assert [type(w) for w in cluster.workers.values()] == [PatientNanny]
         pid = next(iter(cluster.workers.values())).process.pid
     finally:
         cluster.close()
+        os.environ.clear()
+        os.environ.update(environ)
     assert asked == [CLOSE_S] and CLOSE_S > 5  # distributed's own default is 5
     assert str(cluster.status) == "Status.closed"
     assert not _alive(pid)  # the worker process was joined
