@@ -71,9 +71,11 @@ def _quiet_prefect(verbose: bool) -> None:
                     handler.setLevel(logging.CRITICAL)
 
 
-def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None, **kwargs):
+def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None, where: str | None = None,
+              **kwargs):
     """Run a flow showing which step of how many runs: a progress bar with counts on a terminal, else one
-    line per step (items, ran, cached, seconds); input errors exit 2 with one line."""
+    line per step (items, ran, cached, seconds); input errors exit 2 with one line (that names `where`, the
+    input file, when the error itself does not)."""
     from nestcraft.progress import BUILD_STEPS, StepCounter, set_reporter
 
     steps = steps or BUILD_STEPS
@@ -107,7 +109,7 @@ def _run_flow(flow_fn, *args, starting: str = "starting Prefect ...", steps=None
             display_stop = getattr(display, "stop", None)
             if display_stop is not None:
                 display_stop()
-            fail(exc)
+            fail(exc if where is None or where in str(exc) else NestcraftError(str(exc), where))
         finally:
             set_reporter(None)
 
@@ -188,7 +190,8 @@ def build(
     extra = {"overrides": overrides} if overrides else {}
     with step_workers(workers) as pool:
         pool.warm()  # the workers start while Prefect's server does
-        result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers, **extra)
+        result = _run_flow(build_model, str(entry), str(out) if out else None, store, pool.workers, where=str(entry),
+                           **extra)
     _print_build(result, clock)
 
 

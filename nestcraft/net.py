@@ -33,6 +33,9 @@ import numpy as np
 FORMAT = "nestcraft-net/2"
 FORMAT_V1 = "nestcraft-net/1"
 SPLIT_REASONS = ("unfold", "page")
+# Numbers are written to 1e-9 mm: at 1e-6 mm, the short (0.1-1 mm) edges of a saved net differed from their 3D
+# faces by up to 1.7e-6 relative (a strict congruence check failed 6 of 36 benchmark nets); doubles hold ~1e-13 mm.
+DECIMALS = 9
 _PATCH_NAME = re.compile(r"^(?P<base>.+)\.(?P<k>[1-9][0-9]*)$")  # `<piece>.<k>`: patch k of a split piece
 
 
@@ -136,7 +139,7 @@ class Net:
         }
 
     def save(self, path: str | Path) -> None:
-        """Write the JSON export (deterministic: fixed key order, rounded to 1e-6 mm)."""
+        """Write the JSON export (deterministic: fixed key order, rounded to 1e-9 mm)."""
         Path(path).write_text(json.dumps(_rounded(self.to_json()), indent=1))
 
     @classmethod
@@ -160,7 +163,7 @@ class Net:
         return cls.from_json(json.loads(Path(path).read_text()))
 
     def as_saved(self) -> Net:
-        """This net as its JSON export reads back (every number rounded to 1e-6 mm; idempotent), so what is
+        """This net as its JSON export reads back (every number rounded to 1e-9 mm; idempotent), so what is
         drawn from it is what anyone drawing from the saved `.net.json` gets, to the last label."""
         return Net.from_json(_rounded(self.to_json()))
 
@@ -239,7 +242,7 @@ def _from_v1(doc: dict) -> Net:
 
 def _rounded(obj):
     if isinstance(obj, float):
-        return round(obj, 6) + 0.0
+        return round(obj, DECIMALS) + 0.0
     if isinstance(obj, list):
         return [_rounded(x) for x in obj]
     if isinstance(obj, dict):

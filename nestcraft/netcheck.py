@@ -268,8 +268,9 @@ def _check_lengths(v3: np.ndarray, f3: np.ndarray, f2: np.ndarray, tol: Toleranc
     nxt = [1, 2, 0]
     len3 = np.linalg.norm(v3[f3[:, nxt]] - v3[f3], axis=2)
     len2 = np.linalg.norm(f2[:, nxt] - f2, axis=2)
-    bad = np.argwhere(np.abs(len2 - len3) > tol.edge_length_mm)
-    return _listed(f"2D edge lengths differ from 3D by more than {tol.edge_length_mm} mm",
+    bad = np.argwhere(np.abs(len2 - len3) > tol.congruence_rel * len3 + tol.congruence_mm)
+    return _listed(f"2D edge lengths differ from 3D by more than {tol.congruence_rel:g} of their length + "
+                   f"{tol.congruence_mm:g} mm",
                    [f"face {f} side {_e((f3[f, k], f3[f, nxt[k]]))}: {len2[f, k]:.4f} vs {len3[f, k]:.4f}"
                     for f, k in bad])
 

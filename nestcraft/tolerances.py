@@ -18,7 +18,9 @@ class Tolerances:
     # has to hold its child: the keep-outs still guard the child, the outer and the other cavities)
     mean_error_frac: float = 0.01  # symmetric mean distance / bounding-box diagonal
     hausdorff_frac: float = 0.05  # Hausdorff distance / bounding-box diagonal
-    edge_length_mm: float = 0.05  # unfolded edge length vs its 3D length
+    edge_length_mm: float = 0.05  # unfolded edge length vs its 3D length, where patches attach or rejoin
+    congruence_rel: float = 1e-7  # the net check: an unfolded edge is its 3D length to this share, plus
+    congruence_mm: float = 5e-6  # this (a net saved before 1e-9 mm rounding, `nestcraft-net/1`, is off ~3e-6)
     overlap_area_mm2: float = 1e-6  # area below which two 2D polygons are considered touching, not overlapping
     flat_fold_deg: float = 3.0  # folds flatter than this are drawn light
     weld_frac: float = 1e-8  # vertex welding distance / bounding-box diagonal

@@ -317,6 +317,10 @@ ROWS: list[Row] = [
                                                              "{procedural: ellipsoid, radii_mm: [20, 20, 20], "
                                                              "centre_mm: [35, 0, 0]}")),
         ("'core'", "'outer'", "outside"), flow=True),  # manifold3d booleans ran: no nanobind leak report may follow
+    Row("structure outside every other", lambda r: _build(r, _sub("{procedural: ellipsoid, radii_mm: [10, 10, 10]}",
+                                                                   "{procedural: ellipsoid, radii_mm: [10, 10, 10], "
+                                                                   "centre_mm: [200, 0, 0]}")),
+        ("demo.yaml", "'outer', 'core'", "2 outermost groups"), flow=True),  # two roots: no tree to cut
     # catalog entries
     Row("entry not UTF-8", lambda r: _entry(r, GOOD_ENTRY.encode().replace(b"Demo", b"D\xe9mo")),
         ("demo.yaml", "not UTF-8")),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nestcraft.errors import NestingError
-from nestcraft.tasks.nesting.hierarchy import build_tree, depth_order, depths, relate, to_manifold
+from nestcraft.tasks.nesting.hierarchy import build_tree, depth_order, depths, relate, several_roots, to_manifold
 
 from .conftest import icosphere
 
@@ -34,6 +34,9 @@ def test_three_levels_several_children():
 def test_disjoint_roots():
     parent = build_tree({"l": _ball(10, (-30, 0, 0)), "r": _ball(10, (30, 0, 0))})
     assert parent == {"l": None, "r": None}
+    problem, source = several_roots(parent)  # which the build refuses: it opens one outermost shell
+    assert source == "'l', 'r'" and problem.startswith("2 outermost groups: ")
+    assert several_roots({"root": None, "a": "root", "b": "root"}) is None
 
 
 def test_overlapping_structures_name_both_with_share_and_depth():

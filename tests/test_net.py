@@ -108,3 +108,24 @@ def test_reads_a_v1_document():
     assert check_net(v1) == []  # an unfold split is taken as given; pages are checked whole
     with pytest.raises(ValueError, match="not a nestcraft-net/2"):
         Net.from_json({**old, "format": "nestcraft-net/9"})
+
+
+def _edge_lengths_2d_3d(piece) -> tuple[np.ndarray, np.ndarray]:
+    tri3 = np.asarray(piece.vertices_3d, float)[np.asarray(piece.faces_3d)]
+    tri2 = np.asarray(piece.faces_2d, float)
+    return (np.linalg.norm(tri2 - np.roll(tri2, -1, axis=1), axis=2),
+            np.linalg.norm(tri3 - np.roll(tri3, -1, axis=1), axis=2))
+
+
+def test_a_saved_net_keeps_short_edges_congruent_to_1e_8_relative(tmp_path):
+    """A net's JSON is read by other checkers: a 0.3 mm edge, placed at awkward page coordinates, still
+    matches its 3D length to 1e-8 relative after the save (at 1e-6 mm rounding it was off by ~1e-6)."""
+    piece = tetra_net(edge=0.3)
+    c, s = np.cos(0.7), np.sin(0.7)
+    piece.faces_2d = np.asarray(piece.faces_2d, float) @ np.array([[c, s], [-s, c]]) + [123.456789123, 77.7777777]
+    piece.vertices_3d = np.asarray(piece.vertices_3d, float) + [41.123456789, -3.33333333, 9.87654321]
+    flat, solid = _edge_lengths_2d_3d(piece)
+    assert np.abs(flat / solid - 1).max() < 1e-12  # congruent before the save
+    Net(pages=[], pieces=[piece]).save(tmp_path / "n.json")
+    flat, solid = _edge_lengths_2d_3d(Net.load(tmp_path / "n.json").pieces[0])
+    assert solid.min() < 0.31 and np.abs(flat / solid - 1).max() < 1e-8

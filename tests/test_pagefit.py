@@ -94,7 +94,7 @@ def verify_split(piece, out, scale: float) -> None:
         f3, f2 = np.asarray(p.faces_3d), np.asarray(p.faces_2d)
         d3 = np.linalg.norm(v3[f3[:, NXT]] - v3[f3], axis=2)
         d2 = np.linalg.norm(f2[:, NXT] - f2, axis=2)
-        assert np.abs(d2 - d3).max() <= TOL.edge_length_mm, "2D faces congruent to their 3D faces"
+        assert (np.abs(d2 - d3) <= TOL.congruence_rel * d3 + TOL.congruence_mm).all(), "2D faces congruent"
         assert (signed_areas_2d(f2) < 0).all(), "y down, counter-clockwise as seen, like the input"
     old_folds = {pair(*f.edge) for f in piece.folds}
     old_cuts = {pair(*c) for c in np.asarray(piece.cuts)}

@@ -89,7 +89,7 @@ def verify_piece(p, v3: np.ndarray, f3_all: np.ndarray, closed: bool = True) -> 
     # edge lengths and winding
     len3 = np.linalg.norm(v3[f3[:, nxt]] - v3[f3], axis=2)
     len2 = np.linalg.norm(f2[:, nxt] - f2, axis=2)
-    assert np.abs(len2 - len3).max() <= TOL.edge_length_mm
+    assert (np.abs(len2 - len3) <= TOL.congruence_rel * len3 + TOL.congruence_mm).all()
     a, b, c = f2[:, 0], f2[:, 1], f2[:, 2]
     area = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
     assert (area < 0).all(), "every face must run counter-clockwise on the page (y down)"
@@ -247,7 +247,7 @@ def test_forced_fallback_gives_valid_patches():
         f3, f2 = np.asarray(p.faces_3d), np.asarray(p.faces_2d)
         sides3 = np.linalg.norm(v[f3[:, nxt]] - v[f3], axis=2)
         sides2 = np.linalg.norm(f2[:, nxt] - f2, axis=2)
-        assert np.abs(sides2 - sides3).max() <= TOL.edge_length_mm, "2D faces congruent to the 3D faces"
+        assert (np.abs(sides2 - sides3) <= TOL.congruence_rel * sides3 + TOL.congruence_mm).all(), "2D faces congruent"
         polys = list(f2) + [t.polygon for t in p.tabs]
         assert overlapping(polys) == [], f"{p.name} overlaps itself"
     net = verify_net(pieces, v, f, closed=False)  # each patch connected, tabs attached, one tab per cut edge

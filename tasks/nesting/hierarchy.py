@@ -135,6 +135,18 @@ def depths(parent: dict[str, str | None]) -> dict[str, int]:
     return out
 
 
+def several_roots(parent: dict[str, str | None]) -> tuple[str, str] | None:
+    """(problem, source) when more than one group encloses all the others' trees: a nested papercraft opens
+    one outermost shell, so structures side by side need a structure around them (or entries of their own)."""
+    roots = [g for g, p in parent.items() if p is None]
+    if len(roots) < 2:
+        return None
+    names = ", ".join(repr(g) for g in roots)
+    return (f"{len(roots)} outermost groups: none of them lies inside another (is a structure meant to be "
+            f"inside another outside it?), but a nested papercraft has one outermost papermesh: add a structure "
+            f"that encloses them all, or build them as separate entries", names)
+
+
 def depth_order(parent: dict[str, str | None]) -> list[str]:
     """Names ordered top-down (parents before children), ties in input order."""
     d = depths(parent)
@@ -172,6 +184,8 @@ def detect_hierarchy(group_refs: dict[str, list[str]], store_url: str) -> dict:
         parent = build_tree(solids, touching)
     except NestingError as exc:
         failure = (exc.problem, exc.source)
+    else:
+        failure = several_roots(parent)
     if failure is not None:  # raised afresh, outside the handler: no traceback keeps a Manifold alive past the
         del solids, parts  # build (nanobind reports each such instance as leaked at exit)
         raise NestingError(*failure)
