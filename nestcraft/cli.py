@@ -285,7 +285,12 @@ def unfold(
                                         "--verbose, else the same cached steps without a flow run."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show Prefect's run logs on the console."),
 ) -> None:
-    """Unfold a mesh into one connected, overlap-free patch with glue tabs, laid out on A4/A3 pages.
+    """Unfold a mesh into one connected, overlap-free patch with glue tabs, laid out on the paper asked.
+
+    The paper is A4, A3, Letter, Legal, Tabloid or WxH in mm (--paper). A patch larger than the printable area
+    is split into page-sized patches that join along numbered edges. The search is counted in iterations, so
+    the same mesh and seed give the same net; a mesh of thousands of faces takes minutes (--faces N first
+    approximates it by a papermesh of at most N faces).
 
     Cut lines are solid, valley folds dashed, mountain folds dash-dot; every cut edge has exactly one tab and
     carries the same number as its tab. Steps are cached: a rerun with the same inputs is instant.
