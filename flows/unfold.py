@@ -44,6 +44,9 @@ class UnfoldRun:
     size_mm: float
     unfold_stats: dict = field(default_factory=dict)
     seconds: float = 0.0
+    sheets: int = 0  # layout sheets (the PDF also has instruction pages and each sheet's back)
+    patches: int = 0  # printed patches, after page splits
+    cut_edges: int = 0  # printed cut edges, page splits' included
 
 
 def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
@@ -114,4 +117,5 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
                          Path(svg_dir) if svg_dir else None, Path(net_path) if net_path else None)
     run_logger().info("%s: %d pages at %.1f mm", out, pdf["pages"], net["size_mm"])
     return UnfoldRun(files[0], files, journal.records, pdf["pages"], net["size_mm"], piece["stats"],
-                     time.perf_counter() - t0)
+                     time.perf_counter() - t0, net["sheets"], net["patches"],
+                     net.get("cut_edges", piece["stats"]["n_cut_edges"]))

@@ -323,14 +323,18 @@ def unfold(
                     str(svg) if svg else None, str(net) if net else None, allow_open, store,
                     starting="starting Prefect ..." if as_flow else "unfolding ...", steps=UNFOLD_STEPS, **extra)
     table = Table(title=escape(f"{mesh.name} -> {out}"), title_justify="left")
-    for col in ("faces", "cut edges", "patches", "pages", "size", "unfold s", "total s", "steps cached"):
+    for col in ("faces", "cut edges", "patches", "sheets", "PDF pages", "size", "unfold s", "total s",
+                "steps cached"):
         table.add_column(col, justify="right")
     st = run.unfold_stats
     cached = sum(r.cached for r in run.records)
-    table.add_row(str(st.get("n_faces", "-")), str(st["n_cut_edges"]), str(st["n_patches"]), str(run.pages),
-                  f"{run.size_mm:.1f} mm", f"{st['seconds']:.2f}", f"{time.perf_counter() - t0:.1f}",
+    table.add_row(str(st.get("n_faces", "-")), str(run.cut_edges), str(run.patches), str(run.sheets),
+                  str(run.pages), f"{run.size_mm:.1f} mm", f"{st['seconds']:.2f}", f"{time.perf_counter() - t0:.1f}",
                   f"{cached}/{len(run.records)}")
     console.print(table)
+    if st["n_patches"] != run.patches:
+        console.print(f"the unfolder made {st['n_patches']} patch(es), split into {run.patches} to fit the "
+                      "printable area (numbered edges join them)", markup=False, highlight=False)
     for f in run.files:
         console.print(f"wrote {f}", markup=False, highlight=False)
 

@@ -283,3 +283,7 @@ def test_layout_pieces_reports_sheets_patches_and_area(tmp_path, unfolded):
     _assert_placed(net, "Letter", margin=8.0)
     assert out["sheets"] == out["pages"] == len(net.pages) and out["patches"] == len(net.pieces) >= 2
     assert 0 < out["area_used"] < 1 and np.isclose(out["area_used"], _share(net))
+    # every printed cut edge once: the unfolder's, plus each page split's (counted by its two tabs' labels)
+    unfolded_cuts = {tuple(sorted(map(int, c))) for p in src for c in p.cuts}
+    labels = [str(t.label) for p in net.pieces for t in p.tabs]
+    assert out["cut_edges"] == len(set(labels)) > len(unfolded_cuts)

@@ -201,3 +201,21 @@ def test_bad_files(unfolded, tmp_path):
     assert res.exit_code == 2 and "fin.off: non-manifold mesh" in res.output
     res = _cli(["unfold", str(tmp_path / "copy.off"), "-o", str(tmp_path / "x.pdf"), "--paper", "A5"])
     assert res.exit_code == 2 and "paper 'A5' is not known" in res.output
+
+
+def test_the_summary_counts_the_printed_patches_and_cut_edges(tmp_path):
+    """A star too large for one page: the table gives the patches and cut edges of the printed net (the page
+    splits' included), and its sheets and PDF pages, not the unfolder's single patch."""
+    star = next(p for p in TAKAHASHI if p.name == "star-024.off")
+    res = _cli(["unfold", str(star), "-o", str(tmp_path / "s.pdf"), "--net", str(tmp_path / "s.json"),
+                "--size-mm", "400", "--store", str(tmp_path / "s.zarr")])
+    assert res.exit_code == 0, res.output
+    net = Net.load(tmp_path / "s.json")
+    header = next(ln for ln in res.output.splitlines() if "cut edges" in ln)
+    row = next(ln for ln in res.output.splitlines() if ln.startswith("│"))
+    cells = dict(zip([c.strip() for c in header.strip("┃").split("┃")],
+                     [c.strip() for c in row.strip("│").split("│")], strict=True))
+    labels = {str(t.label) for p in net.pieces for t in p.tabs}  # one tab per cut edge
+    assert int(cells["patches"]) == len(net.pieces) > 1 and int(cells["cut edges"]) == len(labels)
+    assert int(cells["sheets"]) == len(net.pages) < int(cells["PDF pages"])
+    assert f"the unfolder made 1 patch(es), split into {len(net.pieces)}" in res.output

@@ -413,4 +413,11 @@ def layout_pieces(unfold_refs: list[str], paper: str, size_mm: float | None, mod
                 100 * used)
     return {"ref": ref, "created": [ref] if created else [], "pages": len(net.pages), "sheets": len(net.pages),
             "patches": len(net.pieces), "area_used": used, "size_mm": net.size_mm,
-            "piece_patches": dict(Counter(p.base for p in net.pieces))}  # patches per piece, after page splits
+            "piece_patches": dict(Counter(p.base for p in net.pieces)),  # patches per piece, after page splits
+            "cut_edges": cut_edge_count(net)}
+
+
+def cut_edge_count(net) -> int:
+    """Cut edges of the printed net: the unfolder's and those of page splits, each once (the patches of one
+    piece share its vertex numbering, and a split edge is a cut of both of its patches)."""
+    return len({(p.base, *sorted((int(a), int(b)))) for p in net.pieces for a, b in np.asarray(p.cuts)})
