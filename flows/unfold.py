@@ -47,6 +47,7 @@ class UnfoldRun:
     sheets: int = 0  # layout sheets (the PDF also has instruction pages and each sheet's back)
     patches: int = 0  # printed patches, after page splits
     cut_edges: int = 0  # printed cut edges, page splits' included
+    approx_stats: dict | None = None  # the papermesh's approximation figures, with --faces
 
 
 def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
@@ -96,13 +97,13 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
                               store_url=store.url, allow_open=allow_open)
         extent = surface["extent"]
         mm_per_unit = (size_mm or REFERENCE_SIZE_MM) / extent
-        mesh_ref = surface["ref"]
+        mesh_ref, approx_stats = surface["ref"], None
         if faces is not None:
             from nestcraft.tasks.papermesh.approximate import approximate_group  # pymeshlab: only when asked
 
-            mesh_ref = journal.run(approximate_group, name, name=name, surface_refs=[surface["ref"]],
-                                   face_budget=faces, mm_per_unit=mm_per_unit, seed=seed,
-                                   store_url=store.url)["ref"]
+            approx = journal.run(approximate_group, name, name=name, surface_refs=[surface["ref"]],
+                                 face_budget=faces, mm_per_unit=mm_per_unit, seed=seed, store_url=store.url)
+            mesh_ref, approx_stats = approx["ref"], approx["stats"]
         piece = journal.run(unfold_papermesh, name, name=name, mesh_ref=mesh_ref, mm_per_unit=mm_per_unit,
                             seed=seed, store_url=store.url, allow_open=allow_open)
         net = journal.run(layout_pieces, name, unfold_refs=[piece["ref"]], paper=paper, size_mm=size_mm,
@@ -118,4 +119,4 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
     run_logger().info("%s: %d pages at %.1f mm", out, pdf["pages"], net["size_mm"])
     return UnfoldRun(files[0], files, journal.records, pdf["pages"], net["size_mm"], piece["stats"],
                      time.perf_counter() - t0, net["sheets"], net["patches"],
-                     net.get("cut_edges", piece["stats"]["n_cut_edges"]))
+                     net.get("cut_edges", piece["stats"]["n_cut_edges"]), approx_stats)

@@ -216,6 +216,22 @@ def _preflight(entry: Path, overrides: dict) -> None:
         fail(exc)
 
 
+def fidelity_warnings(stats: dict, budget: str = "--faces") -> list[str]:
+    """What a papermesh's measured error (its approximation stats) misses of the tolerances, with what to try:
+    a papermesh far from its structure still builds, but it should not pass unnoticed."""
+    from nestcraft.tolerances import Tolerances
+
+    tol, diag = Tolerances(), stats.get("bbox_diag") or 1.0
+    out = []
+    for key, limit, what in (("mean_error", tol.mean_error_frac, "mean error"),
+                             ("hausdorff", tol.hausdorff_frac, "Hausdorff distance")):
+        share = (stats.get(key) or 0.0) / diag
+        if share > limit:
+            out.append(f"{what} {share:.1%} of the diagonal exceeds {limit:.0%} with {stats.get('faces')} faces: "
+                       f"a larger face budget ({budget}) follows the structure closer")
+    return out
+
+
 def _print_build(result, clock) -> None:
     steps = Table(title=f"{result.entry}: steps", title_justify="left")
     for col in ("step", "item", "status", "seconds"):
@@ -235,6 +251,9 @@ def _print_build(result, clock) -> None:
             f"{s.get('max_move_mm', 0):.2f} mm" if s.get("max_move_mm") else "-",
         )
     console.print(groups)
+    for g, s in result.groups.items():
+        for line in fidelity_warnings(s, f"options.faces, or groups: {{{g}: {{faces: N}}}}"):
+            console.print(f"warning: papermesh {g!r}: {line}", markup=False, highlight=False)
     if result.levels:
         levels = Table(title=f"{result.entry}: cut levels", title_justify="left")
         for col in ("level", "view", "cuts tried", "pieces", "largest move", "largest turn", "seconds"):
@@ -332,6 +351,8 @@ def unfold(
                   str(run.pages), f"{run.size_mm:.1f} mm", f"{st['seconds']:.2f}", f"{time.perf_counter() - t0:.1f}",
                   f"{cached}/{len(run.records)}")
     console.print(table)
+    for line in fidelity_warnings(run.approx_stats or {}):
+        console.print(f"warning: papermesh: {line}", markup=False, highlight=False)
     if st["n_patches"] != run.patches:
         console.print(f"the unfolder made {st['n_patches']} patch(es), split into {run.patches} to fit the "
                       "printable area (numbered edges join them)", markup=False, highlight=False)

@@ -219,3 +219,17 @@ def test_the_summary_counts_the_printed_patches_and_cut_edges(tmp_path):
     assert int(cells["patches"]) == len(net.pieces) > 1 and int(cells["cut edges"]) == len(labels)
     assert int(cells["sheets"]) == len(net.pages) < int(cells["PDF pages"])
     assert f"the unfolder made 1 patch(es), split into {len(net.pieces)}" in res.output
+
+
+def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
+    """`--faces 4` makes a tetrahedron of the bunny: it still unfolds, but the summary says how far it is from
+    the mesh (measured, against the tolerances) and what to raise."""
+    res = _cli(["unfold", str(BUNNY), "--faces", "4", "-o", str(tmp_path / "b.pdf"),
+                "--store", str(tmp_path / "s.zarr")])
+    assert res.exit_code == 0, res.output
+    warned = [ln for ln in res.output.splitlines() if ln.startswith("warning: papermesh: ")]
+    assert any("Hausdorff distance" in ln and "exceeds 5% with 4 faces" in ln for ln in warned), res.output
+    assert all("--faces" in ln for ln in warned)
+    from nestcraft.cli import fidelity_warnings
+
+    assert fidelity_warnings({"mean_error": 0.05, "hausdorff": 0.4, "bbox_diag": 10.0, "faces": 150}) == []
