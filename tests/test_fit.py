@@ -146,3 +146,19 @@ def test_a_group_with_shorter_edges_may_shorten_them_to_fit():
     assert inside(X, F, *outer) and min_distance(X, F, *outer) >= 1.0
     assert 3.0 <= edge_lengths(X, F).min() < 4.5
     assert _valid(X, F)
+
+
+def test_a_hair_outside_is_reported_by_its_gap_and_the_shrink_is_relative():
+    """A papermesh 0.01 mm outside its parent is not 'out by up to 0.0 mm (0.0 %)': it touches its parent, and
+    the shrink to try is what the clearance still needs, said as a change of the current grow_mm."""
+    from nestcraft.tasks.nesting.fit import fit_problem
+
+    OV, OF = icosphere(2)
+    OV = OV * 30.0
+    IV, IF = OV.copy(), OF
+    line = fit_problem("inner", "outer", (IV * (30.01 / 30.0), IF), (OV, OF), "no valid push", 1.0, 5.0, 1.0)
+    assert line.startswith("'inner' touches its parent 'outer' (out by under 0.05 mm): "), line
+    assert "by 1 mm more (its `grow_mm` lowered by 1: `grow_mm: -1` if it has none)" in line
+    far = fit_problem("inner", "outer", (IV + [12.0, 0, 0], IF), (OV, OF), "no valid push", 1.0, 5.0, 1.0)
+    depth = float(far.split("by up to ")[1].split(" mm")[0])
+    assert depth > 10 and f"by {np.ceil(depth + 1):.0f} mm more" in far

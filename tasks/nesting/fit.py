@@ -43,6 +43,7 @@ MAX_ITERATIONS = 40
 TRANSLATE_ROUNDS = 20  # rigid moves of two siblings apart, each along their too-close face pairs
 TRANSLATE_REACH = 1.0  # ... moving each by at most this many clearances in all
 MOSTLY_OUTSIDE = 0.5  # an inner papermesh with more of its vertices outside its parent is not pushed in
+POKE_REPORT_MM = 0.05  # an inner papermesh outside its parent by less is reported by its gap (not "0.0 mm out")
 # (the structures' own nesting allows at most hierarchy.MAX_OUTSIDE_SHARE of the inner's volume outside;
 # a coarse papermesh may stick out further than its structure)
 
@@ -504,17 +505,24 @@ def fit_problem(g: str, p: str, inner: tuple[np.ndarray, np.ndarray], outer: tup
     """One line for an inner papermesh that cannot be fitted: which pokes out of which, how far (mm) and how
     much of it (share of its volume), why it failed, and the options to try."""
     depth, share = outside_figures(*inner, *outer)
-    gap = min_distance(*inner, *outer) * mm_per_unit
-    where = (f"{g!r} pokes out of its parent {p!r} by up to {depth * mm_per_unit:.1f} mm ({share:.1%} of its "
-             f"papermesh's volume outside)" if depth > 0 else
-             f"{g!r} comes within {gap:.2f} mm of its parent {p!r}")
+    depth_mm, clearance_mm = depth * mm_per_unit, clearance * mm_per_unit
+    pokes = depth_mm >= POKE_REPORT_MM
+    gap = 0.0 if depth > 0 else min_distance(*inner, *outer) * mm_per_unit
+    if pokes:
+        where = (f"{g!r} pokes out of its parent {p!r} by up to {depth_mm:.1f} mm ({share:.1%} of its "
+                 f"papermesh's volume outside)")
+    elif depth > 0:
+        where = f"{g!r} touches its parent {p!r} (out by under {POKE_REPORT_MM:g} mm)"
+    else:
+        where = f"{g!r} comes within {gap:.2f} mm of its parent {p!r}"
     if why.startswith("inner papermesh is mostly outside"):
         reason = "it lies mostly outside (" + why.split("(", 1)[1]
     else:
         reason = (f"no local push or uniform shrink reaches the {clearance * mm_per_unit:.3g} mm clearance with "
                   f"valid faces (edges >= {min_edge * mm_per_unit:.3g} mm, angles >= {TOL.min_angle_deg:g} deg)")
-    grow = np.ceil(depth * mm_per_unit + clearance * mm_per_unit)
-    return (f"{where}: {reason}; try `grow_mm: -{grow:.0f}` on the source of {g!r}, a lower "
+    shrink = max(1.0, np.ceil(depth_mm + clearance_mm if pokes else clearance_mm - gap))
+    return (f"{where}: {reason}; try shrinking the source of {g!r} by {shrink:.0f} mm more (its `grow_mm` "
+            f"lowered by {shrink:.0f}: `grow_mm: -{shrink:.0f}` if it has none), a lower "
             f"`groups.{g}.min_edge_mm` or more `groups.{g}.faces`, or a lower `options.clearance_mm`")
 
 

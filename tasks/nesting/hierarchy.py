@@ -103,14 +103,15 @@ def intersection_problem(a: str, b: str, solid_a: m3d.Manifold, solid_b: m3d.Man
     pokes = residual < 0.5
     region = (solid_a - solid_b) if pokes else (solid_a ^ solid_b)
     depth = _depth(region, solid_b)
-    grow = f"`grow_mm: -{np.ceil(depth) + 1:.0f}`"
+    by = np.ceil(depth) + 1
+    grow = f"its `grow_mm` lowered by {by:.0f}: `grow_mm: -{by:.0f}` if it has none"
     if pokes:
         return (f"structure {a!r} pokes out of {b!r}: {residual:.1%} of its volume lies outside {b!r}, up to "
                 f"{depth:.1f} mm (a nested structure may stick out by at most {MAX_OUTSIDE_SHARE:.0%}, as a shared "
-                f"wall does): shrink {a!r} ({grow} on its source) or correct the surfaces")
+                f"wall does): shrink the source of {a!r} ({grow}) or correct the surfaces")
     return (f"structures {a!r} and {b!r} overlap: {1 - residual:.1%} of {a!r} lies inside {b!r}, up to {depth:.1f} "
             f"mm deep; they are neither nested (at most {MAX_OUTSIDE_SHARE:.0%} outside) nor apart: shrink one of "
-            f"them ({grow} on its source) or move them apart")
+            f"them ({grow}) or move them apart")
 
 
 def _depth(region: m3d.Manifold, solid_b: m3d.Manifold) -> float:
