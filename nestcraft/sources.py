@@ -53,7 +53,7 @@ def resolve_source(spec: str, catalog_dir: Path, entry: str) -> Path:
         try:
             distribution = importlib.metadata.distribution(dist)
         except (importlib.metadata.PackageNotFoundError, ValueError):
-            raise InputError(f"{spec}: Python distribution {dist!r} is not installed (pip install {dist})",
+            raise InputError(f"{spec}: Python distribution {dist!r} is not installed{_install_hint(dist)}",
                              entry) from None
         for f in distribution.files or []:
             if str(f) == rel:
@@ -62,6 +62,18 @@ def resolve_source(spec: str, catalog_dir: Path, entry: str) -> Path:
                 return _inside(Path(f.locate()), top, spec, f"the folder {top} of {dist}", entry)
         raise InputError(f"{spec}: no file {rel!r} in the installed {dist}", entry)
     return resolve_relative(spec, catalog_dir, entry)
+
+
+def _install_hint(dist: str) -> str:
+    """What to do about a missing distribution: a close match among the installed ones (a typo), else how to
+    install it, checking its name on PyPI first: a mistyped name may be someone else's package."""
+    import difflib
+
+    installed = sorted({d.metadata["Name"] for d in importlib.metadata.distributions() if d.metadata["Name"]})
+    close = difflib.get_close_matches(dist, installed, n=1, cutoff=0.8)
+    if close:
+        return f"; did you mean {close[0]!r}, which is?"
+    return f" (pip install {dist}, once you have checked that this is the package that ships the file)"
 
 
 def _split_uri(spec: str, scheme: str, entry: str) -> tuple[str, str]:

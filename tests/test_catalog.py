@@ -165,3 +165,24 @@ def test_4000_structures_validate(tmp_path):
     rows = "".join(f"  - {{name: s{k}, source: {{mesh: s.stl}}, group: core}}\n" for k in range(4000))
     e = load_entry(_write(tmp_path, GOOD.replace("structures:\n", "structures:\n" + rows)))
     assert len(e.structures) == 4003 and e.group_names() == ["core", "outer"]
+
+
+def test_a_mistyped_distribution_is_matched_not_offered_for_install(tmp_path):
+    """`pypi:nilearnn/...` names the installed nilearn instead of suggesting `pip install nilearnn` (a typo'd
+    name may be another party's package); an unknown name is to be checked before installing."""
+    from nestcraft.errors import InputError
+
+    with pytest.raises(InputError, match=r"did you mean 'nilearn'") as typo:
+        resolve_source("pypi:nilearnn/datasets/x.nii.gz", tmp_path, "e")
+    assert "pip install" not in str(typo.value)
+    with pytest.raises(InputError, match=r"pip install qwzxv-no-such-dist, once you have checked"):
+        resolve_source("pypi:qwzxv-no-such-dist/x.nii.gz", tmp_path, "e")
+
+
+def test_a_mesh_format_the_loader_cannot_read_is_refused_with_the_entry(tmp_path):
+    """A `.vtp` source is refused when the entry is read (before any build starts), naming the format."""
+    entry = tmp_path / "v.yaml"
+    entry.write_text("name: v\ntitle: t\nprovenance: p\nlicence: l\n"
+                     "structures:\n  - {name: heart, source: {mesh: heart.vtp}}\n")
+    with pytest.raises(CatalogError, match=r"unsupported mesh format '\.vtp' of 'heart\.vtp'"):
+        load_entry(entry)

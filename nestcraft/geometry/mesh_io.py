@@ -19,6 +19,13 @@ from pathlib import Path
 import numpy as np
 
 Mesh = tuple[np.ndarray, np.ndarray]  # vertices (V, 3) float64, faces (F, 3) int64
+MESH_SUFFIXES = {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".gii", ".gii.gz", ".fif"}  # what loads
+
+
+def mesh_suffix(path: str | Path) -> str:
+    """The format suffix of a mesh file name, lower case; `.gii.gz` is one suffix (Path.suffix says `.gz`)."""
+    name = Path(path).name.lower()
+    return ".gii.gz" if name.endswith(".gii.gz") else Path(name).suffix
 
 # trimesh.exchange.ply's names of PLY property types
 _PLY_TYPES = {"char": "i1", "uchar": "u1", "short": "i2", "ushort": "u2", "int": "i4", "uint": "u4",

@@ -19,7 +19,7 @@ import numpy as np
 from nestcraft.caching import step_task
 from nestcraft.errors import InputError, MeshError
 from nestcraft.geometry.measure import face_cross, signed_volume
-from nestcraft.geometry.mesh_io import read_plain_mesh
+from nestcraft.geometry.mesh_io import MESH_SUFFIXES, mesh_suffix, read_plain_mesh
 from nestcraft.geometry.topology import unique_edges, weld
 from nestcraft.hashing import file_digest
 from nestcraft.meshcheck import MeshReport, mesh_report
@@ -32,15 +32,8 @@ from nestcraft.workers import run_logger
 if TYPE_CHECKING:  # trimesh and xarray load at first use: a plain mesh file needs no trimesh at all
     import xarray as xr
 
-MESH_SUFFIXES = {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".gii", ".gii.gz", ".fif"}
 SMALL_HOLE_FRAC = 0.15  # a hole is "small" (closed automatically) if its perimeter is under 15 % of the diagonal
 _BEM_SURFACE_NAMES = {1: "inner skull", 3: "outer skull", 4: "outer skin"}  # mne FIFFV_BEM_SURF_ID_* ids
-
-
-def _mesh_suffix(path: str | Path) -> str:
-    """The format suffix of a mesh file name, lower case; `.gii.gz` is one suffix (Path.suffix says `.gz`)."""
-    name = Path(path).name.lower()
-    return ".gii.gz" if name.endswith(".gii.gz") else Path(name).suffix
 
 
 def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
@@ -60,7 +53,7 @@ def read_mesh(path: str | Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndar
         raise InputError("file not found", str(path))
     if path.is_dir():
         raise InputError("is a folder, not a mesh file", str(path))
-    suffix = _mesh_suffix(path)
+    suffix = mesh_suffix(path)
     if suffix not in MESH_SUFFIXES:
         raise InputError(
             f"unsupported mesh format {suffix!r} (expected one of {', '.join(sorted(MESH_SUFFIXES))})", str(path)
