@@ -20,7 +20,7 @@ from nestcraft.geometry.measure import (
     signed_volume,
     triangle_angles,
 )
-from nestcraft.geometry.solids import to_manifold
+from nestcraft.geometry.solids import to_manifold, union_if_overlapping
 from nestcraft.geometry.topology import (
     face_components,
     join_meshes,
@@ -230,3 +230,17 @@ def test_store_put_mesh_is_put_of_the_same_dataset(tmp_path):
     other, _ = store.put("viewpoint", xr.Dataset({"direction": (("view", "xyz"), V)}))
     with pytest.raises(InputError, match="not a mesh"):
         store.get_mesh(other)
+
+
+def test_overlapping_parts_are_united_and_parts_apart_are_left_as_they_are():
+    """Two balls overlapping: one closed genus-0 surface of the union's volume (less than the sum, no inner
+    walls left); two balls apart: None (the group is wrapped side by side, as before)."""
+    v, f = icosphere(3)
+    a, b = (v * 10.0, f), (v * 10.0 + [12.0, 0, 0], f)
+    V, F = union_if_overlapping([a, b], ["a", "b"])
+    solid = to_manifold(V, F, "union", double=True)
+    one = to_manifold(*a, "a", double=True).volume()
+    lens = (to_manifold(*a, "a", double=True) ^ to_manifold(*b, "b", double=True)).volume()
+    assert lens > 0 and solid.volume() == pytest.approx(2 * one - lens, rel=1e-9)
+    assert solid.genus() == 0 and face_components(F, len(V))[0] == 1
+    assert union_if_overlapping([a, (v * 10.0 + [25.0, 0, 0], f)], ["a", "far"]) is None

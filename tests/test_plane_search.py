@@ -123,3 +123,20 @@ def test_an_attempt_runs_only_while_its_token_exists(level, tmp_path):
     (tmp_path / "kept").touch()
     kept = try_plane(**args, token=str(tmp_path / "kept"))
     assert kept.attempt.ok and kept.kept == len(kept.result.pieces) and kept.attempt.cut_s > 0
+
+
+def test_a_failed_search_tells_each_reason_once_with_its_ranks():
+    """Many planes failing for a few reasons: one clause per reason with its ranks (a few shown, then the
+    count), so the message stays readable; a plane skipped as the same as another is grouped whatever it
+    repeats, and planes skipped to reach the asked view are left out."""
+    from nestcraft.tasks.cut.attempts import CutAttempt
+    from nestcraft.tasks.cut.plane_search import attempts_told
+
+    miss = "skipped: the plane misses child 'a', which would be sealed in one piece"
+    attempts = ([CutAttempt(0, "skipped: start at distinct plane 2")]
+                + [CutAttempt(r, miss) for r in range(1, 31)]
+                + [CutAttempt(31, "skipped: same plane as direction 4"), CutAttempt(32, "cut: too thin"),
+                   CutAttempt(33, "skipped: same plane as direction 9"), CutAttempt(34, "cut: too thin")])
+    told = attempts_told(attempts, shown=5)
+    assert told == (f"[1, 2, 3, 4, 5, ... (30 in all)] {miss}; "
+                    "[31, 33] skipped: same plane as an earlier direction; [32, 34] cut: too thin")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 import threading
@@ -129,6 +130,7 @@ PREFETCH = Prefetch()
 
 CUT = "cut"  # a plane's geometry phase, before its poses
 IDLE_POLL_S = 0.05  # how often a search with speculative work waiting looks for an idle worker
+RANKS_SHOWN = 12  # an error lists at most this many ranks per reason
 SPECULATIVE = 3  # the urgency of what leads a later plane (`_Plan.ready`): an offered cut (`PREFETCH`) goes first
 
 
@@ -359,6 +361,23 @@ def search_planes(
         attempts.append(outcomes[j].attempt)
         if j == chosen:
             return PlaneSearch(outcomes[j].result, attempts, outcomes[j].kept)
-    told = "; ".join(f"[{a.rank}] {a.reason}" for a in attempts if not a.reason.startswith("skipped: start"))
-    raise NestingError(f"no valid cut in {len(cut_at)} attempts: {told}", "cut")
+    raise NestingError(f"no valid cut in {len(cut_at)} attempts: {attempts_told(attempts)}", "cut")
+
+
+def attempts_told(attempts: list[CutAttempt], shown: int = RANKS_SHOWN) -> str:
+    """Why each plane failed, one clause per distinct reason with the ranks it holds for, in the order the
+    reasons first came (a heart's envelope had 240 directions skipped for six reasons: listed one by one, the
+    message ran to 13,000 characters). Planes skipped to reach the asked view are left out."""
+    by_reason: dict[str, list[int]] = {}
+    for a in attempts:
+        if a.reason.startswith("skipped: start"):
+            continue
+        reason = re.sub(r"^skipped: same plane as direction \d+$", "skipped: same plane as an earlier direction",
+                        a.reason)
+        by_reason.setdefault(reason, []).append(a.rank)
+    clauses = []
+    for reason, ranks in by_reason.items():
+        listed = ", ".join(map(str, ranks[:shown])) + (f", ... ({len(ranks)} in all)" if len(ranks) > shown else "")
+        clauses.append(f"[{listed}] {reason}")
+    return "; ".join(clauses)
 

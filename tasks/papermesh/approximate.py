@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 from nestcraft.caching import step_task
 from nestcraft.errors import BudgetError, MeshError, NestcraftError
 from nestcraft.geometry.distance import closest_on_triangles
-from nestcraft.geometry.solids import to_manifold
+from nestcraft.geometry.solids import to_manifold, union_if_overlapping
 from nestcraft.geometry.topology import face_components, join_meshes
 from nestcraft.meshcheck import mesh_report, papermesh_problems, self_intersecting_faces
 from nestcraft.store import Store
@@ -490,7 +490,10 @@ def approximate_group(name: str, surface_refs: list[str], face_budget: int, mm_p
     logger = run_logger()
     store = Store(store_url)
     parts = [store.get(ref) for ref in surface_refs]
-    vertices, faces = join_meshes((p["vertices"].values, p["faces"].values) for p in parts)
+    meshes = [(p["vertices"].values, p["faces"].values) for p in parts]
+    names = [str(p.attrs.get("name", r)) for p, r in zip(parts, surface_refs, strict=True)]
+    merged = union_if_overlapping(meshes, names) if len(meshes) > 1 else None
+    vertices, faces = merged if merged is not None else join_meshes(meshes)
     try:
         result = approximate(vertices, faces, face_budget, mm_per_unit, seed=seed,
                              tol=dataclasses.replace(TOL, min_edge_mm=min_edge_mm))
