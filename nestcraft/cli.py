@@ -330,7 +330,7 @@ def unfold(
     if mesh.is_dir():
         fail(NestcraftError("is a folder, not a mesh file", str(mesh)))
     _quiet_prefect(verbose)
-    from nestcraft.flows.unfold import unfold_direct, unfold_mesh
+    from nestcraft.flows.unfold import REFERENCE_SIZE_MM, unfold_direct, unfold_mesh
     from nestcraft.progress import UNFOLD_STEPS
 
     _quiet_prefect(verbose)
@@ -353,6 +353,15 @@ def unfold(
     console.print(table)
     for line in fidelity_warnings(run.approx_stats or {}):
         console.print(f"warning: papermesh: {line}", markup=False, highlight=False)
+    if run.approx_stats:  # approximated for edges >= 5 mm at the size asked (or the reference size)
+        from nestcraft.tolerances import TOL
+
+        printed = run.approx_stats["min_edge_mm"] * run.size_mm / (size_mm or REFERENCE_SIZE_MM)
+        if printed < TOL.min_edge_mm - 1e-6:
+            console.print(f"warning: papermesh: its shortest edge prints at {printed:.1f} mm, under the "
+                          f"{TOL.min_edge_mm:g} mm that folds and numbers well, as the net fits one page only at "
+                          f"{run.size_mm:.0f} mm: give fewer --faces, or --size-mm (edges scale with it; larger "
+                          "nets are split over pages)", markup=False, highlight=False)
     if st["n_patches"] != run.patches:
         console.print(f"the unfolder made {st['n_patches']} patch(es), split into {run.patches} to fit the "
                       "printable area (numbered edges join them)", markup=False, highlight=False)

@@ -233,3 +233,17 @@ def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
     from nestcraft.cli import fidelity_warnings
 
     assert fidelity_warnings({"mean_error": 0.05, "hausdorff": 0.4, "bbox_diag": 10.0, "faces": 150}) == []
+
+
+def test_edges_printed_under_5_mm_are_warned_about_with_their_length(tmp_path):
+    """`--faces 100` approximates for 5 mm edges at the 200 mm reference, but the net fits one page only at
+    about 94 mm: the warning gives the shortest printed edge, which is the saved net's."""
+    res = _cli(["unfold", str(BUNNY), "--faces", "100", "-o", str(tmp_path / "b.pdf"), "--net",
+                str(tmp_path / "b.json"), "--store", str(tmp_path / "s.zarr")])
+    assert res.exit_code == 0, res.output
+    line = next(ln for ln in res.output.splitlines() if "shortest edge prints at" in ln)
+    printed = float(line.split("prints at ")[1].split(" mm")[0])
+    piece = Net.load(tmp_path / "b.json").pieces[0]
+    v, f = np.asarray(piece.vertices_3d), np.asarray(piece.faces_3d)
+    shortest = np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2).min()
+    assert printed < 5.0 and printed == pytest.approx(shortest, abs=0.06)
