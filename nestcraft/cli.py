@@ -27,7 +27,7 @@ from nestcraft.cli_checks import (
     one_line,
     print_error,
 )
-from nestcraft.errors import NestcraftError
+from nestcraft.errors import InputError, NestcraftError
 
 app = typer.Typer(
     cls=OneLineErrors,
@@ -438,6 +438,39 @@ def inspect(mesh: Path = typer.Argument(..., help="Mesh file to check.")) -> Non
     for key, value in vars(report).items():
         table.add_row(key, f"{value:.6g}" if isinstance(value, float) else str(value))
     console.print(table)
+
+
+@app.command("check")
+def check(net: Path = typer.Argument(..., help="A net export (`--net` of unfold, `<entry>.net.json` of build)."),
+          allow_open: bool = typer.Option(False, "--allow-open", help="Accept boundary edges (an open mesh "
+                                          "unfolded with --allow-open).")) -> None:
+    """Check a saved net as the build does: every 2D face congruent to its 3D face, no two faces or tabs
+    overlapping, each patch connected and on its page, every cut edge with exactly one tab and its number.
+
+    Exit code 0 when valid, 1 with one line per problem, 2 when the file cannot be read.
+    """
+    import json
+
+    from nestcraft.net import Net
+    from nestcraft.netcheck import check_net
+
+    if not net.is_file():
+        fail(InputError("file not found" if not net.exists() else "is a folder, not a net file", str(net)))
+    try:
+        loaded = Net.load(net)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        fail(InputError(f"not a nestcraft net ({type(exc).__name__}: {exc})", str(net)))
+    problems = check_net(loaded, allow_open=allow_open)
+    faces = sum(len(p.faces_3d) for p in loaded.pieces)
+    summary = (f"{len({p.base for p in loaded.pieces})} pieces, {len(loaded.pieces)} patches, {faces} faces, "
+               f"{len(loaded.pages)} pages")
+    if not problems:
+        console.print(f"{net}: valid ({summary})", markup=False, highlight=False)
+        return
+    for line in problems:
+        err_console.print(f"{net}: {line}", markup=False, highlight=False, soft_wrap=True)
+    err_console.print(f"{net}: {len(problems)} problem(s) ({summary})", markup=False, highlight=False)
+    raise typer.Exit(code=1)
 
 
 @catalog_app.command("validate")

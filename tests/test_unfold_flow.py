@@ -247,3 +247,22 @@ def test_edges_printed_under_5_mm_are_warned_about_with_their_length(tmp_path):
     v, f = np.asarray(piece.vertices_3d), np.asarray(piece.faces_3d)
     shortest = np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2).min()
     assert printed < 5.0 and printed == pytest.approx(shortest, abs=0.06)
+
+
+def test_check_command_passes_a_saved_net_and_names_a_moved_face(tmp_path):
+    """`nestcraft check` on a net that unfold saved: valid, exit 0. The same net with one corner of one face
+    moved by 0.01 mm: exit 1 and the face named (a 0.01 mm error passed the old 0.05 mm length tolerance).
+    A file that is no net: exit 2."""
+    star = next(p for p in TAKAHASHI if p.name == "star-024.off")
+    made = _cli(["unfold", str(star), "-o", str(tmp_path / "s.pdf"), "--net", str(tmp_path / "s.json"),
+                 "--store", str(tmp_path / "s.zarr")])
+    assert made.exit_code == 0, made.output
+    ok = _cli(["check", str(tmp_path / "s.json")])
+    assert ok.exit_code == 0 and "valid (1 pieces, 1 patches, 24 faces" in ok.output, ok.output
+    doc = json.loads((tmp_path / "s.json").read_text())
+    doc["pieces"][0]["patches"][0]["faces_2d"][3][1][0] += 0.01
+    (tmp_path / "moved.json").write_text(json.dumps(doc))
+    bad = _cli(["check", str(tmp_path / "moved.json")])
+    assert bad.exit_code == 1 and "2D edge lengths differ from 3D" in bad.stderr and "face 3 side" in bad.stderr
+    (tmp_path / "x.json").write_text("{}")
+    assert _cli(["check", str(tmp_path / "x.json")]).exit_code == 2
