@@ -58,17 +58,6 @@ class MeshSource(_Strict):
     grow_mm: float = Field(0.0, description="offset the (closed) surface outward (> 0) or inward (< 0), in mm")
     voxel_mm: float = Field(1.0, gt=0, description="grid pitch (mm) for closing_mm and grow_mm")
 
-    @field_validator("mesh")
-    @classmethod
-    def _readable_format(cls, value: str) -> str:
-        """A format the loader reads, told when the entry is read, not after Prefect has started."""
-        from nestcraft.geometry.mesh_io import MESH_SUFFIXES, mesh_suffix
-
-        if mesh_suffix(value) not in MESH_SUFFIXES:
-            raise ValueError(f"unsupported mesh format {mesh_suffix(value)!r} of {value!r} (expected one of "
-                             f"{', '.join(sorted(MESH_SUFFIXES))}; convert it first, e.g. VTK's .vtp to .ply)")
-        return value
-
 
 class Selection(_Strict):
     """Which voxels of a volume form a structure and how they are cleaned (see tasks/input/volume.py)."""

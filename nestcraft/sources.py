@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from nestcraft.errors import CatalogError, InputError
+from nestcraft.geometry.mesh_io import MESH_SUFFIXES, mesh_suffix
 from nestcraft.hashing import file_digest
 
 if TYPE_CHECKING:
@@ -135,7 +136,8 @@ def resolve_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
 
 def check_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
     """`resolve_sources`, then the cheap checks a build would otherwise fail on late: no source file is
-    empty, and every NIfTI volume's header declares dimensions that fit in memory (read without its voxels)."""
+    empty, every mesh is in a format the loader reads (a .vtp failed 16-19 s into a build, once Prefect was
+    up), and every NIfTI volume's header declares dimensions that fit in memory (read without its voxels)."""
     paths = resolve_sources(entry, catalog_dir)
     for s in entry.structures:
         path = paths[s.name]
@@ -143,6 +145,10 @@ def check_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
             continue
         if Path(path).stat().st_size == 0:
             raise InputError("file is empty", path)
+        if getattr(s.source, "mesh", None) and mesh_suffix(path) not in MESH_SUFFIXES:
+            raise CatalogError(f"unsupported mesh format {mesh_suffix(path)!r} (expected one of "
+                               f"{', '.join(sorted(MESH_SUFFIXES))}; convert it first, e.g. VTK's .vtp to .ply)",
+                               f"{entry.name}: structures.{s.name}.source.mesh {path}")
         if getattr(s.source, "volume", None) and path.lower().endswith((".nii", ".nii.gz")):
             from nestcraft.tasks.input.volume import read_volume_header
 

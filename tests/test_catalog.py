@@ -180,9 +180,14 @@ def test_a_mistyped_distribution_is_matched_not_offered_for_install(tmp_path):
 
 
 def test_a_mesh_format_the_loader_cannot_read_is_refused_with_the_entry(tmp_path):
-    """A `.vtp` source is refused when the entry is read (before any build starts), naming the format."""
+    """A `.vtp` source is refused by the checks `catalog validate` and a build run before Prefect starts,
+    naming the entry's field, the file and the format."""
+    from nestcraft.sources import check_sources
+
     entry = tmp_path / "v.yaml"
     entry.write_text("name: v\ntitle: t\nprovenance: p\nlicence: l\n"
                      "structures:\n  - {name: heart, source: {mesh: heart.vtp}}\n")
-    with pytest.raises(CatalogError, match=r"unsupported mesh format '\.vtp' of 'heart\.vtp'"):
-        load_entry(entry)
+    (tmp_path / "heart.vtp").write_text('<VTKFile type="PolyData"></VTKFile>\n')
+    with pytest.raises(CatalogError, match=r"v: structures\.heart\.source\.mesh .*heart\.vtp: unsupported mesh "
+                                           r"format '\.vtp'"):
+        check_sources(load_entry(entry), tmp_path)
