@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from distributed import LocalCluster, Nanny
 from distributed.utils import import_term
 
 from nestcraft.flows.dask_nanny import CLOSE_S, PatientNanny
 from nestcraft.flows.deploy import dask_runner
+
+pytestmark = pytest.mark.slow  # a Dask cluster's start and close (~5 s)
 
 
 def test_the_catalog_flows_local_cluster_closes_its_workers_with_the_longer_allowance(monkeypatch):
