@@ -475,9 +475,10 @@ def check(net: Path = typer.Argument(..., help="A net export (`--net` of unfold,
 
 @catalog_app.command("validate")
 def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalog folder.")) -> None:
-    """Validate every entry of a catalog folder and check that its source files exist."""
+    """Validate every entry of a catalog folder: its fields, that its source files exist and are readable
+    formats, and that every label a volume source selects is in its volume."""
     from nestcraft.catalog import load_entry
-    from nestcraft.sources import check_sources
+    from nestcraft.sources import check_labels, check_sources
 
     if not folder.is_dir():  # as flows/catalog.py:catalog_entries, without importing Prefect
         fail(NestcraftError("catalog folder not found" if not folder.exists() else "not a folder", str(folder)))
@@ -488,7 +489,7 @@ def catalog_validate(folder: Path = typer.Argument(Path("catalog"), help="Catalo
     for path in paths:
         try:
             entry = load_entry(path)
-            check_sources(entry, path.resolve().parent)
+            check_labels(entry, check_sources(entry, path.resolve().parent))
             console.print(one_line(f"ok     {path}: {entry.title} ({len(entry.structures)} structures, "
                                     f"{len(entry.group_names())} papermeshes)"),
                           markup=False, highlight=False, soft_wrap=True)

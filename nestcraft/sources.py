@@ -156,6 +156,29 @@ def check_sources(entry: Entry, catalog_dir: Path) -> dict[str, str | None]:
     return paths
 
 
+def check_labels(entry: Entry, paths: dict[str, str | None]) -> None:
+    """Every label a volume source selects is in its volume (each volume read once): what `catalog validate`
+    adds to `check_sources`, as it reads the voxels (a build finds a missing label in its load step)."""
+    import numpy as np
+
+    from nestcraft.tasks.input.volume import read_volume
+
+    present: dict[str, np.ndarray] = {}
+    for s in entry.structures:
+        labels = getattr(s.source, "labels", None)
+        path = paths.get(s.name)
+        if not labels or path is None:
+            continue
+        if path not in present:
+            present[path] = np.unique(np.asarray(read_volume(path).data))
+        missing = sorted(set(labels) - set(present[path].tolist()))
+        if missing:
+            held = present[path]
+            raise CatalogError(f"label(s) {', '.join(map(str, missing))} are not in the volume (it holds "
+                               f"{len(held)} values, {held.min():g} to {held.max():g})",
+                               f"{entry.name}: structures.{s.name}.source.labels {path}")
+
+
 def entry_fingerprint(entry_path: str | Path) -> str:
     """Hash of what a build depends on: the entry file (which holds procedural sources' parameters), its
     source files' bytes, the code version."""

@@ -157,6 +157,16 @@ def _row_empty_selection(root: Path) -> list[str]:
     return args
 
 
+def _row_missing_label(root: Path) -> list[str]:
+    import numpy as np
+
+    args = _entry(root, _volume_entry(root, "labels.nii.gz", "labels: [1, 7]"))
+    data = np.zeros((24, 24, 24), np.uint8)
+    data[6:18, 6:18, 6:18] = 1
+    _nifti(root, "labels.nii.gz", data)
+    return args
+
+
 def _row_tiny_voxel(root: Path) -> list[str]:
     args = _build(root, _mesh_entry("ico.stl", ", grow_mm: 1, voxel_mm: 0.0001"))
     _mesh_file(root / "catalog", "ico.stl")
@@ -312,6 +322,8 @@ ROWS: list[Row] = [
     Row("volume not NIfTI", _row_volume_file(b"not a nifti file at all" * 20), ("v.nii.gz", "NIfTI")),
     Row("NaN voxels", _row_nan_voxels, ("nan.nii.gz", "NaN"), flow=True),
     Row("empty selection", _row_empty_selection, ("labels.nii.gz", "no voxel matches"), flow=True),
+    Row("label not in its volume (validate)", _row_missing_label,
+        ("structures.outer.source.labels", "labels.nii.gz", "label(s) 7 are not in the volume")),
     Row("voxel_mm too small for memory", _row_tiny_voxel, ("ico.stl", "voxel_mm 0.0001", "GB"), flow=True),
     Row("intersecting structures", lambda r: _build(r, _sub("{procedural: ellipsoid, radii_mm: [10, 10, 10]}",
                                                              "{procedural: ellipsoid, radii_mm: [20, 20, 20], "
