@@ -221,6 +221,7 @@ def test_the_summary_counts_the_printed_patches_and_cut_edges(tmp_path):
     assert f"the unfolder made 1 patch(es), split into {len(net.pieces)}" in res.output
 
 
+@pytest.mark.slow  # an approximation and an unfold (~4 s): the fast loop keeps its margin
 def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
     """`--faces 4` makes a tetrahedron of the bunny: it still unfolds, but the summary says how far it is from
     the mesh (measured, against the tolerances) and what to raise."""
@@ -235,6 +236,7 @@ def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
     assert fidelity_warnings({"mean_error": 0.05, "hausdorff": 0.4, "bbox_diag": 10.0, "faces": 150}) == []
 
 
+@pytest.mark.slow  # an approximation and an unfold (~4 s): the fast loop keeps its margin
 def test_edges_printed_under_5_mm_are_warned_about_with_their_length(tmp_path):
     """`--faces 100` approximates for 5 mm edges at the 200 mm reference, but the net fits one page only at
     about 94 mm: the warning gives the shortest printed edge, which is the saved net's."""
