@@ -147,24 +147,22 @@ def _row_nan_voxels(root: Path) -> list[str]:
     return args
 
 
-def _row_empty_selection(root: Path) -> list[str]:
+def _one_label_volume(root: Path, args: list[str]) -> list[str]:
+    """`args`, with the entry's `labels.nii.gz` written: a cube of label 1 (no label 7)."""
     import numpy as np
 
-    args = _build(root, _volume_entry(root, "labels.nii.gz", "labels: [7]"))
     data = np.zeros((24, 24, 24), np.uint8)
     data[6:18, 6:18, 6:18] = 1
     _nifti(root, "labels.nii.gz", data)
     return args
+
+
+def _row_empty_selection(root: Path) -> list[str]:
+    return _one_label_volume(root, _build(root, _volume_entry(root, "labels.nii.gz", "labels: [7]")))
 
 
 def _row_missing_label(root: Path) -> list[str]:
-    import numpy as np
-
-    args = _entry(root, _volume_entry(root, "labels.nii.gz", "labels: [1, 7]"))
-    data = np.zeros((24, 24, 24), np.uint8)
-    data[6:18, 6:18, 6:18] = 1
-    _nifti(root, "labels.nii.gz", data)
-    return args
+    return _one_label_volume(root, _entry(root, _volume_entry(root, "labels.nii.gz", "labels: [1, 7]")))
 
 
 def _row_tiny_voxel(root: Path) -> list[str]:
