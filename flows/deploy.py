@@ -38,7 +38,6 @@ def dask_runner(address: str | None = None, n_workers: int = 2):
                                           "dashboard_address": None, "worker_class": PATIENT_NANNY})
 
 
-
 def catalog_on_dask(address: str | None = None, n_workers: int = 2):
     """The catalog flow with whole models spread over Dask workers."""
     return build_catalog.with_options(name="build-catalog-on-dask", task_runner=dask_runner(address, n_workers))

@@ -48,6 +48,7 @@ class UnfoldRun:
     patches: int = 0  # printed patches, after page splits
     cut_edges: int = 0  # printed cut edges, page splits' included
     approx_stats: dict | None = None  # the papermesh's approximation figures, with --faces
+    min_edge_mm: float | None = None  # the shortest edge of the printed net
 
 
 def unfold_mesh(mesh_path: str, out_pdf: str, faces: int | None = None, paper: str = "A4",
@@ -119,4 +120,4 @@ def _unfold(mesh_path: str, out_pdf: str, faces: int | None, paper: str, size_mm
     run_logger().info("%s: %d pages at %.1f mm", out, pdf["pages"], net["size_mm"])
     return UnfoldRun(files[0], files, journal.records, pdf["pages"], net["size_mm"], piece["stats"],
                      time.perf_counter() - t0, net["sheets"], net["patches"],
-                     net.get("cut_edges", piece["stats"]["n_cut_edges"]), approx_stats)
+                     net.get("cut_edges", piece["stats"]["n_cut_edges"]), approx_stats, net.get("min_edge_mm"))

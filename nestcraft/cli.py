@@ -217,19 +217,14 @@ def _preflight(entry: Path, overrides: dict) -> None:
 
 
 def fidelity_warnings(stats: dict, budget: str = "--faces") -> list[str]:
-    """What a papermesh's measured error (its approximation stats) misses of the tolerances, with what to try:
-    a papermesh far from its structure still builds, but it should not pass unnoticed."""
-    from nestcraft.tolerances import Tolerances
+    """The fidelity tolerances a papermesh misses (`Tolerances.fidelity_misses` of its approximation stats),
+    with what to raise: a papermesh far from its structure still builds, but it should not pass unnoticed."""
+    from nestcraft.tolerances import TOL
 
-    tol, diag = Tolerances(), stats.get("bbox_diag") or 1.0
-    out = []
-    for key, limit, what in (("mean_error", tol.mean_error_frac, "mean error"),
-                             ("hausdorff", tol.hausdorff_frac, "Hausdorff distance")):
-        share = (stats.get(key) or 0.0) / diag
-        if share > limit:
-            out.append(f"{what} {share:.1%} of the diagonal exceeds {limit:.0%} with {stats.get('faces')} faces: "
-                       f"a larger face budget ({budget}) follows the structure closer")
-    return out
+    misses = TOL.fidelity_misses(stats.get("mean_error") or 0.0, stats.get("hausdorff") or 0.0,
+                                 stats.get("bbox_diag") or 1.0)
+    return [f"{m} with {stats.get('faces')} faces: a larger face budget ({budget}) follows the structure closer"
+            for m in misses]
 
 
 def _print_build(result, clock) -> None:
@@ -330,7 +325,7 @@ def unfold(
     if mesh.is_dir():
         fail(NestcraftError("is a folder, not a mesh file", str(mesh)))
     _quiet_prefect(verbose)
-    from nestcraft.flows.unfold import REFERENCE_SIZE_MM, unfold_direct, unfold_mesh
+    from nestcraft.flows.unfold import unfold_direct, unfold_mesh
     from nestcraft.progress import UNFOLD_STEPS
 
     _quiet_prefect(verbose)
@@ -353,15 +348,14 @@ def unfold(
     console.print(table)
     for line in fidelity_warnings(run.approx_stats or {}):
         console.print(f"warning: papermesh: {line}", markup=False, highlight=False)
-    if run.approx_stats:  # approximated for edges >= 5 mm at the size asked (or the reference size)
-        from nestcraft.tolerances import TOL
+    from nestcraft.tolerances import TOL
 
-        printed = run.approx_stats["min_edge_mm"] * run.size_mm / (size_mm or REFERENCE_SIZE_MM)
-        if printed < TOL.min_edge_mm - 1e-6:
-            console.print(f"warning: papermesh: its shortest edge prints at {printed:.1f} mm, under the "
-                          f"{TOL.min_edge_mm:g} mm that folds and numbers well, as the net fits one page only at "
-                          f"{run.size_mm:.0f} mm: give fewer --faces, or --size-mm (edges scale with it; larger "
-                          "nets are split over pages)", markup=False, highlight=False)
+    if run.min_edge_mm is not None and run.min_edge_mm < TOL.min_edge_mm - 1e-6:
+        fix = ("fewer --faces, or a larger --size-mm" if faces is not None else
+               "--faces N to approximate the mesh by N faces with longer edges, or a larger --size-mm")
+        console.print(f"warning: the shortest edge prints at {run.min_edge_mm:.2f} mm at {run.size_mm:.0f} mm, under "
+                      f"the {TOL.min_edge_mm:g} mm that folds and numbers well: give {fix} (a larger net is split "
+                      "over pages)", markup=False, highlight=False)
     if st["n_patches"] != run.patches:
         console.print(f"the unfolder made {st['n_patches']} patch(es), split into {run.patches} to fit the "
                       "printable area (numbered edges join them)", markup=False, highlight=False)

@@ -73,7 +73,7 @@ def _install_hint(dist: str) -> str:
     installed = sorted({d.metadata["Name"] for d in importlib.metadata.distributions() if d.metadata["Name"]})
     close = difflib.get_close_matches(dist, installed, n=1, cutoff=0.8)
     if close:
-        return f"; did you mean {close[0]!r}, which is?"
+        return f"; did you mean {close[0]!r} (installed)?"
     return f" (pip install {dist}, once you have checked that this is the package that ships the file)"
 
 

@@ -32,5 +32,15 @@ class Tolerances:
     # a manifold3d boolean (the solids are stored in float32)
     hull_cos_eps: float = 1e-12  # a facet this close to parallel to a ray from the hull's centre never stops it
 
+    def fidelity_misses(self, mean: float, hausdorff: float, diag: float) -> list[str]:
+        """The fidelity tolerances an approximation misses, a line each: its mean and Hausdorff distances to
+        the structure, against the structure's bounding-box diagonal (all three in one unit)."""
+        out = []
+        if mean > self.mean_error_frac * diag:
+            out.append(f"mean error {mean / diag:.2%} of the diagonal exceeds {self.mean_error_frac:.0%}")
+        if hausdorff > self.hausdorff_frac * diag:
+            out.append(f"Hausdorff {hausdorff / diag:.2%} of the diagonal exceeds {self.hausdorff_frac:.0%}")
+        return out
+
 
 TOL = Tolerances()

@@ -229,7 +229,8 @@ def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
                 "--store", str(tmp_path / "s.zarr")])
     assert res.exit_code == 0, res.output
     warned = [ln for ln in res.output.splitlines() if ln.startswith("warning: papermesh: ")]
-    assert any("Hausdorff distance" in ln and "exceeds 5% with 4 faces" in ln for ln in warned), res.output
+    assert any(ln.startswith("warning: papermesh: Hausdorff ") and "of the diagonal exceeds 5% with 4 faces" in ln
+               for ln in warned), res.output
     assert all("--faces" in ln for ln in warned)
     from nestcraft.cli import fidelity_warnings
 
@@ -239,7 +240,7 @@ def test_a_papermesh_far_from_its_mesh_is_warned_about(tmp_path):
 @pytest.mark.slow  # an approximation and an unfold (~4 s): the fast loop keeps its margin
 def test_edges_printed_under_5_mm_are_warned_about_with_their_length(tmp_path):
     """`--faces 100` approximates for 5 mm edges at the 200 mm reference, but the net fits one page only at
-    about 94 mm: the warning gives the shortest printed edge, which is the saved net's."""
+    about 94 mm: the warning gives the shortest printed edge, which is the saved net's, and what to change."""
     res = _cli(["unfold", str(BUNNY), "--faces", "100", "-o", str(tmp_path / "b.pdf"), "--net",
                 str(tmp_path / "b.json"), "--store", str(tmp_path / "s.zarr")])
     assert res.exit_code == 0, res.output
@@ -248,7 +249,7 @@ def test_edges_printed_under_5_mm_are_warned_about_with_their_length(tmp_path):
     piece = Net.load(tmp_path / "b.json").pieces[0]
     v, f = np.asarray(piece.vertices_3d), np.asarray(piece.faces_3d)
     shortest = np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2).min()
-    assert printed < 5.0 and printed == pytest.approx(shortest, abs=0.06)
+    assert printed < 5.0 and printed == pytest.approx(shortest, abs=0.006) and "fewer --faces" in line
 
 
 def test_check_command_passes_a_saved_net_and_names_a_moved_face(tmp_path):

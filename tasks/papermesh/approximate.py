@@ -187,10 +187,7 @@ def approximate(
         notes.append(f"kept the {label} candidate (the direct one must be {DIRECT_MARGIN:.0%} better)")
     if report.n_faces < tgt:
         notes.append(f"{report.n_faces} faces: fewer than the budget to keep edges >= {tol.min_edge_mm} mm")
-    if mean > tol.mean_error_frac * diag:
-        notes.append(f"mean error {mean / diag:.2%} of the diagonal exceeds {tol.mean_error_frac:.0%}")
-    if haus > tol.hausdorff_frac * diag:
-        notes.append(f"Hausdorff {haus / diag:.2%} of the diagonal exceeds {tol.hausdorff_frac:.0%}")
+    notes.extend(tol.fidelity_misses(mean, haus, diag))
     stats = ApproximationStats(
         faces=report.n_faces,
         seconds=time.perf_counter() - t0,

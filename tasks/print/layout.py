@@ -34,6 +34,7 @@ import shapely
 
 from nestcraft.caching import step_task
 from nestcraft.errors import UnfoldError
+from nestcraft.geometry.measure import edge_lengths
 from nestcraft.net import Net, Piece, net_from_dataset, net_to_dataset
 from nestcraft.netcheck import check_net, signed_areas_2d, split_groups
 from nestcraft.store import Store
@@ -414,7 +415,8 @@ def layout_pieces(unfold_refs: list[str], paper: str, size_mm: float | None, mod
     return {"ref": ref, "created": [ref] if created else [], "pages": len(net.pages), "sheets": len(net.pages),
             "patches": len(net.pieces), "area_used": used, "size_mm": net.size_mm,
             "piece_patches": dict(Counter(p.base for p in net.pieces)),  # patches per piece, after page splits
-            "cut_edges": cut_edge_count(net)}
+            "cut_edges": cut_edge_count(net),
+            "min_edge_mm": float(min(edge_lengths(p.vertices_3d, p.faces_3d).min() for p in net.pieces))}
 
 
 def cut_edge_count(net) -> int:
